@@ -1,0 +1,338 @@
+"""The controller's configuration: every parameter of the algorithm, with its unit.
+
+Defaults are the values the project tuned in simulation (see docs/algorithm.md
+for which numbers are the paper's and which are reconstructed). A file is
+TOML or JSON; ``load_config`` reports errors with the file, the field and the
+problem.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class ConfigError(ValueError):
+    """A configuration file or value is invalid. The message names file, field and problem."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class SensingConfig(_Model):
+    """Range sensing thresholds."""
+
+    d_max_m: float = Field(
+        1.5, gt=0.0, description="range sensor reach; obstacles beyond are unseen"
+    )
+    d_safe_m: float = Field(0.3, gt=0.0, description="closer than this: too close, backtrack")
+
+    @model_validator(mode="after")
+    def _safe_inside_max(self) -> SensingConfig:
+        if self.d_safe_m >= self.d_max_m:
+            raise ValueError(
+                f"d_safe_m ({self.d_safe_m}) must be smaller than d_max_m ({self.d_max_m})"
+            )
+        return self
+
+
+class InfluenceTable(_Model):
+    """Degree of influence λ given to a participant by the rule table (Fig. 5, reconstructed)."""
+
+    ignore: float = Field(0.0, ge=0.0, description="neighbour sees nothing while I avoid")
+    low: float = Field(0.25, ge=0.0, description="neighbour much farther from obstacles than me")
+    peer: float = Field(1.0, gt=0.0, description="about as close as me (also my own influence)")
+    high: float = Field(4.0, ge=0.0, description="neighbour much closer to an obstacle than me")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> InfluenceTable:
+        if not (self.ignore <= self.low <= self.peer <= self.high):
+            raise ValueError("influence must satisfy ignore <= low <= peer <= high")
+        return self
+
+
+NegotiationScheme = Literal["paper", "ferrante", "average", "none"]
+
+
+class NegotiationConfig(_Model):
+    """Social mediation: how a robot combines its heading with its neighbours'."""
+
+    scheme: NegotiationScheme = Field(
+        "paper",
+        description="paper: influence-weighted (Singh et al.); ferrante: stubborn/social; "
+        "average: unweighted mean; none: no negotiation",
+    )
+    beta: float = Field(
+        0.05,
+        ge=0.0,
+        le=1.0,
+        description="proximity weight below which a neighbour's angle is not used while I avoid",
+    )
+    gamma: float = Field(
+        0.2,
+        ge=0.0,
+        le=1.0,
+        description="weight difference that gives a neighbour more (or less) influence than a peer",
+    )
+    influence: InfluenceTable = InfluenceTable()
+    max_neighbours: int = Field(2, ge=0, le=16, description="neighbours used per round")
+    avoid_horizon_hops: int = Field(
+        8,
+        ge=0,
+        le=64,
+        description="how far (in hops) the news that a robot is avoiding an obstacle spreads; "
+        "within it, robots suspend misalignment correction",
+    )
+
+
+class TransportConfig(_Model):
+    """Cooperative transport behaviour (Fig. 6)."""
+
+    alpha: float = Field(
+        0.25,
+        ge=0.0,
+        le=1.0,
+        description="weight of the new heading in the "
+        "update theta_social <- blend(theta_social, theta_new, alpha)",
+    )
+    repulsion: Literal["opposite", "tangent"] = Field(
+        "tangent",
+        description="opposite: the paper's theta_obs + pi; tangent: theta_obs + pi turned toward "
+        "the goal's side, which avoids the dead-lock of an obstacle straight ahead",
+    )
+    tangent_deg: float = Field(
+        35.0,
+        ge=0.0,
+        le=90.0,
+        description="with repulsion=tangent, how far theta_obs + pi is turned toward the goal side",
+    )
+
+
+class BacktrackConfig(_Model):
+    """Backtracking after a too-close reading."""
+
+    duration_s: float = Field(1.0, gt=0.0, le=30.0, description="length of one episode")
+    force_fraction: float = Field(
+        0.7,
+        gt=0.0,
+        le=1.0,
+        description="drive force while backtracking, as a fraction of the maximum",
+    )
+
+
+class MembershipFunction(_Model):
+    """A triangle (3 points) or trapezoid (4 points), points non-decreasing."""
+
+    points: tuple[float, ...]
+
+    @model_validator(mode="after")
+    def _shape(self) -> MembershipFunction:
+        if len(self.points) not in (3, 4):
+            raise ValueError(f"a membership function has 3 or 4 points, got {len(self.points)}")
+        if any(not math.isfinite(p) for p in self.points):
+            raise ValueError("membership function points must be finite")
+        if any(b < a for a, b in zip(self.points, self.points[1:], strict=False)):
+            raise ValueError(f"membership function points must not decrease: {self.points}")
+        return self
+
+
+def _mf(*points: float) -> MembershipFunction:
+    return MembershipFunction(points=points)
+
+
+ERROR_LABELS = ("NL", "NS", "Z", "PS", "PL")
+PLACEMENT_LABELS = ("TRAIL", "MID", "LEAD")
+STEERING_LABELS = ("LR", "SR", "ST", "SL", "LL")
+FORCE_LABELS = ("S", "M", "F")
+
+
+def _default_error_sets() -> dict[str, MembershipFunction]:
+    return {
+        "NL": _mf(-180.0, -180.0, -60.0, -20.0),
+        "NS": _mf(-60.0, -20.0, 0.0),
+        "Z": _mf(-20.0, 0.0, 20.0),
+        "PS": _mf(0.0, 20.0, 60.0),
+        "PL": _mf(20.0, 60.0, 180.0, 180.0),
+    }
+
+
+def _default_placement_sets() -> dict[str, MembershipFunction]:
+    return {
+        "TRAIL": _mf(-1.0, -1.0, -0.6, 0.0),
+        "MID": _mf(-0.6, 0.0, 0.6),
+        "LEAD": _mf(0.0, 0.6, 1.0, 1.0),
+    }
+
+
+def _default_steering_sets() -> dict[str, MembershipFunction]:
+    return {
+        "LR": _mf(-1.0, -1.0, -0.8, -0.4),
+        "SR": _mf(-0.8, -0.4, 0.0),
+        "ST": _mf(-0.3, 0.0, 0.3),
+        "SL": _mf(0.0, 0.4, 0.8),
+        "LL": _mf(0.4, 0.8, 1.0, 1.0),
+    }
+
+
+def _default_force_sets() -> dict[str, MembershipFunction]:
+    return {
+        "S": _mf(0.0, 0.15, 0.45),
+        "M": _mf(0.25, 0.55, 0.85),
+        "F": _mf(0.6, 0.9, 1.0, 1.0),
+    }
+
+
+def _default_steering_rules() -> dict[str, dict[str, str]]:
+    # Positive heading error = the heading is to the left. Leading robots steer
+    # toward it, trailing robots the opposite way, robots at the middle of the
+    # payload straight: the team turns about its centre like a vehicle with
+    # steering at both ends.
+    lead = {"NL": "LR", "NS": "SR", "Z": "ST", "PS": "SL", "PL": "LL"}
+    trail = {"NL": "LL", "NS": "SL", "Z": "ST", "PS": "SR", "PL": "LR"}
+    mid = dict.fromkeys(ERROR_LABELS, "ST")
+    return {"LEAD": lead, "MID": mid, "TRAIL": trail}
+
+
+def _default_force_rules() -> dict[str, str]:
+    return {"NL": "S", "NS": "M", "Z": "F", "PS": "M", "PL": "S"}
+
+
+class FuzzyConfig(_Model):
+    """The fuzzy motion controller's linguistic variables and rule base, as data.
+
+    Inputs: heading error (degrees, [-180, 180]) and placement ([-1, 1]: -1 at
+    the trailing end of the payload, +1 at the leading end). Outputs:
+    normalised steering ([-1, 1], positive = left, scaled by the steering
+    limit) and normalised drive force ([0, 1], scaled by the maximum force).
+    """
+
+    heading_error_deg: dict[str, MembershipFunction] = Field(default_factory=_default_error_sets)
+    placement: dict[str, MembershipFunction] = Field(default_factory=_default_placement_sets)
+    steering: dict[str, MembershipFunction] = Field(default_factory=_default_steering_sets)
+    force: dict[str, MembershipFunction] = Field(default_factory=_default_force_sets)
+    steering_rules: dict[str, dict[str, str]] = Field(default_factory=_default_steering_rules)
+    force_rules: dict[str, str] = Field(default_factory=_default_force_rules)
+    inference: Literal["additive", "mamdani"] = Field(
+        "additive",
+        description="additive: product AND, product implication, sum aggregation, centroid "
+        "(Kosko's standard additive model; monotone in the heading error for this rule base); "
+        "mamdani: min AND, min (clip) implication, max aggregation, centroid",
+    )
+    resolution: int = Field(201, ge=21, le=5001, description="output universe samples")
+    surface_shape: tuple[int, int] = Field(
+        (721, 41), description="precomputed control surface grid (heading error x placement)"
+    )
+
+    @model_validator(mode="after")
+    def _rules_reference_sets(self) -> FuzzyConfig:
+        for name, sets in (
+            ("heading_error_deg", self.heading_error_deg),
+            ("placement", self.placement),
+            ("steering", self.steering),
+            ("force", self.force),
+        ):
+            if not sets:
+                raise ValueError(f"{name} needs at least one membership function")
+        for p_label, row in self.steering_rules.items():
+            if p_label not in self.placement:
+                raise ValueError(f"steering_rules: unknown placement set {p_label!r}")
+            for e_label, out in row.items():
+                if e_label not in self.heading_error_deg:
+                    raise ValueError(f"steering_rules.{p_label}: unknown error set {e_label!r}")
+                if out not in self.steering:
+                    raise ValueError(
+                        f"steering_rules.{p_label}.{e_label}: unknown steering "
+                        f"set {out!r} (have {sorted(self.steering)})"
+                    )
+        for e_label, out in self.force_rules.items():
+            if e_label not in self.heading_error_deg:
+                raise ValueError(f"force_rules: unknown error set {e_label!r}")
+            if out not in self.force:
+                raise ValueError(
+                    f"force_rules.{e_label}: unknown force set {out!r} (have {sorted(self.force)})"
+                )
+        if not self.steering_rules or not self.force_rules:
+            raise ValueError("the rule base needs steering_rules and force_rules")
+        if min(self.surface_shape) < 5:
+            raise ValueError(f"surface_shape must be at least 5 x 5, got {self.surface_shape}")
+        return self
+
+
+class MotionConfig(_Model):
+    """Platform limits the motion controller scales its normalised outputs to."""
+
+    steering_limit_deg: float = Field(35.0, gt=0.0, le=90.0, description="mechanical limit")
+    max_drive_force_n: float = Field(20.0, gt=0.0, description="force at output 1.0")
+    fuzzy: FuzzyConfig = Field(default_factory=FuzzyConfig)
+    use_surface: bool = Field(
+        True,
+        description="interpolate a precomputed control surface "
+        "instead of running the inference every step",
+    )
+
+
+class ControllerConfig(_Model):
+    """Everything one robot's controller needs."""
+
+    control_rate_hz: float = Field(60.0, gt=0.0, le=1000.0)
+    sensing: SensingConfig = SensingConfig()
+    negotiation: NegotiationConfig = NegotiationConfig()
+    transport: TransportConfig = TransportConfig()
+    backtrack: BacktrackConfig = BacktrackConfig()
+    motion: MotionConfig = MotionConfig()
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+def format_validation_error(source: str, err: ValidationError) -> str:
+    """One line per problem: ``source: field.path: message``."""
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"].removeprefix("Value error, ")
+        lines.append(f"{source}: {loc}: {msg}")
+    return "\n".join(lines)
+
+
+def read_structured_file(path: str | Path) -> dict[str, Any]:
+    """Read a TOML (``.toml``) or JSON file into a dict; ConfigError names the file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(
+            f"{p}: not valid {p.suffix.lstrip('.').upper() or 'JSON'}: {exc}"
+        ) from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: (top level): expected a table/object, got {type(data).__name__}")
+    return data
+
+
+def load_model(model: type[M], path: str | Path) -> M:
+    """Validate a file against a pydantic model; errors name the file and fields."""
+    data = read_structured_file(path)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(str(path), exc)) from exc
+
+
+def load_config(path: str | Path | None) -> ControllerConfig:
+    """Load a controller configuration; ``None`` gives the defaults."""
+    if path is None:
+        return ControllerConfig()
+    return load_model(ControllerConfig, path)

@@ -1,0 +1,128 @@
+"""One robot's controller: cooperative transport behaviour + motion controller.
+
+Deterministic given its inputs: no clock (the caller passes ``now_s``), no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from coopnav.core.behaviours import goal_bearing, nearest_obstacle
+from coopnav.core.config import ControllerConfig
+from coopnav.core.cooperative import avoid_hops, proposed_heading
+from coopnav.core.geometry import blend, wrap
+from coopnav.core.mediation import mediate, select_neighbours
+from coopnav.core.motion import MotionController
+from coopnav.core.types import (
+    ControlOutput,
+    MotionState,
+    Mounting,
+    NeighbourState,
+    ObstacleEstimate,
+    Perception,
+)
+
+
+class RobotController:
+    """The per-robot algorithm. Call ``step`` once per control period."""
+
+    def __init__(
+        self,
+        robot_id: int,
+        mounting: Mounting,
+        cfg: ControllerConfig | None = None,
+        initial_heading_rad: float | None = None,
+    ) -> None:
+        self.robot_id = robot_id
+        self.mounting = mounting
+        self.cfg = cfg or ControllerConfig()
+        self.motion = MotionController(self.cfg.motion, self.cfg.backtrack.force_fraction)
+        self.theta_social_rad: float | None = initial_heading_rad
+        self.backtrack_until_s = -math.inf
+        self.backtrack_dir = -1
+        self._last_message: NeighbourState | None = None
+
+    def team_yaw(self, robot_yaw_rad: float) -> float:
+        return wrap(robot_yaw_rad - self.mounting.yaw_rad)
+
+    def _backtrack_direction(self, obstacle: ObstacleEstimate, team_yaw_rad: float) -> int:
+        """Drive away from the obstacle: reverse (-1) when it is ahead of the payload
+        centre, forward (+1) when it is behind."""
+        ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
+        return -1 if self.mounting.x_m + ahead_of_robot > 0.0 else 1
+
+    @property
+    def message(self) -> NeighbourState | None:
+        """The state last published to neighbours (None before the first step)."""
+        return self._last_message
+
+    def step(
+        self, perception: Perception, neighbours: Sequence[NeighbourState], now_s: float
+    ) -> ControlOutput:
+        cfg = self.cfg
+        team_yaw = self.team_yaw(perception.yaw_rad)
+        obstacle = nearest_obstacle(
+            perception.scan, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
+        )
+        goal = goal_bearing(perception.light, perception.yaw_rad)
+        if self.theta_social_rad is None:
+            self.theta_social_rad = team_yaw
+
+        # Avoid obstacle: too close starts an episode of our own (never because
+        # of a neighbour; mediation adopts neighbours' episodes).
+        if obstacle is not None and obstacle.too_close and now_s >= self.backtrack_until_s:
+            self.backtrack_until_s = now_s + cfg.backtrack.duration_s
+            self.backtrack_dir = self._backtrack_direction(obstacle, team_yaw)
+
+        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
+        hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
+        theta_new = proposed_heading(goal, obstacle, hops is not None, cfg)
+        theta = self.theta_social_rad
+        if theta_new is not None:
+            theta = blend(theta, theta_new, cfg.transport.alpha)
+
+        own_state = MotionState.BACKTRACK if self.backtrack_until_s > now_s else MotionState.FORWARD
+        me = NeighbourState(
+            robot_id=self.robot_id,
+            theta_social_rad=theta,
+            d_obs_m=obstacle.d_obs_m if obstacle is not None else None,
+            state=own_state,
+            backtrack_until_s=self.backtrack_until_s,
+            backtrack_dir=self.backtrack_dir,
+            informed=obstacle is not None or goal is not None,
+            avoid_hops=hops,
+        )
+        result = mediate(me, neighbours, cfg.negotiation, cfg.sensing.d_max_m, now_s)
+        self.theta_social_rad = result.theta_social_rad
+        self.backtrack_until_s = result.backtrack_until_s
+        self.backtrack_dir = result.backtrack_dir
+
+        command, error = self.motion.command(
+            result.theta_social_rad,
+            team_yaw,
+            self.mounting.placement,
+            result.state,
+            result.backtrack_dir,
+        )
+        message = NeighbourState(
+            robot_id=self.robot_id,
+            theta_social_rad=result.theta_social_rad,
+            d_obs_m=me.d_obs_m,
+            state=result.state,
+            backtrack_until_s=result.backtrack_until_s,
+            backtrack_dir=result.backtrack_dir,
+            informed=me.informed,
+            avoid_hops=hops,
+        )
+        self._last_message = message
+        return ControlOutput(
+            theta_social_rad=result.theta_social_rad,
+            state=result.state,
+            command=command,
+            message=message,
+            heading_error_rad=error,
+            goal_bearing_rad=goal,
+            obstacle=obstacle,
+            neighbours_used=result.neighbours_used,
+        )

@@ -1,0 +1,62 @@
+"""Cooperative transport behaviour (the paper's Fig. 6, reconstructed).
+
+Combines go-to-goal, avoid-obstacle and social mediation by subsumption into
+the heading the robot proposes before negotiating (``proposed_heading``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from coopnav.core.behaviours import obstacle_avoid_angle, repulsion_angle
+from coopnav.core.config import ControllerConfig
+from coopnav.core.types import NeighbourState, ObstacleEstimate
+
+
+def avoid_hops(
+    obstacle: ObstacleEstimate | None, neighbours: Sequence[NeighbourState], horizon_hops: int
+) -> int | None:
+    """Hops to the nearest robot that sees an obstacle (0 = me), None beyond the horizon.
+
+    A distance-vector count: when the avoider stops seeing its obstacle, stale
+    counts keep growing by one per round until they pass the horizon, so the
+    news always expires.
+    """
+    if obstacle is not None:
+        return 0
+    heard = [n.avoid_hops for n in neighbours if n.avoid_hops is not None]
+    if not heard:
+        return None
+    hops = min(heard) + 1
+    return hops if hops <= horizon_hops else None
+
+
+def proposed_heading(
+    goal_rad: float | None,
+    obstacle: ObstacleEstimate | None,
+    team_avoiding: bool,
+    cfg: ControllerConfig,
+) -> float | None:
+    """θ_new of Fig. 6, or ``None`` when this robot has nothing to add this step.
+
+    - obstacle and goal (steps 8-11): Eq. 2, goal blended with the repulsion
+      direction by proximity weight;
+    - obstacle, no goal (step 13): the repulsion direction;
+    - goal, no obstacle (steps 3-7, 17): the goal bearing — misalignment
+      correction — unless the team is avoiding an obstacle (a robot within the
+      avoidance horizon sees one), because obstacle avoidance takes precedence
+      over misalignment correction;
+    - neither: nothing; the robot follows the negotiation.
+    """
+    tangent = (
+        math.radians(cfg.transport.tangent_deg) if cfg.transport.repulsion == "tangent" else 0.0
+    )
+    if obstacle is not None:
+        away = repulsion_angle(obstacle.theta_obs_rad, goal_rad, tangent)
+        if goal_rad is None:
+            return away
+        return obstacle_avoid_angle(goal_rad, away, obstacle.weight)
+    if goal_rad is not None and not team_avoiding:
+        return goal_rad
+    return None

@@ -1,0 +1,128 @@
+"""Small immutable values passed between the algorithm's parts. Units are in the names."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+
+class MotionState(StrEnum):
+    """Social mediation state (the paper's S_forward / S_backtrack)."""
+
+    FORWARD = "forward"
+    BACKTRACK = "backtrack"
+
+
+@dataclass(frozen=True, slots=True)
+class RangeScan:
+    """One range-sensor sweep: ray angles in the robot's body frame and measured ranges.
+
+    A ray that hit nothing reports ``inf`` (or any value >= the sensor reach).
+    """
+
+    angles_rad: np.ndarray
+    ranges_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.angles_rad.shape != self.ranges_m.shape or self.angles_rad.ndim != 1:
+            raise ValueError(
+                f"RangeScan needs two equal 1-D arrays, got {self.angles_rad.shape} "
+                f"and {self.ranges_m.shape}"
+            )
+
+    @staticmethod
+    def empty() -> RangeScan:
+        return RangeScan(np.zeros(0), np.zeros(0))
+
+
+@dataclass(frozen=True, slots=True)
+class LightReading:
+    """Bearing (robot body frame) and relative intensity of the goal's light."""
+
+    bearing_rad: float
+    intensity: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Mounting:
+    """Where a robot is fixed on the payload, in the payload frame (x forward, y left).
+
+    ``half_length_m`` is half the payload's length along x; it normalises the
+    robot's placement to [-1 (trailing end), +1 (leading end)].
+    """
+
+    x_m: float
+    y_m: float
+    half_length_m: float
+    yaw_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.half_length_m > 0.0:
+            raise ValueError(f"half_length_m must be positive, got {self.half_length_m}")
+
+    @property
+    def placement(self) -> float:
+        return max(-1.0, min(1.0, self.x_m / self.half_length_m))
+
+
+@dataclass(frozen=True, slots=True)
+class Perception:
+    """What one robot senses in one control step."""
+
+    yaw_rad: float
+    scan: RangeScan
+    light: LightReading | None
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleEstimate:
+    """Nearest obstacle in the world frame with its proximity weight (Eq. 1)."""
+
+    theta_obs_rad: float
+    d_obs_m: float
+    weight: float
+    too_close: bool
+
+
+@dataclass(frozen=True, slots=True)
+class NeighbourState:
+    """What a robot tells its neighbours each round (and what it hears from them).
+
+    ``d_obs_m`` is ``None`` when no obstacle is in range. A backtrack episode
+    is described by when it ends and which way it drives (+1 forward, -1
+    reverse), so that it can spread through the team and still end.
+    """
+
+    robot_id: int
+    theta_social_rad: float
+    d_obs_m: float | None
+    state: MotionState = MotionState.FORWARD
+    backtrack_until_s: float = -math.inf
+    backtrack_dir: int = -1
+    informed: bool = False
+    avoid_hops: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCommand:
+    """Actuator command: steering angle (positive left) and signed drive force."""
+
+    steering_rad: float
+    drive_force_n: float
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    """Everything one control step decided, for actuation, messaging and recording."""
+
+    theta_social_rad: float
+    state: MotionState
+    command: DriveCommand
+    message: NeighbourState
+    heading_error_rad: float
+    goal_bearing_rad: float | None
+    obstacle: ObstacleEstimate | None
+    neighbours_used: tuple[int, ...] = field(default=())

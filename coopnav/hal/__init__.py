@@ -1,0 +1,1 @@
+"""Hardware-abstraction layer: sensor and actuator interfaces and their backends."""

@@ -1,0 +1,1 @@
+"""Neighbour communication: message schema, bus interface and implementations."""

@@ -1,0 +1,1 @@
+"""Robot-side MAVLink endpoint exposing a HAL backend the way robot firmware would."""

@@ -1,0 +1,1 @@
+"""The pybullet world, experiments, metrics and plots (the ``coopnav-sim`` command)."""

@@ -1,0 +1,64 @@
+import json
+
+import pytest
+
+from coopnav.core.config import ConfigError, ControllerConfig, load_config
+
+
+def test_defaults_are_valid_and_documented_units():
+    cfg = ControllerConfig()
+    assert cfg.sensing.d_safe_m < cfg.sensing.d_max_m
+    assert cfg.negotiation.max_neighbours == 2
+    assert cfg.control_period_s == pytest.approx(1 / 60)
+
+
+def test_load_toml(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('[negotiation]\nscheme = "ferrante"\nbeta = 0.3\n[sensing]\nd_max_m = 2.0\n')
+    cfg = load_config(f)
+    assert cfg.negotiation.scheme == "ferrante"
+    assert cfg.negotiation.beta == 0.3
+    assert cfg.sensing.d_max_m == 2.0
+
+
+def test_load_json(tmp_path):
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps({"transport": {"alpha": 0.5}}))
+    assert load_config(f).transport.alpha == 0.5
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "problem"),
+    [
+        ("[negotiation]\nbeta = 1.5\n", "negotiation.beta", "less than or equal to 1"),
+        ("[sensing]\nd_safe_m = 2.0\nd_max_m = 1.0\n", "sensing", "smaller than d_max_m"),
+        ('[negotiation]\nscheme = "vote"\n', "negotiation.scheme", "paper"),
+        ("[transport]\nalfa = 0.2\n", "transport.alfa", "Extra inputs"),
+        ('[motion.fuzzy.force_rules]\nZ = "XF"\n', "motion.fuzzy", "unknown force set 'XF'"),
+    ],
+)
+def test_errors_name_file_field_and_problem(tmp_path, text, field, problem):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_config(f)
+    msg = str(exc.value)
+    assert str(f) in msg
+    assert field in msg
+    assert problem in msg
+
+
+def test_unparseable_and_missing_files(tmp_path):
+    f = tmp_path / "x.toml"
+    f.write_text("[[[")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(f)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "missing.json")
+
+
+def test_membership_function_points_validated():
+    with pytest.raises(ValueError, match="must not decrease"):
+        ControllerConfig.model_validate(
+            {"motion": {"fuzzy": {"force": {"S": {"points": [0.5, 0.1, 0.9]}}}}}
+        )
