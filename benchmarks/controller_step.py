@@ -38,16 +38,20 @@ def make_inputs(n: int, steps: int, seed: int) -> list[list[Perception]]:
             if rng.random() < 0.5:
                 ranges[rng.integers(0, 24, 3)] = rng.uniform(0.2, 1.4, 3)
             light = LightReading(float(rng.uniform(-1, 1))) if i % 2 == 0 else None
-            row.append(Perception(float(rng.uniform(-0.2, 0.2)), RangeScan(angles, ranges),
-                                  light))
+            row.append(Perception(float(rng.uniform(-0.2, 0.2)), RangeScan(angles, ranges), light))
         out.append(row)
     return out
 
 
 def per_robot_step_us(n: int, cfg: ControllerConfig, steps: int = 600) -> float:
-    robots = [RobotController(i, Mounting(math.cos(2 * math.pi * i / n) * 0.5,
-                                          math.sin(2 * math.pi * i / n) * 0.3, 0.5), cfg)
-              for i in range(n)]
+    robots = [
+        RobotController(
+            i,
+            Mounting(math.cos(2 * math.pi * i / n) * 0.5, math.sin(2 * math.pi * i / n) * 0.3, 0.5),
+            cfg,
+        )
+        for i in range(n)
+    ]
     inputs = make_inputs(n, steps, seed=n)
     best = math.inf
     for _ in range(3):

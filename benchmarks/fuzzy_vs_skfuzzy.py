@@ -35,12 +35,19 @@ def build_skfuzzy(cfg: FuzzyConfig):
     placement = ctrl.Antecedent(np.linspace(-1.0, 1.0, 201), "placement")
     steering = ctrl.Consequent(np.linspace(-1.0, 1.0, cfg.resolution), "steering")
     force = ctrl.Consequent(np.linspace(0.0, 1.0, cfg.resolution), "force")
-    for var, sets in ((error, cfg.heading_error_deg), (placement, cfg.placement),
-                      (steering, cfg.steering), (force, cfg.force)):
+    for var, sets in (
+        (error, cfg.heading_error_deg),
+        (placement, cfg.placement),
+        (steering, cfg.steering),
+        (force, cfg.force),
+    ):
         for label, m in sets.items():
             var[label] = mf(var.universe, m.points)
-    rules = [ctrl.Rule(placement[p] & error[e], steering[o])
-             for p, row in cfg.steering_rules.items() for e, o in row.items()]
+    rules = [
+        ctrl.Rule(placement[p] & error[e], steering[o])
+        for p, row in cfg.steering_rules.items()
+        for e, o in row.items()
+    ]
     rules += [ctrl.Rule(error[e], force[o]) for e, o in cfg.force_rules.items()]
     # cache=False: otherwise repeated inputs are answered from its result cache.
     return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules), cache=False)
@@ -82,8 +89,9 @@ def main() -> None:
             diffs_surface.append(max(abs(s_s - ref[0]) / 2.0, abs(f_s - ref[1])))
 
     rng = np.random.default_rng(1)
-    inputs = [(float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(-1, 1)))
-              for _ in range(1000)]
+    inputs = [
+        (float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(-1, 1))) for _ in range(1000)
+    ]
 
     def run_sk(n):
         for k in range(n):
@@ -108,15 +116,26 @@ def main() -> None:
     print(f"{'scikit-fuzzy (baseline)':28s}{sk_us:15.1f}{1.0:17.1f}x")
     print(f"{'coopnav exact inference':28s}{exact_us:15.1f}{sk_us / exact_us:17.1f}x")
     print(f"{'coopnav control surface':28s}{ours_us:15.2f}{sk_us / ours_us:17.1f}x")
-    print(f"max |difference| vs scikit-fuzzy, fraction of output range: exact "
-          f"{max(diffs_exact):.4f}, surface {max_diff:.4f} (limit 0.01) over "
-          f"{len(diffs_surface)} inputs")
+    print(
+        f"max |difference| vs scikit-fuzzy, fraction of output range: exact "
+        f"{max(diffs_exact):.4f}, surface {max_diff:.4f} (limit 0.01) over "
+        f"{len(diffs_surface)} inputs"
+    )
     ok = max_diff <= 0.01
     print("agreement:", "OK" if ok else "FAILED")
-    print(json.dumps({"ours_us": round(ours_us, 3), "exact_us": round(exact_us, 2),
-                      "skfuzzy_us": round(sk_us, 1), "ratio": round(sk_us / ours_us, 1),
-                      "max_abs_diff": round(max_diff, 5),
-                      "max_abs_diff_exact": round(max(diffs_exact), 5), "agree": ok}))
+    print(
+        json.dumps(
+            {
+                "ours_us": round(ours_us, 3),
+                "exact_us": round(exact_us, 2),
+                "skfuzzy_us": round(sk_us, 1),
+                "ratio": round(sk_us / ours_us, 1),
+                "max_abs_diff": round(max_diff, 5),
+                "max_abs_diff_exact": round(max(diffs_exact), 5),
+                "agree": ok,
+            }
+        )
+    )
     if not ok:
         raise SystemExit(1)
 

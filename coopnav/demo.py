@@ -25,10 +25,12 @@ from coopnav.core import (
 from coopnav.core.geometry import circular_std
 
 
-def run_chain(n: int, rounds: int, cfg: ControllerConfig, obstacle_deg: float,
-              d_obs_m: float) -> np.ndarray:
-    robots = [RobotController(i, Mounting(0.5 - i / max(1, n - 1), 0.0, 0.5), cfg, 0.0)
-              for i in range(n)]
+def run_chain(
+    n: int, rounds: int, cfg: ControllerConfig, obstacle_deg: float, d_obs_m: float
+) -> np.ndarray:
+    robots = [
+        RobotController(i, Mounting(0.5 - i / max(1, n - 1), 0.0, 0.5), cfg, 0.0) for i in range(n)
+    ]
     angles = np.linspace(-math.pi / 2, math.pi / 2, 25)
     free = RangeScan(angles, np.full(25, np.inf))
     seen = np.full(25, np.inf)
@@ -49,8 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="coopnav-negotiate", description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=90)
-    ap.add_argument("--obstacle-deg", type=float, default=-25.0,
-                    help="bearing of the obstacle robot 0 sees (right is negative)")
+    ap.add_argument(
+        "--obstacle-deg",
+        type=float,
+        default=-25.0,
+        help="bearing of the obstacle robot 0 sees (right is negative)",
+    )
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=Path("out/negotiate"))
     args = ap.parse_args(argv)
@@ -63,9 +69,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     h = run_chain(args.robots, args.rounds, cfg, args.obstacle_deg, 0.8)
     spread = [math.degrees(circular_std(list(row))) for row in h]
-    for k in list(range(0, args.rounds, max(1, args.rounds // 9))) + [args.rounds - 1]:
-        print(f"round {k:3d}: headings " + " ".join(f"{math.degrees(a):6.1f}" for a in h[k])
-              + f"  spread {spread[k]:5.2f} deg")
+    for k in [*range(0, args.rounds, max(1, args.rounds // 9)), args.rounds - 1]:
+        print(
+            f"round {k:3d}: headings "
+            + " ".join(f"{math.degrees(a):6.1f}" for a in h[k])
+            + f"  spread {spread[k]:5.2f} deg"
+        )
     import matplotlib
 
     matplotlib.use("Agg")
@@ -82,8 +91,10 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     png = args.out / "negotiation.png"
     fig.savefig(png, dpi=110)
-    print(f"final heading {math.degrees(h[-1, 0]):.1f} deg (goal at 0), spread "
-          f"{spread[-1]:.3f} deg; picture: {png}")
+    print(
+        f"final heading {math.degrees(h[-1, 0]):.1f} deg (goal at 0), spread "
+        f"{spread[-1]:.3f} deg; picture: {png}"
+    )
     return 0
 
 
