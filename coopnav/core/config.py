@@ -108,6 +108,13 @@ class TransportConfig(_Model):
         description="opposite: the paper's theta_obs + pi; tangent: theta_obs + pi turned toward "
         "the goal's side, which avoids the dead-lock of an obstacle straight ahead",
     )
+    goal_memory_s: float = Field(
+        10.0,
+        ge=0.0,
+        le=600.0,
+        description="while the light is occluded, its last seen world bearing stands in for "
+        "it this long",
+    )
     tangent_deg: float = Field(
         35.0,
         ge=0.0,
@@ -174,19 +181,19 @@ def _default_placement_sets() -> dict[str, MembershipFunction]:
 
 def _default_steering_sets() -> dict[str, MembershipFunction]:
     return {
-        "LR": _mf(-1.0, -1.0, -0.8, -0.4),
-        "SR": _mf(-0.8, -0.4, 0.0),
+        "LR": _mf(-1.0, -1.0, -0.95, -0.6),
+        "SR": _mf(-0.9, -0.5, -0.1),
         "ST": _mf(-0.3, 0.0, 0.3),
-        "SL": _mf(0.0, 0.4, 0.8),
-        "LL": _mf(0.4, 0.8, 1.0, 1.0),
+        "SL": _mf(0.1, 0.5, 0.9),
+        "LL": _mf(0.6, 0.95, 1.0, 1.0),
     }
 
 
 def _default_force_sets() -> dict[str, MembershipFunction]:
     return {
-        "S": _mf(0.0, 0.15, 0.45),
-        "M": _mf(0.25, 0.55, 0.85),
-        "F": _mf(0.6, 0.9, 1.0, 1.0),
+        "S": _mf(0.2, 0.4, 0.6),
+        "M": _mf(0.4, 0.65, 0.9),
+        "F": _mf(0.7, 0.95, 1.0, 1.0),
     }
 
 

@@ -42,6 +42,7 @@ class RobotController:
         self.backtrack_until_s = -math.inf
         self.backtrack_dir = -1
         self._last_message: NeighbourState | None = None
+        self._goal_seen: tuple[float, float] | None = None  # (world bearing, time)
 
     def team_yaw(self, robot_yaw_rad: float) -> float:
         return wrap(robot_yaw_rad - self.mounting.yaw_rad)
@@ -66,6 +67,15 @@ class RobotController:
             perception.scan, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
         )
         goal = goal_bearing(perception.light, perception.yaw_rad)
+        if goal is not None:
+            self._goal_seen = (goal, now_s)
+        elif (
+            self._goal_seen is not None
+            and now_s - self._goal_seen[1] <= cfg.transport.goal_memory_s
+        ):
+            # Occluded for a moment: the last world bearing of the light is still
+            # the best estimate of where the goal is.
+            goal = self._goal_seen[0]
         if self.theta_social_rad is None:
             self.theta_social_rad = team_yaw
 
@@ -77,10 +87,11 @@ class RobotController:
 
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
-        theta_new = proposed_heading(goal, obstacle, hops is not None, cfg)
+        proposal = proposed_heading(goal, obstacle, hops is not None, cfg, self.theta_social_rad)
         theta = self.theta_social_rad
-        if theta_new is not None:
-            theta = blend(theta, theta_new, cfg.transport.alpha)
+        if proposal is not None:
+            theta_new, weight = proposal
+            theta = blend(theta, theta_new, cfg.transport.alpha * weight)
 
         own_state = MotionState.BACKTRACK if self.backtrack_until_s > now_s else MotionState.FORWARD
         me = NeighbourState(

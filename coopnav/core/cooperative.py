@@ -37,12 +37,20 @@ def proposed_heading(
     obstacle: ObstacleEstimate | None,
     team_avoiding: bool,
     cfg: ControllerConfig,
-) -> float | None:
-    """θ_new of Fig. 6, or ``None`` when this robot has nothing to add this step.
+    current_rad: float | None = None,
+) -> tuple[float, float] | None:
+    """(θ_new, weight) of Fig. 6, or ``None`` when this robot has nothing to add.
+
+    The caller updates ``θ_social ← blend(θ_social, θ_new, α·weight)``.
 
     - obstacle and goal (steps 8-11): Eq. 2, goal blended with the repulsion
       direction by proximity weight;
-    - obstacle, no goal (step 13): the repulsion direction;
+    - obstacle, no goal (step 13): away from the obstacle, θ_obs + π (turned
+      toward the side of the current heading ``current_rad`` with tangent
+      repulsion), with the update weighted by the proximity weight: a
+      barely-seen obstacle turns the team slowly, a close one quickly. (The
+      paper turns straight to θ_obs + π, which sends a team that glimpses an
+      obstacle at the edge of its range into a U-turn.);
     - goal, no obstacle (steps 3-7, 17): the goal bearing — misalignment
       correction — unless the team is avoiding an obstacle (a robot within the
       avoidance horizon sees one), because obstacle avoidance takes precedence
@@ -53,10 +61,11 @@ def proposed_heading(
         math.radians(cfg.transport.tangent_deg) if cfg.transport.repulsion == "tangent" else 0.0
     )
     if obstacle is not None:
-        away = repulsion_angle(obstacle.theta_obs_rad, goal_rad, tangent)
         if goal_rad is None:
-            return away
-        return obstacle_avoid_angle(goal_rad, away, obstacle.weight)
+            away = repulsion_angle(obstacle.theta_obs_rad, current_rad, tangent)
+            return away, obstacle.weight
+        away = repulsion_angle(obstacle.theta_obs_rad, goal_rad, tangent)
+        return obstacle_avoid_angle(goal_rad, away, obstacle.weight), 1.0
     if goal_rad is not None and not team_avoiding:
-        return goal_rad
+        return goal_rad, 1.0
     return None

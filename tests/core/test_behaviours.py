@@ -64,8 +64,32 @@ def test_tangent_repulsion_goes_around_an_obstacle_straight_ahead():
 
 def test_misalignment_correction_yields_to_team_avoidance():
     cfg = ControllerConfig()
-    assert proposed_heading(0.2, None, False, cfg) == pytest.approx(0.2)
+    assert proposed_heading(0.2, None, False, cfg) == (pytest.approx(0.2), 1.0)
     assert proposed_heading(0.2, None, True, cfg) is None
+
+
+def test_no_goal_repulsion_is_weighted_by_proximity():
+    cfg = ControllerConfig()
+    far = nearest_obstacle(RangeScan(np.array([0.0]), np.array([1.4])), 0.0, 1.5, 0.3)
+    near = nearest_obstacle(RangeScan(np.array([0.0]), np.array([0.5])), 0.0, 1.5, 0.3)
+    theta_far, w_far = proposed_heading(None, far, False, cfg, current_rad=0.0)
+    theta_near, w_near = proposed_heading(None, near, False, cfg, current_rad=0.0)
+    assert w_far < 0.1 < w_near
+    # Away from the obstacle ahead (more than 90° off it), whatever its distance.
+    assert abs(angle_diff(theta_far, 0.0)) > math.pi / 2
+    assert abs(angle_diff(theta_near, 0.0)) > math.pi / 2
+
+
+def test_goal_memory_bridges_a_short_occlusion():
+    cfg = ControllerConfig()
+    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    r.step(perception(goal_rel=0.8), [], 0.0)
+    for k in range(1, 200):
+        out = r.step(perception(), [], k / 60)
+    assert out.goal_bearing_rad == pytest.approx(0.8)
+    assert abs(angle_diff(out.theta_social_rad, 0.8)) < 0.01
+    late = r.step(perception(), [], cfg.transport.goal_memory_s + 1.0)
+    assert late.goal_bearing_rad is None
 
 
 def test_avoidance_news_spreads_and_expires():

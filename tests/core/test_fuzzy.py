@@ -45,7 +45,7 @@ def test_force_falls_with_absolute_error(inference):
     centre = len(ERRORS) // 2
     assert np.all(np.diff(f[centre:]) <= 1e-9)  # 0 .. 180°
     assert np.all(np.diff(f[: centre + 1]) >= -1e-9)  # -180° .. 0
-    assert f[centre] > 0.8 and f[-1] < 0.3
+    assert f[centre] > 0.8 and f[-1] < 0.5 * f[centre]  # slow while turning
 
 
 def test_straight_when_aligned(inference):

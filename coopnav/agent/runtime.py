@@ -1,0 +1,127 @@
+"""The per-robot tick loop.
+
+Each ``tick()``: read the HAL, hear the neighbours on the bus, run the core
+controller, write the command to the HAL, publish this robot's message. The
+clock is the HAL's (sim time in simulation, the monotonic clock on
+hardware). Nothing here knows whether it is simulated.
+
+On a HAL error or a controller exception the agent commands a safe stop,
+deactivates the HAL and raises ``AgentFault``; the caller decides whether to
+retry or exit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import secrets
+from dataclasses import dataclass
+
+from coopnav.core import ControlOutput, Perception, RobotController
+from coopnav.hal.base import ActuatorCommand, HalError, Lifecycle, RobotHAL, SensorFrame
+from coopnav.hal.base import validate_frame as _validate
+from coopnav.transport.bus import NeighbourBus
+from coopnav.transport.messages import NegotiationMessage
+
+log = logging.getLogger(__name__)
+
+
+class AgentFault(RuntimeError):
+    """The agent stopped its robot safely because of ``cause``."""
+
+    def __init__(self, robot_id: int, what: str, cause: BaseException) -> None:
+        super().__init__(f"robot {robot_id}: {what}: {cause}; robot stopped safely")
+        self.robot_id = robot_id
+        self.cause = cause
+
+
+@dataclass(frozen=True, slots=True)
+class TickRecord:
+    """What one tick saw and did."""
+
+    frame: SensorFrame
+    output: ControlOutput
+    sent: ActuatorCommand
+    heard: tuple[NegotiationMessage, ...]
+    message: NegotiationMessage
+
+
+class Agent:
+    def __init__(
+        self,
+        robot_id: int,
+        team: str,
+        hal: RobotHAL,
+        bus: NeighbourBus,
+        controller: RobotController,
+        incarnation: int | None = None,
+    ) -> None:
+        if controller.robot_id != robot_id or bus.robot_id != robot_id:
+            raise ValueError(
+                f"robot ids differ: agent {robot_id}, controller {controller.robot_id}, "
+                f"bus {bus.robot_id}"
+            )
+        self.robot_id = robot_id
+        self.team = team
+        self.hal = hal
+        self.bus = bus
+        self.controller = controller
+        self.incarnation = incarnation if incarnation is not None else secrets.randbits(62)
+        self.seq = 0
+        self.fault: AgentFault | None = None
+
+    def start(self) -> None:
+        self.hal.configure()
+        self.hal.activate()
+
+    def _stop_safely(self, what: str, exc: BaseException) -> AgentFault:
+        self.hal.safe_stop()
+        with contextlib.suppress(HalError):
+            self.hal.deactivate()
+        fault = AgentFault(self.robot_id, what, exc)
+        self.fault = fault
+        log.error("%s", fault)
+        return fault
+
+    def tick(self) -> TickRecord:
+        if self.fault is not None:
+            raise self.fault
+        if self.hal.state is not Lifecycle.ACTIVE:
+            raise AgentFault(self.robot_id, "tick", HalError(f"HAL is {self.hal.state}"))
+        try:
+            frame = _validate(self.hal.read())
+        except HalError as exc:
+            raise self._stop_safely("sensor read failed", exc) from exc
+        heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s))
+        try:
+            out = self.controller.step(
+                Perception(frame.yaw_rad, frame.scan, frame.light),
+                [m.to_neighbour_state() for m in heard],
+                frame.stamp_s,
+            )
+        except Exception as exc:  # a controller bug must not leave the robot driving
+            raise self._stop_safely("controller failed", exc) from exc
+        try:
+            sent = self.hal.write(
+                ActuatorCommand(out.command.steering_rad, out.command.drive_force_n)
+            )
+        except HalError as exc:
+            raise self._stop_safely("actuator write failed", exc) from exc
+        self.seq += 1
+        msg = NegotiationMessage.from_state(
+            out.message,
+            team=self.team,
+            incarnation=self.incarnation,
+            seq=self.seq,
+            t_s=frame.stamp_s,
+            position_m=frame.position_m,
+        )
+        self.bus.publish(msg)
+        return TickRecord(frame, out, sent, heard, msg)
+
+    def close(self) -> None:
+        """Safe stop, release the HAL and the bus."""
+        try:
+            self.hal.close()
+        finally:
+            self.bus.close()

@@ -1,0 +1,202 @@
+"""The hardware-abstraction layer: one robot's sensors and actuators.
+
+Contract (every backend):
+
+- Lifecycle: ``UNCONFIGURED --configure()--> INACTIVE --activate()--> ACTIVE``;
+  ``deactivate()`` returns to INACTIVE after a safe stop; ``close()`` ends it
+  (from any state, idempotent). Reads work from INACTIVE on (the link is up,
+  readings are available); commands are accepted only when ACTIVE and raise
+  ``NotActiveError`` otherwise.
+- ``read()`` returns one ``SensorFrame`` stamped with the backend's clock
+  (sim time in simulation, the monotonic clock on hardware). A failed read
+  raises ``ReadError`` (or ``LinkLostError`` when the link is gone); the
+  caller commands a safe stop and deactivates.
+- ``write(cmd)`` clips the command to the platform's limits and returns what
+  was really sent, so the caller sees the limit at work.
+- ``safe_stop()`` zeroes the drive and centres the steering; it never raises
+  for a lost link (it does what it can) and is allowed in every state.
+- ``now_s()`` is the only clock the controller sees.
+- Backends are context managers: ``with make_hal(cfg) as hal:`` configures on
+  entry and always safe-stops and closes on exit.
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from types import TracebackType
+
+import numpy as np
+
+from coopnav.core.types import LightReading, RangeScan
+
+
+class HalError(RuntimeError):
+    """Base class of HAL errors."""
+
+
+class NotConfiguredError(HalError):
+    """Used before ``configure()``: configure the backend first."""
+
+
+class NotActiveError(HalError):
+    """A command was sent while the backend is not ACTIVE: call ``activate()`` first."""
+
+
+class ReadError(HalError):
+    """A sensor read failed or returned unusable data."""
+
+
+class LinkLostError(ReadError):
+    """The link to the robot (or world) is gone; the robot must be stopped."""
+
+
+class Lifecycle(StrEnum):
+    UNCONFIGURED = "unconfigured"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+    CLOSED = "closed"
+
+
+@dataclass(frozen=True, slots=True)
+class SensorFrame:
+    """All of one robot's readings at one instant.
+
+    ``scan``: range sensor, body frame; ``light``: goal light, ``None`` when
+    not seen; ``yaw_rad``: compass heading of the robot body; ``position_m``:
+    the robot's position estimate (x, y) if the platform has one (used only to
+    pick neighbours by communication range).
+    """
+
+    stamp_s: float
+    scan: RangeScan
+    light: LightReading | None
+    yaw_rad: float
+    position_m: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorCommand:
+    """Steering angle of the front wheels (positive left) and signed drive force."""
+
+    steering_rad: float
+    drive_force_n: float
+
+    @staticmethod
+    def stop() -> ActuatorCommand:
+        return ActuatorCommand(0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorLimits:
+    steering_limit_rad: float
+    max_drive_force_n: float
+
+    def clip(self, cmd: ActuatorCommand) -> ActuatorCommand:
+        s, f = cmd.steering_rad, cmd.drive_force_n
+        if not (math.isfinite(s) and math.isfinite(f)):
+            # A non-finite command is never passed to the hardware.
+            return ActuatorCommand.stop()
+        lim, fmax = self.steering_limit_rad, self.max_drive_force_n
+        return ActuatorCommand(min(lim, max(-lim, s)), min(fmax, max(-fmax, f)))
+
+
+class RobotHAL(abc.ABC):
+    """One robot's hardware. Subclasses implement the ``_``-prefixed hooks."""
+
+    def __init__(self, limits: ActuatorLimits) -> None:
+        self.limits = limits
+        self.state = Lifecycle.UNCONFIGURED
+        self.last_command = ActuatorCommand.stop()
+
+    # -- lifecycle -------------------------------------------------------
+    def configure(self) -> None:
+        if self.state is Lifecycle.CLOSED:
+            raise HalError("backend is closed; create a new one")
+        if self.state is Lifecycle.UNCONFIGURED:
+            self._configure()
+            self.state = Lifecycle.INACTIVE
+
+    def activate(self) -> None:
+        if self.state is Lifecycle.UNCONFIGURED:
+            raise NotConfiguredError("configure() the backend before activate()")
+        if self.state is Lifecycle.CLOSED:
+            raise HalError("backend is closed; create a new one")
+        self.state = Lifecycle.ACTIVE
+
+    def deactivate(self) -> None:
+        if self.state is Lifecycle.ACTIVE:
+            self.safe_stop()
+            self.state = Lifecycle.INACTIVE
+
+    def close(self) -> None:
+        if self.state is Lifecycle.CLOSED:
+            return
+        if self.state is not Lifecycle.UNCONFIGURED:
+            self.safe_stop()
+        self._close()
+        self.state = Lifecycle.CLOSED
+
+    def __enter__(self) -> RobotHAL:
+        self.configure()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- I/O ---------------------------------------------------------------
+    def read(self) -> SensorFrame:
+        if self.state in (Lifecycle.UNCONFIGURED, Lifecycle.CLOSED):
+            raise NotConfiguredError(f"read() in state {self.state}: configure() first")
+        return self._read()
+
+    def write(self, cmd: ActuatorCommand) -> ActuatorCommand:
+        if self.state is not Lifecycle.ACTIVE:
+            raise NotActiveError(f"command refused in state {self.state}: activate() first")
+        sent = self.limits.clip(cmd)
+        self._write(sent)
+        self.last_command = sent
+        return sent
+
+    def safe_stop(self) -> None:
+        """Zero drive, centre steering. Never raises for a lost link."""
+        with contextlib.suppress(HalError):
+            self._write(ActuatorCommand.stop())
+        self.last_command = ActuatorCommand.stop()
+
+    @abc.abstractmethod
+    def now_s(self) -> float:
+        """The backend's clock (seconds)."""
+
+    # -- hooks -------------------------------------------------------------
+    def _configure(self) -> None:  # noqa: B027 - optional hook
+        """Bring the link up."""
+
+    def _close(self) -> None:  # noqa: B027 - optional hook
+        """Release the link."""
+
+    @abc.abstractmethod
+    def _read(self) -> SensorFrame: ...
+
+    @abc.abstractmethod
+    def _write(self, cmd: ActuatorCommand) -> None: ...
+
+
+def validate_frame(frame: SensorFrame) -> SensorFrame:
+    """Raise ReadError for readings a controller must not act on (non-finite heading
+    or clock). NaN ranges are left to the controller, which treats them as no return."""
+    if not math.isfinite(frame.yaw_rad):
+        raise ReadError(f"heading is not finite: {frame.yaw_rad}")
+    if not math.isfinite(frame.stamp_s):
+        raise ReadError(f"timestamp is not finite: {frame.stamp_s}")
+    if frame.scan.ranges_m.size and np.all(np.isnan(frame.scan.ranges_m)):
+        raise ReadError("every range reading is NaN")
+    return frame

@@ -1,0 +1,47 @@
+"""Configuration of the simulated robot hardware (sensors and drive)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class SimSensorConfig(BaseModel):
+    """The simulated robot's sensors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    range_rays: int = Field(24, ge=1, le=360)
+    range_fov_deg: float = Field(
+        270.0,
+        gt=0.0,
+        le=360.0,
+        description="centred on the outward direction of the robot's place on the payload",
+    )
+    range_m: float = Field(1.5, gt=0.0, le=20.0)
+    light_fov_deg: float = Field(200.0, gt=0.0, le=360.0)
+    light_range_m: float = Field(80.0, gt=0.0)
+
+
+class SimDriveConfig(BaseModel):
+    """The simulated drive: torque-limited wheel motors, position-controlled steering."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    steering_limit_deg: float = Field(35.0, gt=0.0, le=80.0, description="mechanical limit")
+    steering_rate_dps: float = Field(180.0, gt=0.0, description="steering servo speed")
+    max_drive_force_n: float = Field(20.0, gt=0.0)
+    max_speed_mps: float = Field(0.5, gt=0.0, description="wheel surface speed at full drive")
+    failed_brake_force_n: float = Field(
+        3.0, ge=0.0, description="drag of a failed robot's wheels, as a force at the wheel"
+    )
+
+
+class SimHALConfig(BaseModel):
+    """The ``sim`` backend: a robot body in a pybullet world, reached through a port."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    type: Literal["sim"] = "sim"
+    robot_id: int = Field(0, ge=0)

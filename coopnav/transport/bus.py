@@ -1,0 +1,120 @@
+"""The neighbour bus: each robot's endpoint for publishing and hearing negotiation messages.
+
+Every implementation shares the selection rule (``NeighbourSelector``): a
+robot hears at most ``max_neighbours`` robots within ``comm_range_m``,
+nearest first by the positions the messages carry, none older than
+``stale_after_s``; messages of other teams are dropped. Drops are counted,
+never raised.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from coopnav.core.types import NeighbourState
+from coopnav.transport.messages import NegotiationMessage
+
+
+class BusConfig(BaseModel):
+    """Who a robot listens to."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    comm_range_m: float = Field(3.0, gt=0.0, description="neighbours farther away are not heard")
+    max_neighbours: int = Field(2, ge=0, le=16)
+    stale_after_s: float = Field(0.5, gt=0.0, description="a neighbour silent this long is dropped")
+
+
+@dataclass
+class BusStats:
+    sent: int = 0
+    received: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+
+    def as_dict(self) -> dict[str, object]:
+        return {"sent": self.sent, "received": self.received, "dropped": dict(self.dropped)}
+
+
+class NeighbourSelector:
+    """Latest message per robot; picks the neighbours one robot hears."""
+
+    def __init__(self, robot_id: int, team: str, cfg: BusConfig, stats: BusStats) -> None:
+        self.robot_id = robot_id
+        self.team = team
+        self.cfg = cfg
+        self.stats = stats
+        self.latest: dict[int, NegotiationMessage] = {}
+
+    def offer(self, msg: NegotiationMessage) -> bool:
+        """Keep ``msg`` if it is for this team, from another robot, and newer."""
+        if msg.team != self.team:
+            self.stats.dropped["foreign_team"] += 1
+            return False
+        if msg.robot_id == self.robot_id:
+            return False
+        prev = self.latest.get(msg.robot_id)
+        if prev is not None and prev.incarnation == msg.incarnation and msg.seq <= prev.seq:
+            self.stats.dropped["out_of_order"] += 1
+            return False
+        self.latest[msg.robot_id] = msg
+        self.stats.received += 1
+        return True
+
+    def forget(self, robot_id: int) -> None:
+        self.latest.pop(robot_id, None)
+
+    def select(
+        self, position_m: tuple[float, float] | None, now_s: float
+    ) -> list[tuple[float, NegotiationMessage]]:
+        """(distance, message) of the heard neighbours, nearest first."""
+        heard = []
+        for rid, msg in list(self.latest.items()):
+            if now_s - msg.t_s > self.cfg.stale_after_s:
+                del self.latest[rid]
+                self.stats.dropped["stale"] += 1
+                continue
+            if position_m is not None and msg.position_m is not None:
+                d = math.hypot(msg.position_m[0] - position_m[0], msg.position_m[1] - position_m[1])
+                if d > self.cfg.comm_range_m:
+                    continue
+            else:
+                d = math.inf  # no positions: heard, ordered last (by id)
+            heard.append((d, rid, msg))
+        heard.sort(key=lambda x: (x[0], x[1]))
+        return [(d, m) for d, _, m in heard[: self.cfg.max_neighbours]]
+
+
+class NeighbourBus(abc.ABC):
+    """One robot's endpoint."""
+
+    robot_id: int
+    stats: BusStats
+
+    @abc.abstractmethod
+    def publish(self, msg: NegotiationMessage) -> None:
+        """Send this robot's message to whoever can hear it."""
+
+    @abc.abstractmethod
+    def heard(
+        self, position_m: tuple[float, float] | None, now_s: float
+    ) -> list[NegotiationMessage]:
+        """The neighbours' latest messages this robot uses now, nearest first."""
+
+    def neighbours(
+        self, position_m: tuple[float, float] | None, now_s: float
+    ) -> list[NeighbourState]:
+        return [m.to_neighbour_state() for m in self.heard(position_m, now_s)]
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release resources."""
+
+    def __enter__(self) -> NeighbourBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,102 @@
+"""In-memory bus for batch runs: range-limited, with latency (ticks) and seeded loss.
+
+One ``InMemoryNetwork`` per team run; each robot gets an endpoint. The harness
+calls ``network.step()`` once per control tick. A message published at tick k
+is deliverable from tick k + latency_ticks; each (message, receiver) pair is
+lost with probability ``loss``, drawn from a seeded generator in publish
+order, so a run is reproducible. A receiver keeps the last message it did get.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
+from coopnav.transport.messages import NegotiationMessage
+
+
+class InMemoryNetwork:
+    def __init__(
+        self,
+        team: str,
+        n_robots: int,
+        cfg: BusConfig | None = None,
+        latency_ticks: int = 1,
+        loss: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        if latency_ticks < 0:
+            raise ValueError(f"latency_ticks must be >= 0, got {latency_ticks}")
+        if not 0.0 <= loss < 1.0:
+            raise ValueError(f"loss must be in [0, 1), got {loss}")
+        self.team = team
+        self.n_robots = n_robots
+        self.cfg = cfg or BusConfig()
+        self.latency_ticks = latency_ticks
+        self.loss = loss
+        self._rng = np.random.default_rng(seed)
+        self.tick = 0
+        # Per sender: recent (tick, message, lost-for-receiver mask).
+        self._queues: dict[int, deque[tuple[int, NegotiationMessage, np.ndarray]]] = {}
+
+    def step(self) -> None:
+        self.tick += 1
+
+    def endpoint(self, robot_id: int) -> InMemoryEndpoint:
+        if not 0 <= robot_id < self.n_robots:
+            raise ValueError(f"robot_id {robot_id} outside 0..{self.n_robots - 1}")
+        return InMemoryEndpoint(self, robot_id)
+
+    def _publish(self, msg: NegotiationMessage) -> None:
+        lost = (
+            self._rng.random(self.n_robots) < self.loss
+            if self.loss > 0.0
+            else np.zeros(self.n_robots, dtype=bool)
+        )
+        q = self._queues.setdefault(msg.robot_id, deque(maxlen=self.latency_ticks + 2))
+        q.append((self.tick, msg, lost))
+
+    def _deliverable(self, sender: int, receiver: int) -> tuple[NegotiationMessage | None, bool]:
+        """Newest message of ``sender`` due at ``receiver`` now, and whether it was lost."""
+        q = self._queues.get(sender)
+        if not q:
+            return None, False
+        due = self.tick - self.latency_ticks
+        for sent_tick, msg, lost in reversed(q):
+            if sent_tick <= due:
+                return msg, bool(lost[receiver])
+        return None, False
+
+
+class InMemoryEndpoint(NeighbourBus):
+    def __init__(self, network: InMemoryNetwork, robot_id: int) -> None:
+        self.network = network
+        self.robot_id = robot_id
+        self.stats = BusStats()
+        self._selector = NeighbourSelector(robot_id, network.team, network.cfg, self.stats)
+        self._seen: dict[int, tuple[int, int]] = {}
+
+    def publish(self, msg: NegotiationMessage) -> None:
+        self.network._publish(msg)
+        self.stats.sent += 1
+
+    def heard(
+        self, position_m: tuple[float, float] | None, now_s: float
+    ) -> list[NegotiationMessage]:
+        for sender in self.network._queues:
+            if sender == self.robot_id:
+                continue
+            msg, lost = self.network._deliverable(sender, self.robot_id)
+            if msg is None:
+                continue
+            key = (msg.incarnation, msg.seq)
+            if self._seen.get(sender) == key:
+                continue  # already taken (or already lost) this one
+            self._seen[sender] = key
+            if lost:
+                self.stats.dropped["lost"] += 1
+                continue
+            self._selector.offer(msg)
+        return [m for _, m in self._selector.select(position_m, now_s)]

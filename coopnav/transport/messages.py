@@ -1,0 +1,114 @@
+"""The negotiation message: what a robot tells its neighbours each round.
+
+Versioned and bounded: finite angles and times, non-negative distances, known
+states, a size limit on the encoded form. One encoding on the wire: compact
+UTF-8 JSON of this model (see docs/zenoh.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from coopnav.core.geometry import wrap
+from coopnav.core.types import MotionState, NeighbourState
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 1024
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+TeamName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
+
+
+class MessageError(ValueError):
+    """A message could not be decoded; ``reason`` is the counter it is dropped under."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+class NegotiationMessage(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    v: Literal[1] = PROTOCOL_VERSION
+    team: TeamName
+    robot_id: int = Field(ge=0, le=1023)
+    incarnation: int = Field(ge=0, lt=2**63, description="fresh per process start")
+    seq: int = Field(ge=0, lt=2**63)
+    t_s: Finite
+    theta_social_rad: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)]
+    d_obs_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] | None = None
+    state: MotionState = MotionState.FORWARD
+    backtrack_until_s: Finite | None = None
+    backtrack_dir: Literal[-1, 1] = -1
+    informed: bool = False
+    avoid_hops: int | None = Field(None, ge=0, le=64)
+    position_m: tuple[Finite, Finite] | None = None
+
+    def to_neighbour_state(self) -> NeighbourState:
+        return NeighbourState(
+            robot_id=self.robot_id,
+            theta_social_rad=wrap(self.theta_social_rad),
+            d_obs_m=self.d_obs_m,
+            state=self.state,
+            backtrack_until_s=(
+                self.backtrack_until_s if self.backtrack_until_s is not None else -math.inf
+            ),
+            backtrack_dir=self.backtrack_dir,
+            informed=self.informed,
+            avoid_hops=self.avoid_hops,
+        )
+
+    @classmethod
+    def from_state(
+        cls,
+        state: NeighbourState,
+        *,
+        team: str,
+        incarnation: int,
+        seq: int,
+        t_s: float,
+        position_m: tuple[float, float] | None,
+    ) -> NegotiationMessage:
+        until = state.backtrack_until_s
+        return cls.model_construct(
+            v=PROTOCOL_VERSION,
+            team=team,
+            robot_id=state.robot_id,
+            incarnation=incarnation,
+            seq=seq,
+            t_s=t_s,
+            theta_social_rad=state.theta_social_rad,
+            d_obs_m=state.d_obs_m,
+            state=state.state,
+            backtrack_until_s=until if math.isfinite(until) else None,
+            backtrack_dir=state.backtrack_dir,
+            informed=state.informed,
+            avoid_hops=state.avoid_hops,
+            position_m=position_m,
+        )
+
+    def encode(self) -> bytes:
+        data = self.model_dump_json(exclude_none=True).encode()
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise MessageError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+        return data
+
+
+def decode(data: bytes) -> NegotiationMessage:
+    """Decode and validate; raises MessageError with a counter name as ``reason``."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise MessageError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    try:
+        return NegotiationMessage.model_validate_json(data)
+    except ValidationError as exc:
+        locs = {str(e["loc"][0]) for e in exc.errors() if e["loc"]}
+        if "v" in locs:
+            raise MessageError("wrong_version", str(exc.errors()[0]["msg"])) from None
+        kinds = {e["type"] for e in exc.errors()}
+        if "finite_number" in kinds:
+            raise MessageError("non_finite", "a number is not finite") from None
+        raise MessageError("malformed", exc.errors()[0]["msg"]) from None

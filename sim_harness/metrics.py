@@ -1,0 +1,102 @@
+"""Metrics of a run, computed from its record alone (see docs/experiments.md).
+
+- completion time: sim time when the payload centre first comes within the
+  goal radius (``None`` if it never does);
+- collisions: events by class (major: the payload or a chassis touched an
+  obstacle, or the obstacle was displaced; minor: only wheels touched);
+- heading error: mean absolute angle between the payload's direction of
+  travel and the team's negotiated heading (circular mean of the live robots'
+  θ_social), over steps where the payload moves at ≥ 0.05 m/s and nobody
+  backtracks;
+- convergence error: circular standard deviation of the live robots'
+  θ_social, averaged over the run;
+- degree of cooperation: share of (robot, step) pairs, over live robots
+  moving at ≥ 0.05 m/s, in which the robot moves in its required direction —
+  within ``COOPERATION_TOLERANCE_DEG`` of θ_social, or of its body axis in the
+  backtrack direction while backtracking.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from coopnav.core.geometry import angle_diff, circular_mean, circular_std
+
+MOVING_MPS = 0.05
+COOPERATION_TOLERANCE_DEG = 90.0
+
+
+def _live(robots: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in robots if not r["failed"] and r["theta_social_rad"] is not None]
+
+
+def step_series(record: dict[str, list[Any]]) -> dict[str, list[float | None]]:
+    """Per-step time series: t, convergence error (deg), cooperation share, heading error."""
+    t, conv, coop, head = [], [], [], []
+    tol = math.radians(COOPERATION_TOLERANCE_DEG)
+    for pay, rob in zip(record["/payload"], record["/robots"], strict=False):
+        live = _live(rob["robots"])
+        t.append(rob["t_s"])
+        thetas = [r["theta_social_rad"] for r in live]
+        conv.append(math.degrees(circular_std(thetas)) if thetas else None)
+        good = total = 0
+        for r in live:
+            speed = math.hypot(r["vx_mps"], r["vy_mps"])
+            if speed < MOVING_MPS:
+                continue
+            if r["state"] == "backtrack":
+                required = r["yaw_rad"] + (0.0 if r["backtrack_dir"] > 0 else math.pi)
+            else:
+                required = r["theta_social_rad"]
+            total += 1
+            good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
+        coop.append(good / total if total else None)
+        backtracking = any(r["state"] == "backtrack" for r in live)
+        if thetas and not backtracking and math.hypot(pay["vx_mps"], pay["vy_mps"]) >= MOVING_MPS:
+            travel = math.atan2(pay["vy_mps"], pay["vx_mps"])
+            head.append(math.degrees(abs(angle_diff(travel, circular_mean(thetas)))))
+        else:
+            head.append(None)
+    return {"t_s": t, "convergence_error_deg": conv, "cooperation": coop, "heading_error_deg": head}
+
+
+def _mean(xs: list[float | None]) -> float | None:
+    vals = [x for x in xs if x is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
+    run = record["/run"][0]
+    radius = run["arena"]["goal_radius_m"]
+    completion = next(
+        (p["t_s"] for p in record["/payload"] if p["goal_distance_m"] <= radius), None
+    )
+    kinds = [c["kind"] for c in record["/collisions"]]
+    series = step_series(record)
+    # Cooperation over all (robot, step) pairs: weight each step by its movers.
+    good = total = 0.0
+    tol = math.radians(COOPERATION_TOLERANCE_DEG)
+    for rob in record["/robots"]:
+        for r in _live(rob["robots"]):
+            if math.hypot(r["vx_mps"], r["vy_mps"]) < MOVING_MPS:
+                continue
+            required = (
+                r["yaw_rad"] + (0.0 if r["backtrack_dir"] > 0 else math.pi)
+                if r["state"] == "backtrack"
+                else r["theta_social_rad"]
+            )
+            total += 1
+            good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
+    last_t = record["/payload"][-1]["t_s"] if record["/payload"] else 0.0
+    return {
+        "reached": completion is not None,
+        "completion_time_s": completion,
+        "sim_time_s": last_t,
+        "collisions": {"major": kinds.count("major"), "minor": kinds.count("minor")},
+        "heading_error_deg": _mean(series["heading_error_deg"]),
+        "convergence_error_deg": _mean(series["convergence_error_deg"]),
+        "cooperation": good / total if total else None,
+        "robots": run["robots"],
+        "failed": len(run["failed"]),
+    }

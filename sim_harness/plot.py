@@ -1,0 +1,128 @@
+"""The picture of a run: arena, obstacles, goal, the team every 300 control steps, the path."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from matplotlib.patches import Circle, Polygon, Rectangle
+
+SNAPSHOT_EVERY = 300
+
+
+def _team_outline(x: float, y: float, yaw: float, length: float, width: float):
+    c, s = math.cos(yaw), math.sin(yaw)
+    pts = []
+    for dx, dy in (
+        (length / 2, width / 2),
+        (-length / 2, width / 2),
+        (-length / 2, -width / 2),
+        (length / 2, -width / 2),
+    ):
+        pts.append((x + c * dx - s * dy, y + s * dx + c * dy))
+    return pts
+
+
+def plot_trajectory(
+    record: dict[str, list[Any]], path: str | Path, result: dict[str, Any] | None = None
+) -> Path:
+    run = record["/run"][0]
+    arena = run["arena"]
+    goal = arena["goals"][run["goal_index"]]
+    lay = run["layout"]
+    w, h = arena["size_m"]
+    fig, ax = plt.subplots(figsize=(7, 7 * h / w if w else 7))
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=1.0, ec="0.4"))
+    for ob in arena["obstacles"]:
+        ax.add_patch(Circle((ob["x_m"], ob["y_m"]), ob["radius_m"], color="black"))
+    ax.add_patch(
+        Circle(
+            (goal["x_m"], goal["y_m"]),
+            arena["goal_radius_m"],
+            color="tab:green",
+            alpha=0.35,
+            label="goal area",
+        )
+    )
+    ax.plot(goal["x_m"], goal["y_m"], marker="*", color="gold", ms=14, mec="k", label="light")
+    poses = record["/payload"]
+    if poses:
+        xs = [p["x_m"] for p in poses]
+        ys = [p["y_m"] for p in poses]
+        for k in range(SNAPSHOT_EVERY, len(poses) - 1, SNAPSHOT_EVERY):
+            p = poses[k]
+            ax.add_patch(
+                Polygon(
+                    _team_outline(
+                        p["x_m"],
+                        p["y_m"],
+                        p["yaw_rad"],
+                        lay["payload_length_m"],
+                        lay["payload_width_m"],
+                    ),
+                    closed=True,
+                    fc="0.75",
+                    ec="0.45",
+                    lw=0.6,
+                    alpha=0.8,
+                )
+            )
+        for p, label in ((poses[0], "start"), (poses[-1], "end")):
+            ax.add_patch(
+                Polygon(
+                    _team_outline(
+                        p["x_m"],
+                        p["y_m"],
+                        p["yaw_rad"],
+                        lay["payload_length_m"],
+                        lay["payload_width_m"],
+                    ),
+                    closed=True,
+                    fc="tab:blue",
+                    ec="k",
+                    lw=0.8,
+                    alpha=0.9,
+                )
+            )
+            ax.annotate(
+                label, (p["x_m"], p["y_m"]), textcoords="offset points", xytext=(6, 6), fontsize=8
+            )
+        ax.plot(xs, ys, color="tab:red", lw=1.2, label="payload centre")
+    for c in record["/collisions"]:
+        ob = arena["obstacles"][c["obstacle"]]
+        ax.plot(
+            ob["x_m"],
+            ob["y_m"],
+            marker="x",
+            color="red" if c["kind"] == "major" else "orange",
+            ms=12,
+            mew=2,
+        )
+    ax.set_xlim(0, w)
+    ax.set_ylim(0, h)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    title = f"{arena['name']} — goal {run['goal_index']}, {run['robots']} robots"
+    if run["failed"]:
+        title += f" ({len(run['failed'])} failed)"
+    if result is not None:
+        outcome = (
+            f"reached in {result['completion_time_s']:.1f} s"
+            if result["reached"]
+            else "did not reach the goal"
+        )
+        col = result["collisions"]
+        title += f"\n{outcome}; collisions: {col['major']} major, {col['minor']} minor"
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,186 @@
+"""Per-step record of a run in MCAP with JSON-schema channels (opens in Foxglove).
+
+Channels (one message per control step unless noted):
+
+- ``/run`` (once, first): arena, goal, team layout, robots, failed robots, seed, configuration
+- ``/payload``: payload centre pose and velocity
+- ``/robots``: every robot's position, velocity, readings, negotiated heading,
+  state, heading error, command sent
+- ``/neighbours``: the neighbour messages each robot used
+- ``/collisions``: one message per collision event when it ends (or at the end of the run)
+- ``/result`` (once, last): the run's summary
+
+Metrics are computed from the record alone (``sim_harness.metrics``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+_NUM = {"type": "number"}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "/run": {
+        "type": "object",
+        "title": "coopnav.Run",
+        "properties": {
+            "arena": {"type": "object"},
+            "goal_index": {"type": "integer"},
+            "robots": {"type": "integer"},
+            "failed": {"type": "array"},
+            "seed": {"type": "integer"},
+            "config": {"type": "object"},
+            "layout": {"type": "object"},
+            "control_hz": _NUM,
+        },
+    },
+    "/payload": {
+        "type": "object",
+        "title": "coopnav.Payload",
+        "properties": {
+            "t_s": _NUM,
+            "x_m": _NUM,
+            "y_m": _NUM,
+            "yaw_rad": _NUM,
+            "vx_mps": _NUM,
+            "vy_mps": _NUM,
+            "goal_distance_m": _NUM,
+        },
+    },
+    "/robots": {
+        "type": "object",
+        "title": "coopnav.Robots",
+        "properties": {
+            "t_s": _NUM,
+            "robots": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "id": {"type": "integer"},
+                        "failed": {"type": "boolean"},
+                        "x_m": _NUM,
+                        "y_m": _NUM,
+                        "yaw_rad": _NUM,
+                        "vx_mps": _NUM,
+                        "vy_mps": _NUM,
+                        "d_obs_m": _NUM_OR_NULL,
+                        "theta_obs_rad": _NUM_OR_NULL,
+                        "light_bearing_rad": _NUM_OR_NULL,
+                        "theta_social_rad": _NUM_OR_NULL,
+                        "state": {"type": ["string", "null"]},
+                        "backtrack_dir": {"type": ["integer", "null"]},
+                        "heading_error_rad": _NUM_OR_NULL,
+                        "steering_rad": _NUM_OR_NULL,
+                        "drive_force_n": _NUM_OR_NULL,
+                    },
+                },
+            },
+        },
+    },
+    "/neighbours": {
+        "type": "object",
+        "title": "coopnav.Neighbours",
+        "properties": {
+            "t_s": _NUM,
+            "heard": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "receiver": {"type": "integer"},
+                        "sender": {"type": "integer"},
+                        "seq": {"type": "integer"},
+                        "theta_social_rad": _NUM,
+                        "d_obs_m": _NUM_OR_NULL,
+                        "state": {"type": "string"},
+                    },
+                },
+            },
+        },
+    },
+    "/collisions": {
+        "type": "object",
+        "title": "coopnav.Collision",
+        "properties": {
+            "obstacle": {"type": "integer"},
+            "t_start_s": _NUM,
+            "t_end_s": _NUM_OR_NULL,
+            "kind": {"type": "string", "enum": ["major", "minor"]},
+            "robots": {"type": "array"},
+            "payload": {"type": "boolean"},
+            "chassis": {"type": "boolean"},
+            "displaced": {"type": "boolean"},
+        },
+    },
+    "/result": {"type": "object", "title": "coopnav.Result"},
+}
+
+
+class RunRecorder:
+    """Writes the record. Always ``close()`` it (it is a context manager): the
+    file is finished even when a run is interrupted, so nothing recorded is lost."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = self.path.open("wb")
+        self._w = Writer(self._f, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library="coopnav")
+        self._ch: dict[str, int] = {}
+        for topic, schema in SCHEMAS.items():
+            sid = self._w.register_schema(
+                name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+            self._ch[topic] = self._w.register_channel(
+                topic=topic, message_encoding="json", schema_id=sid
+            )
+        self._seq = 0
+        self.closed = False
+
+    def write(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
+        ns = round(t_s * 1e9)
+        self._seq += 1
+        self._w.add_message(
+            self._ch[topic],
+            log_time=ns,
+            publish_time=ns,
+            data=json.dumps(message, separators=(",", ":")).encode(),
+            sequence=self._seq,
+        )
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._w.finish()
+            self._f.close()
+
+    def __enter__(self) -> RunRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_record(
+    path: str | Path, topics: list[str] | None = None
+) -> Iterator[tuple[str, float, dict[str, Any]]]:
+    """(topic, t_s, message) in log-time order."""
+    with Path(path).open("rb") as f:
+        reader = make_reader(f)
+        for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+            yield channel.topic, message.log_time / 1e9, json.loads(message.data)
+
+
+def load_record(path: str | Path) -> dict[str, list[Any]]:
+    """Every message grouped by topic (each a list of dicts, in time order)."""
+    out: dict[str, list[Any]] = {t: [] for t in SCHEMAS}
+    for topic, _t, msg in read_record(path):
+        out.setdefault(topic, []).append(msg)
+    return out

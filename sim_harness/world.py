@@ -1,0 +1,408 @@
+"""The pybullet world: ground, obstacles, the payload and its robots.
+
+Each robot is its own multibody (chassis, two steerable driven front wheels,
+a passive caster), joined to the payload by a fixed constraint at the
+payload's edge. Wheels are spheres; the caster is a frictionless sphere.
+Collision groups keep the team from colliding with itself and let range
+rays see only obstacles.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import pybullet as pb
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from coopnav.hal.sim.config_sim import SimDriveConfig, SimSensorConfig
+from coopnav.hal.sim.pybullet_io import (
+    GROUP_GROUND,
+    GROUP_OBSTACLE,
+    GROUP_TEAM,
+    PybulletTeamIO,
+    RobotBody,
+)
+from sim_harness.arena import Arena
+from sim_harness.team import ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, TeamLayout, team_layout
+
+STEER_L, WHEEL_L, STEER_R, WHEEL_R, CASTER = range(5)
+WHEEL_LINKS = (WHEEL_L, WHEEL_R, CASTER)
+
+
+class PhysicsConfig(BaseModel):
+    """Simulation fidelity and the physical constants of the world."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    physics_hz: float = Field(240.0, gt=0.0, le=10000.0)
+    control_hz: float = Field(60.0, gt=0.0, le=1000.0)
+    solver_iterations: int = Field(10, ge=1, le=500)
+    wheel_radius_m: float = Field(0.05, gt=0.0, le=0.5)
+    chassis_mass_kg: float = Field(1.5, gt=0.0)
+    wheel_mass_kg: float = Field(0.2, gt=0.0)
+    payload_mass_kg: float = Field(3.0, gt=0.0, description="per 3 robots; grows with area")
+    payload_thickness_m: float = Field(0.06, gt=0.0)
+    wheel_friction: float = Field(1.0, ge=0.0)
+    obstacle_mass_kg: float = Field(40.0, gt=0.0)
+    obstacle_height_m: float = Field(0.5, gt=0.0)
+    obstacle_friction: float = Field(0.6, ge=0.0)
+    displaced_m: float = Field(0.02, gt=0.0, description="an obstacle moved this far is displaced")
+
+    @model_validator(mode="after")
+    def _whole_substeps(self) -> PhysicsConfig:
+        ratio = self.physics_hz / self.control_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"the control period must be a whole number of physics steps: physics_hz "
+                f"{self.physics_hz} / control_hz {self.control_hz} = {ratio:g}"
+            )
+        return self
+
+    @property
+    def substeps(self) -> int:
+        return round(self.physics_hz / self.control_hz)
+
+
+@dataclass
+class CollisionEvent:
+    obstacle: int
+    t_start_s: float
+    t_end_s: float | None
+    major: bool
+    robots: set[int] = field(default_factory=set)
+    payload: bool = False
+    chassis: bool = False
+    displaced: bool = False
+
+    @property
+    def kind(self) -> str:
+        return "major" if self.major else "minor"
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "obstacle": self.obstacle,
+            "t_start_s": round(self.t_start_s, 4),
+            "t_end_s": None if self.t_end_s is None else round(self.t_end_s, 4),
+            "kind": self.kind,
+            "robots": sorted(self.robots),
+            "payload": self.payload,
+            "chassis": self.chassis,
+            "displaced": self.displaced,
+        }
+
+
+class World:
+    """One team in one arena. ``step()`` advances one control period."""
+
+    def __init__(
+        self,
+        arena: Arena,
+        goal_index: int,
+        n_robots: int,
+        physics: PhysicsConfig | None = None,
+        sensors: SimSensorConfig | None = None,
+        drive: SimDriveConfig | None = None,
+        gui: bool = False,
+    ) -> None:
+        self.arena = arena
+        self.goal_index = goal_index
+        self.goal = arena.goal(goal_index)
+        self.physics = physics or PhysicsConfig()
+        self.sensors = sensors or SimSensorConfig()
+        self.drive = drive or SimDriveConfig()
+        self.layout: TeamLayout = team_layout(n_robots)
+        if gui and not os.environ.get("DISPLAY"):
+            raise RuntimeError("--gui needs a display (DISPLAY is not set); run without it")
+        self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        self.t_s = 0.0
+        self.steps = 0
+        self.events: list[CollisionEvent] = []
+        self._open: dict[int, CollisionEvent] = {}
+        try:
+            self._build()
+        except Exception:
+            pb.disconnect(self.client)
+            raise
+        light = arena.light_for(goal_index)
+        self.io = PybulletTeamIO(
+            self.client,
+            self.robot_bodies,
+            (light.x_m, light.y_m, light.z_m),
+            self.sensors,
+            self.drive,
+            clock=lambda: self.t_s,
+            step_counter=lambda: self.steps,
+        )
+
+    # -- construction ------------------------------------------------------
+    def _build(self) -> None:
+        c = self.client
+        ph = self.physics
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / ph.physics_hz,
+            numSolverIterations=ph.solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        self.ground = pb.createMultiBody(0, plane, physicsClientId=c)
+        pb.setCollisionFilterGroupMask(
+            self.ground, -1, GROUP_GROUND, GROUP_OBSTACLE | GROUP_TEAM, physicsClientId=c
+        )
+        pb.changeDynamics(self.ground, -1, lateralFriction=1.0, physicsClientId=c)
+        self.obstacle_ids: list[int] = []
+        self.obstacle_start: list[tuple[float, float]] = []
+        for ob in self.arena.obstacles:
+            shape = pb.createCollisionShape(
+                pb.GEOM_CYLINDER, radius=ob.radius_m, height=ph.obstacle_height_m, physicsClientId=c
+            )
+            vis = pb.createVisualShape(
+                pb.GEOM_CYLINDER,
+                radius=ob.radius_m,
+                length=ph.obstacle_height_m,
+                rgbaColor=[0.2, 0.2, 0.2, 1],
+                physicsClientId=c,
+            )
+            bid = pb.createMultiBody(
+                ph.obstacle_mass_kg * (ob.radius_m / 0.5) ** 2,
+                shape,
+                vis,
+                [ob.x_m, ob.y_m, ph.obstacle_height_m / 2],
+                physicsClientId=c,
+            )
+            pb.setCollisionFilterGroupMask(
+                bid,
+                -1,
+                GROUP_OBSTACLE,
+                GROUP_OBSTACLE | GROUP_TEAM | GROUP_GROUND,
+                physicsClientId=c,
+            )
+            pb.changeDynamics(bid, -1, lateralFriction=ph.obstacle_friction, physicsClientId=c)
+            self.obstacle_ids.append(bid)
+            self.obstacle_start.append((ob.x_m, ob.y_m))
+        self._obstacle_index = {bid: k for k, bid in enumerate(self.obstacle_ids)}
+        self._build_team()
+
+    def _build_team(self) -> None:
+        c = self.client
+        ph = self.physics
+        lay = self.layout
+        r = ph.wheel_radius_m
+        chassis_half_h = 0.03
+        chassis_z = r + 0.03
+        payload_z = chassis_z + chassis_half_h + ph.payload_thickness_m / 2 + 0.005
+        start = self.arena.start
+        yaw0 = math.radians(start.yaw_deg)
+        q0 = pb.getQuaternionFromEuler([0, 0, yaw0])
+        scale = lay.n / 3.0
+        pshape = pb.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=[
+                lay.payload_length_m / 2,
+                lay.payload_width_m / 2,
+                ph.payload_thickness_m / 2,
+            ],
+            physicsClientId=c,
+        )
+        pvis = pb.createVisualShape(
+            pb.GEOM_BOX,
+            halfExtents=[
+                lay.payload_length_m / 2,
+                lay.payload_width_m / 2,
+                ph.payload_thickness_m / 2,
+            ],
+            rgbaColor=[0.8, 0.6, 0.2, 1],
+            physicsClientId=c,
+        )
+        self.payload = pb.createMultiBody(
+            ph.payload_mass_kg * max(1.0, scale),
+            pshape,
+            pvis,
+            [start.x_m, start.y_m, payload_z],
+            q0,
+            physicsClientId=c,
+        )
+        pb.setCollisionFilterGroupMask(
+            self.payload, -1, GROUP_TEAM, GROUP_OBSTACLE | GROUP_GROUND, physicsClientId=c
+        )
+        chassis = pb.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=[ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, chassis_half_h],
+            physicsClientId=c,
+        )
+        cvis = pb.createVisualShape(
+            pb.GEOM_BOX,
+            halfExtents=[ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, chassis_half_h],
+            rgbaColor=[0.1, 0.3, 0.8, 1],
+            physicsClientId=c,
+        )
+        wheel = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
+        wx = ROBOT_HALF_LENGTH_M * 0.6
+        wy = ROBOT_HALF_WIDTH_M + 0.005
+        self.robot_bodies: list[RobotBody] = []
+        self.robot_ids: list[int] = []
+        for place in lay.places:
+            m = place.mounting
+            cx = start.x_m + math.cos(yaw0) * m.x_m - math.sin(yaw0) * m.y_m
+            cy = start.y_m + math.sin(yaw0) * m.x_m + math.cos(yaw0) * m.y_m
+            body = pb.createMultiBody(
+                ph.chassis_mass_kg,
+                chassis,
+                cvis,
+                [cx, cy, chassis_z],
+                q0,
+                linkMasses=[0.05, ph.wheel_mass_kg, 0.05, ph.wheel_mass_kg, 0.1],
+                linkCollisionShapeIndices=[-1, wheel, -1, wheel, wheel],
+                linkVisualShapeIndices=[-1, -1, -1, -1, -1],
+                linkPositions=[
+                    [wx, wy, -0.03],
+                    [0, 0, 0],
+                    [wx, -wy, -0.03],
+                    [0, 0, 0],
+                    [-wx, 0, -0.03],
+                ],
+                linkOrientations=[[0, 0, 0, 1]] * 5,
+                linkInertialFramePositions=[[0, 0, 0]] * 5,
+                linkInertialFrameOrientations=[[0, 0, 0, 1]] * 5,
+                linkParentIndices=[0, 1, 0, 3, 0],
+                linkJointTypes=[
+                    pb.JOINT_REVOLUTE,
+                    pb.JOINT_REVOLUTE,
+                    pb.JOINT_REVOLUTE,
+                    pb.JOINT_REVOLUTE,
+                    pb.JOINT_FIXED,
+                ],
+                linkJointAxis=[[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]],
+                physicsClientId=c,
+            )
+            for link in (-1, *range(5)):
+                pb.setCollisionFilterGroupMask(
+                    body, link, GROUP_TEAM, GROUP_OBSTACLE | GROUP_GROUND, physicsClientId=c
+                )
+            for link in (WHEEL_L, WHEEL_R):
+                pb.changeDynamics(
+                    body,
+                    link,
+                    lateralFriction=ph.wheel_friction,
+                    spinningFriction=0.0,
+                    rollingFriction=0.0,
+                    physicsClientId=c,
+                )
+            pb.changeDynamics(
+                body,
+                CASTER,
+                lateralFriction=0.0,
+                spinningFriction=0.0,
+                rollingFriction=0.0,
+                physicsClientId=c,
+            )
+            cid = pb.createConstraint(
+                self.payload,
+                -1,
+                body,
+                -1,
+                pb.JOINT_FIXED,
+                [0, 0, 0],
+                parentFramePosition=[m.x_m, m.y_m, chassis_z - payload_z],
+                childFramePosition=[0, 0, 0],
+                physicsClientId=c,
+            )
+            pb.changeConstraint(cid, maxForce=1e5, physicsClientId=c)
+            out = place.outward_rad
+            self.robot_bodies.append(
+                RobotBody(
+                    body_id=body,
+                    steer_joints=(STEER_L, STEER_R),
+                    wheel_joints=(WHEEL_L, WHEEL_R),
+                    wheel_radius_m=r,
+                    sensor_offset_m=(
+                        math.cos(out) * (ROBOT_HALF_LENGTH_M + 0.01),
+                        math.sin(out) * (ROBOT_HALF_WIDTH_M + 0.01),
+                        0.0,
+                    ),
+                    sensor_yaw_rad=out,
+                )
+            )
+            self.robot_ids.append(body)
+        self._team_link = {bid: k for k, bid in enumerate(self.robot_ids)}
+
+    # -- stepping ----------------------------------------------------------
+    def step(self) -> None:
+        c = self.client
+        for _ in range(self.physics.substeps):
+            pb.stepSimulation(physicsClientId=c)
+        self.steps += 1
+        self.t_s = self.steps / self.physics.control_hz
+        self._check_collisions()
+
+    def payload_pose(self) -> tuple[float, float, float]:
+        pos, orn = pb.getBasePositionAndOrientation(self.payload, physicsClientId=self.client)
+        return pos[0], pos[1], pb.getEulerFromQuaternion(orn)[2]
+
+    def payload_velocity(self) -> tuple[float, float]:
+        v, _ = pb.getBaseVelocity(self.payload, physicsClientId=self.client)
+        return v[0], v[1]
+
+    def robot_velocity(self, index: int) -> tuple[float, float]:
+        v, _ = pb.getBaseVelocity(self.robot_ids[index], physicsClientId=self.client)
+        return v[0], v[1]
+
+    def distance_to_goal(self) -> float:
+        x, y, _ = self.payload_pose()
+        return math.hypot(self.goal.x_m - x, self.goal.y_m - y)
+
+    def reached_goal(self) -> bool:
+        return self.distance_to_goal() <= self.arena.goal_radius_m
+
+    def _check_collisions(self) -> None:
+        c = self.client
+        px, py, _ = self.payload_pose()
+        reach = self.layout.extent_m() + 1.0
+        touching: set[int] = set()
+        for k, ob in enumerate(self.arena.obstacles):
+            if math.hypot(ob.x_m - px, ob.y_m - py) > reach + ob.radius_m:
+                continue
+            bid = self.obstacle_ids[k]
+            contacts = pb.getContactPoints(bodyA=bid, physicsClientId=c)
+            payload_hit = chassis_hit = False
+            robots: set[int] = set()
+            for cp in contacts:
+                other, link = cp[2], cp[4]
+                if other == self.payload:
+                    payload_hit = True
+                elif other in self._team_link:
+                    robots.add(self._team_link[other])
+                    if link not in WHEEL_LINKS:
+                        chassis_hit = True
+            pos, _ = pb.getBasePositionAndOrientation(bid, physicsClientId=c)
+            sx, sy = self.obstacle_start[k]
+            displaced = math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m
+            if not (payload_hit or robots):
+                continue
+            touching.add(k)
+            ev = self._open.get(k)
+            if ev is None:
+                ev = CollisionEvent(k, self.t_s, None, False)
+                self._open[k] = ev
+                self.events.append(ev)
+            ev.robots |= robots
+            ev.payload |= payload_hit
+            ev.chassis |= chassis_hit
+            ev.displaced |= displaced
+            ev.major = ev.payload or ev.chassis or ev.displaced
+        for k in list(self._open):
+            if k not in touching:
+                self._open.pop(k).t_end_s = self.t_s
+
+    def collision_counts(self) -> dict[str, int]:
+        major = sum(1 for e in self.events if e.major)
+        return {"major": major, "minor": len(self.events) - major}
+
+    def close(self) -> None:
+        if self.io.connected:
+            self.io.connected = False
+            pb.disconnect(self.client)
