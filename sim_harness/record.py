@@ -171,10 +171,10 @@ class RunRecorder:
 def read_record(
     path: str | Path, topics: list[str] | None = None
 ) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    """(topic, t_s, message) in log-time order."""
+    """(topic, t_s, message) in the order written (which is log-time order)."""
     with Path(path).open("rb") as f:
         reader = make_reader(f)
-        for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+        for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
             yield channel.topic, message.log_time / 1e9, json.loads(message.data)
 
 

@@ -78,11 +78,11 @@ def _robot_row(world: World, k: int, failed: bool, rec: Any) -> dict[str, Any]:
     row: dict[str, Any] = {
         "id": k,
         "failed": failed,
-        "x_m": round(x, 4),
-        "y_m": round(y, 4),
-        "yaw_rad": round(yaw, 5),
-        "vx_mps": round(vx, 4),
-        "vy_mps": round(vy, 4),
+        "x_m": x,
+        "y_m": y,
+        "yaw_rad": yaw,
+        "vx_mps": vx,
+        "vy_mps": vy,
     }
     if rec is None:
         row.update(
@@ -100,15 +100,15 @@ def _robot_row(world: World, k: int, failed: bool, rec: Any) -> dict[str, Any]:
     out = rec.output
     light = rec.frame.light
     row.update(
-        d_obs_m=None if out.obstacle is None else round(out.obstacle.d_obs_m, 4),
-        theta_obs_rad=None if out.obstacle is None else round(out.obstacle.theta_obs_rad, 5),
-        light_bearing_rad=None if light is None else round(light.bearing_rad, 5),
-        theta_social_rad=round(out.theta_social_rad, 6),
+        d_obs_m=None if out.obstacle is None else out.obstacle.d_obs_m,
+        theta_obs_rad=None if out.obstacle is None else out.obstacle.theta_obs_rad,
+        light_bearing_rad=None if light is None else light.bearing_rad,
+        theta_social_rad=out.theta_social_rad,
         state=out.state.value,
         backtrack_dir=out.message.backtrack_dir,
-        heading_error_rad=round(out.heading_error_rad, 5),
-        steering_rad=round(rec.sent.steering_rad, 5),
-        drive_force_n=round(rec.sent.drive_force_n, 4),
+        heading_error_rad=out.heading_error_rad,
+        steering_rad=rec.sent.steering_rad,
+        drive_force_n=rec.sent.drive_force_n,
     )
     return row
 
@@ -199,12 +199,12 @@ def run_team(
                     t,
                     {
                         "t_s": t,
-                        "x_m": round(x, 4),
-                        "y_m": round(y, 4),
-                        "yaw_rad": round(yaw, 5),
-                        "vx_mps": round(vx, 4),
-                        "vy_mps": round(vy, 4),
-                        "goal_distance_m": round(gd, 4),
+                        "x_m": x,
+                        "y_m": y,
+                        "yaw_rad": yaw,
+                        "vx_mps": vx,
+                        "vy_mps": vy,
+                        "goal_distance_m": gd,
                     },
                 )
                 rec.write(
@@ -228,9 +228,9 @@ def run_team(
                                 "receiver": k,
                                 "sender": m.robot_id,
                                 "seq": m.seq,
-                                "theta_social_rad": round(m.theta_social_rad, 6),
-                                "d_obs_m": m.d_obs_m,
-                                "state": m.state.value,
+                                "theta_social_rad": m.state.theta_social_rad,
+                                "d_obs_m": m.state.d_obs_m,
+                                "state": m.state.state.value,
                             }
                             for k, tr in ticks.items()
                             for m in tr.heard
@@ -261,14 +261,14 @@ def run_team(
     result = compute_metrics(record)
     result.update(
         {
-            "wall_time_s": round(time.perf_counter() - wall0, 3),
-            "sim_time_s": round(world.t_s, 4),
+            "wall_time_s": time.perf_counter() - wall0,
+            "sim_time_s": world.t_s,
             "arena": arena.name,
             "goal": spec.goal_index,
             "seed": spec.seed,
             "failed_ids": failed,
-            "distance_m": round(distance, 3),
-            "max_time_s": round(max_time, 2),
+            "distance_m": distance,
+            "max_time_s": max_time,
             "negotiation": spec.config.negotiation.scheme,
             "faults": faults,
             "rtf": round(world.t_s / max(1e-9, time.perf_counter() - wall0), 2),

@@ -13,6 +13,7 @@ import math
 import os
 from dataclasses import dataclass, field
 
+import numpy as np
 import pybullet as pb
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -134,6 +135,7 @@ class World:
             self.drive,
             clock=lambda: self.t_s,
             step_counter=lambda: self.steps,
+            control_hz=self.physics.control_hz,
         )
 
     # -- construction ------------------------------------------------------
@@ -181,10 +183,20 @@ class World:
                 GROUP_OBSTACLE | GROUP_TEAM | GROUP_GROUND,
                 physicsClientId=c,
             )
-            pb.changeDynamics(bid, -1, lateralFriction=ph.obstacle_friction, physicsClientId=c)
+            # Resting obstacles sleep until touched: most of an arena costs nothing.
+            pb.changeDynamics(
+                bid,
+                -1,
+                lateralFriction=ph.obstacle_friction,
+                activationState=pb.ACTIVATION_STATE_ENABLE_SLEEPING,
+                physicsClientId=c,
+            )
             self.obstacle_ids.append(bid)
             self.obstacle_start.append((ob.x_m, ob.y_m))
         self._obstacle_index = {bid: k for k, bid in enumerate(self.obstacle_ids)}
+        self._obstacle_xyr = np.array(
+            [[o.x_m, o.y_m, o.radius_m] for o in self.arena.obstacles], dtype=float
+        ).reshape(-1, 3)
         self._build_team()
 
     def _build_team(self) -> None:
@@ -329,6 +341,7 @@ class World:
             )
             self.robot_ids.append(body)
         self._team_link = {bid: k for k, bid in enumerate(self.robot_ids)}
+        self._contact_reach_m = lay.extent_m() + 1.0
 
     # -- stepping ----------------------------------------------------------
     def step(self) -> None:
@@ -361,11 +374,14 @@ class World:
     def _check_collisions(self) -> None:
         c = self.client
         px, py, _ = self.payload_pose()
-        reach = self.layout.extent_m() + 1.0
         touching: set[int] = set()
-        for k, ob in enumerate(self.arena.obstacles):
-            if math.hypot(ob.x_m - px, ob.y_m - py) > reach + ob.radius_m:
-                continue
+        if self._obstacle_xyr.size:
+            d = np.hypot(self._obstacle_xyr[:, 0] - px, self._obstacle_xyr[:, 1] - py)
+            near = np.nonzero(d <= self._contact_reach_m + self._obstacle_xyr[:, 2])[0]
+        else:
+            near = ()
+        for k in near:
+            k = int(k)
             bid = self.obstacle_ids[k]
             contacts = pb.getContactPoints(bodyA=bid, physicsClientId=c)
             payload_hit = chassis_hit = False
@@ -378,11 +394,11 @@ class World:
                     robots.add(self._team_link[other])
                     if link not in WHEEL_LINKS:
                         chassis_hit = True
+            if not (payload_hit or robots):
+                continue
             pos, _ = pb.getBasePositionAndOrientation(bid, physicsClientId=c)
             sx, sy = self.obstacle_start[k]
             displaced = math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m
-            if not (payload_hit or robots):
-                continue
             touching.add(k)
             ev = self._open.get(k)
             if ev is None:
@@ -394,6 +410,14 @@ class World:
             ev.chassis |= chassis_hit
             ev.displaced |= displaced
             ev.major = ev.payload or ev.chassis or ev.displaced
+        # A displaced obstacle counts even after the contact ended (it was pushed).
+        for k in list(self._open):
+            ev = self._open[k]
+            if k not in touching and not ev.displaced:
+                pos, _ = pb.getBasePositionAndOrientation(self.obstacle_ids[k], physicsClientId=c)
+                sx, sy = self.obstacle_start[k]
+                if math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m:
+                    ev.displaced = ev.major = True
         for k in list(self._open):
             if k not in touching:
                 self._open.pop(k).t_end_s = self.t_s

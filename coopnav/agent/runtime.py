@@ -21,7 +21,7 @@ from coopnav.core import ControlOutput, Perception, RobotController
 from coopnav.hal.base import ActuatorCommand, HalError, Lifecycle, RobotHAL, SensorFrame
 from coopnav.hal.base import validate_frame as _validate
 from coopnav.transport.bus import NeighbourBus
-from coopnav.transport.messages import NegotiationMessage
+from coopnav.transport.messages import Envelope
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +42,8 @@ class TickRecord:
     frame: SensorFrame
     output: ControlOutput
     sent: ActuatorCommand
-    heard: tuple[NegotiationMessage, ...]
-    message: NegotiationMessage
+    heard: tuple[Envelope, ...]
+    message: Envelope
 
 
 class Agent:
@@ -96,7 +96,7 @@ class Agent:
         try:
             out = self.controller.step(
                 Perception(frame.yaw_rad, frame.scan, frame.light),
-                [m.to_neighbour_state() for m in heard],
+                [m.state for m in heard],
                 frame.stamp_s,
             )
         except Exception as exc:  # a controller bug must not leave the robot driving
@@ -108,13 +108,8 @@ class Agent:
         except HalError as exc:
             raise self._stop_safely("actuator write failed", exc) from exc
         self.seq += 1
-        msg = NegotiationMessage.from_state(
-            out.message,
-            team=self.team,
-            incarnation=self.incarnation,
-            seq=self.seq,
-            t_s=frame.stamp_s,
-            position_m=frame.position_m,
+        msg = Envelope(
+            self.team, self.incarnation, self.seq, frame.stamp_s, out.message, frame.position_m
         )
         self.bus.publish(msg)
         return TickRecord(frame, out, sent, heard, msg)

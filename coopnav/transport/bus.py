@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pydantic import BaseModel, ConfigDict, Field
 
 from coopnav.core.types import NeighbourState
-from coopnav.transport.messages import NegotiationMessage
+from coopnav.transport.messages import Envelope
 
 
 class BusConfig(BaseModel):
@@ -48,9 +48,9 @@ class NeighbourSelector:
         self.team = team
         self.cfg = cfg
         self.stats = stats
-        self.latest: dict[int, NegotiationMessage] = {}
+        self.latest: dict[int, Envelope] = {}
 
-    def offer(self, msg: NegotiationMessage) -> bool:
+    def offer(self, msg: Envelope) -> bool:
         """Keep ``msg`` if it is for this team, from another robot, and newer."""
         if msg.team != self.team:
             self.stats.dropped["foreign_team"] += 1
@@ -70,7 +70,7 @@ class NeighbourSelector:
 
     def select(
         self, position_m: tuple[float, float] | None, now_s: float
-    ) -> list[tuple[float, NegotiationMessage]]:
+    ) -> list[tuple[float, Envelope]]:
         """(distance, message) of the heard neighbours, nearest first."""
         heard = []
         for rid, msg in list(self.latest.items()):
@@ -96,19 +96,17 @@ class NeighbourBus(abc.ABC):
     stats: BusStats
 
     @abc.abstractmethod
-    def publish(self, msg: NegotiationMessage) -> None:
+    def publish(self, msg: Envelope) -> None:
         """Send this robot's message to whoever can hear it."""
 
     @abc.abstractmethod
-    def heard(
-        self, position_m: tuple[float, float] | None, now_s: float
-    ) -> list[NegotiationMessage]:
+    def heard(self, position_m: tuple[float, float] | None, now_s: float) -> list[Envelope]:
         """The neighbours' latest messages this robot uses now, nearest first."""
 
     def neighbours(
         self, position_m: tuple[float, float] | None, now_s: float
     ) -> list[NeighbourState]:
-        return [m.to_neighbour_state() for m in self.heard(position_m, now_s)]
+        return [m.state for m in self.heard(position_m, now_s)]
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources."""

@@ -14,7 +14,7 @@ from collections import deque
 import numpy as np
 
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
-from coopnav.transport.messages import NegotiationMessage
+from coopnav.transport.messages import Envelope
 
 
 class InMemoryNetwork:
@@ -39,7 +39,7 @@ class InMemoryNetwork:
         self._rng = np.random.default_rng(seed)
         self.tick = 0
         # Per sender: recent (tick, message, lost-for-receiver mask).
-        self._queues: dict[int, deque[tuple[int, NegotiationMessage, np.ndarray]]] = {}
+        self._queues: dict[int, deque[tuple[int, Envelope, np.ndarray]]] = {}
 
     def step(self) -> None:
         self.tick += 1
@@ -49,7 +49,7 @@ class InMemoryNetwork:
             raise ValueError(f"robot_id {robot_id} outside 0..{self.n_robots - 1}")
         return InMemoryEndpoint(self, robot_id)
 
-    def _publish(self, msg: NegotiationMessage) -> None:
+    def _publish(self, msg: Envelope) -> None:
         lost = (
             self._rng.random(self.n_robots) < self.loss
             if self.loss > 0.0
@@ -58,7 +58,7 @@ class InMemoryNetwork:
         q = self._queues.setdefault(msg.robot_id, deque(maxlen=self.latency_ticks + 2))
         q.append((self.tick, msg, lost))
 
-    def _deliverable(self, sender: int, receiver: int) -> tuple[NegotiationMessage | None, bool]:
+    def _deliverable(self, sender: int, receiver: int) -> tuple[Envelope | None, bool]:
         """Newest message of ``sender`` due at ``receiver`` now, and whether it was lost."""
         q = self._queues.get(sender)
         if not q:
@@ -78,13 +78,11 @@ class InMemoryEndpoint(NeighbourBus):
         self._selector = NeighbourSelector(robot_id, network.team, network.cfg, self.stats)
         self._seen: dict[int, tuple[int, int]] = {}
 
-    def publish(self, msg: NegotiationMessage) -> None:
+    def publish(self, msg: Envelope) -> None:
         self.network._publish(msg)
         self.stats.sent += 1
 
-    def heard(
-        self, position_m: tuple[float, float] | None, now_s: float
-    ) -> list[NegotiationMessage]:
+    def heard(self, position_m: tuple[float, float] | None, now_s: float) -> list[Envelope]:
         for sender in self.network._queues:
             if sender == self.robot_id:
                 continue

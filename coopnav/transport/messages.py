@@ -8,6 +8,7 @@ UTF-8 JSON of this model (see docs/zenoh.md).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -30,7 +31,45 @@ class MessageError(ValueError):
         self.reason = reason
 
 
+@dataclass(frozen=True, slots=True)
+class Envelope:
+    """A negotiation message inside a process: a robot's state with who sent it, when, where.
+
+    Buses exchange envelopes; ``to_wire``/``from_wire`` convert to and from the
+    validated wire schema ``NegotiationMessage`` at a network boundary.
+    """
+
+    team: str
+    incarnation: int
+    seq: int
+    t_s: float
+    state: NeighbourState
+    position_m: tuple[float, float] | None
+
+    @property
+    def robot_id(self) -> int:
+        return self.state.robot_id
+
+    def to_wire(self) -> NegotiationMessage:
+        return NegotiationMessage.from_state(
+            self.state,
+            team=self.team,
+            incarnation=self.incarnation,
+            seq=self.seq,
+            t_s=self.t_s,
+            position_m=self.position_m,
+        )
+
+    @staticmethod
+    def from_wire(msg: NegotiationMessage) -> Envelope:
+        return Envelope(
+            msg.team, msg.incarnation, msg.seq, msg.t_s, msg.to_neighbour_state(), msg.position_m
+        )
+
+
 class NegotiationMessage(BaseModel):
+    """The wire schema (version 1)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     v: Literal[1] = PROTOCOL_VERSION

@@ -20,8 +20,15 @@ class SimSensorConfig(BaseModel):
         description="centred on the outward direction of the robot's place on the payload",
     )
     range_m: float = Field(1.5, gt=0.0, le=20.0)
+    range_rate_hz: float = Field(
+        20.0,
+        gt=0.0,
+        le=1000.0,
+        description="range sensor update rate; between updates the last scan is returned",
+    )
     light_fov_deg: float = Field(200.0, gt=0.0, le=360.0)
     light_range_m: float = Field(80.0, gt=0.0)
+    light_rate_hz: float = Field(20.0, gt=0.0, le=1000.0, description="light sensor update rate")
 
 
 class SimDriveConfig(BaseModel):

@@ -1,9 +1,9 @@
 """Sensing and actuation of a team of simulated robots in one pybullet world.
 
-All range and light rays of the team are cast in one ``rayTestBatch`` per
-control step. Range rays see only obstacles (collision group 1), so the
-team's own bodies never count; light rays are also blocked by the team's
-bodies (the carried object occludes the light).
+All range rays of the team are cast in one ``rayTestBatch`` per sensor
+update, the light rays in a second one. Range rays see only obstacles
+(collision group 1), so the team's own bodies never count; light rays are
+also blocked by the team's bodies (the carried object occludes the light).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class RobotBody:
 
 
 class PybulletTeamIO:
-    """Reads every robot's sensors once per step and applies their commands."""
+    """Reads every robot's sensors once per control step and applies their commands."""
 
     def __init__(
         self,
@@ -49,6 +49,7 @@ class PybulletTeamIO:
         drive: SimDriveConfig,
         clock: Callable[[], float],
         step_counter: Callable[[], int],
+        control_hz: float = 60.0,
     ) -> None:
         self.client = client
         self.robots = list(robots)
@@ -63,74 +64,96 @@ class PybulletTeamIO:
         n = sensors.range_rays
         half = math.radians(sensors.range_fov_deg) / 2
         self.ray_angles = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
+        # Ray directions in each robot's body frame, (robots, rays).
+        self._body_angles = np.array([self.ray_angles + rb.sensor_yaw_rad for rb in self.robots])
+        self._offsets = np.array([rb.sensor_offset_m for rb in self.robots])
+        self._range_every = max(1, round(control_hz / sensors.range_rate_hz))
+        self._light_every = max(1, round(control_hz / sensors.light_rate_hz))
+        self._light_step = -(10**9)
+        self._lights: list[LightReading | None] = [None] * len(self.robots)
         self.failed: set[int] = set()
         self.connected = True
         self._cache_step = -1
+        self._range_step = -(10**9)
+        self._ranges = np.full(self._body_angles.shape, np.inf)
         self._frames: list[SensorFrame] = []
         self.poses: list[tuple[float, float, float]] = []
 
     # -- sensing -----------------------------------------------------------
-    def _cast(self) -> None:
+    def _cast(self, step: int) -> None:
         c = self.client
-        n_rays = self.ray_angles.size
-        froms, tos = [], []
         poses = []
         for rb in self.robots:
             pos, orn = pb.getBasePositionAndOrientation(rb.body_id, physicsClientId=c)
-            yaw = pb.getEulerFromQuaternion(orn)[2]
-            poses.append((pos[0], pos[1], yaw))
-            cy, sy = math.cos(yaw), math.sin(yaw)
-            ox, oy, oz = rb.sensor_offset_m
-            sx = pos[0] + cy * ox - sy * oy
-            sy_ = pos[1] + sy * ox + cy * oy
-            sz = pos[2] + oz
-            base = yaw + rb.sensor_yaw_rad
-            r = self.sensors.range_m
-            for a in self.ray_angles:
-                froms.append((sx, sy_, sz))
-                tos.append((sx + r * math.cos(base + a), sy_ + r * math.sin(base + a), sz))
-        hits = pb.rayTestBatch(froms, tos, collisionFilterMask=GROUP_OBSTACLE, physicsClientId=c)
-        light_hits = None
-        if self.light is not None:
-            lf, lt = [], []
-            for k in range(len(self.robots)):
-                lf.append(froms[k * n_rays])
-                lt.append(self.light)
-            light_hits = pb.rayTestBatch(
-                lf, lt, collisionFilterMask=GROUP_OBSTACLE | GROUP_TEAM, physicsClientId=c
-            )
-        t = self.clock()
-        frames = []
-        fracs = (
-            np.fromiter((h[2] if h[0] >= 0 else np.inf for h in hits), float, count=len(hits))
-            * self.sensors.range_m
+            poses.append((pos[0], pos[1], pos[2], pb.getEulerFromQuaternion(orn)[2]))
+        p = np.array(poses)
+        yaw = p[:, 3]
+        cy, sy = np.cos(yaw), np.sin(yaw)
+        ox, oy, oz = self._offsets[:, 0], self._offsets[:, 1], self._offsets[:, 2]
+        sensor = np.stack(
+            [p[:, 0] + cy * ox - sy * oy, p[:, 1] + sy * ox + cy * oy, p[:, 2] + oz], axis=1
         )
-        for k, rb in enumerate(self.robots):
-            x, y, yaw = poses[k]
-            ranges = fracs[k * n_rays : (k + 1) * n_rays]
-            angles = self.ray_angles + rb.sensor_yaw_rad
-            light = None
-            if light_hits is not None and light_hits[k][0] < 0:
-                sx, sy_, _ = froms[k * n_rays]
-                dx, dy = self.light[0] - sx, self.light[1] - sy_
+        if step - self._range_step >= self._range_every:
+            self._range_step = step
+            world = yaw[:, None] + self._body_angles
+            r = self.sensors.range_m
+            n_rays = world.shape[1]
+            froms = np.repeat(sensor, n_rays, axis=0)
+            tos = froms.copy()
+            tos[:, 0] += r * np.cos(world).ravel()
+            tos[:, 1] += r * np.sin(world).ravel()
+            hits = pb.rayTestBatch(
+                froms.tolist(), tos.tolist(), collisionFilterMask=GROUP_OBSTACLE, physicsClientId=c
+            )
+            frac = np.fromiter(
+                (h[2] if h[0] >= 0 else np.inf for h in hits), float, count=len(hits)
+            )
+            self._ranges = (frac * r).reshape(world.shape)
+        if self.light is not None and step - self._light_step >= self._light_every:
+            self._light_step = step
+            lights: list[LightReading | None] = [None] * len(self.robots)
+            target = [self.light] * len(self.robots)
+            hits = pb.rayTestBatch(
+                sensor.tolist(),
+                target,
+                collisionFilterMask=GROUP_OBSTACLE | GROUP_TEAM,
+                physicsClientId=c,
+            )
+            half_fov = math.radians(self.sensors.light_fov_deg) / 2
+            for k, rb in enumerate(self.robots):
+                if hits[k][0] >= 0:
+                    continue  # occluded
+                dx, dy = self.light[0] - sensor[k, 0], self.light[1] - sensor[k, 1]
                 dist = math.hypot(dx, dy)
-                bearing = wrap(math.atan2(dy, dx) - yaw)
-                off = abs(wrap(bearing - rb.sensor_yaw_rad))
+                bearing = wrap(math.atan2(dy, dx) - yaw[k])
                 if (
-                    off <= math.radians(self.sensors.light_fov_deg) / 2
+                    abs(wrap(bearing - rb.sensor_yaw_rad)) <= half_fov
                     and dist <= self.sensors.light_range_m
                 ):
-                    light = LightReading(bearing, 1.0 / (1.0 + (dist / 10.0) ** 2))
-            frames.append(SensorFrame(t, RangeScan(angles, ranges), light, yaw, (x, y)))
-        self._frames = frames
-        self.poses = poses
+                    lights[k] = LightReading(bearing, 1.0 / (1.0 + (dist / 10.0) ** 2))
+            self._lights = lights
+        lights = self._lights
+        t = self.clock()
+        self._frames = [
+            SensorFrame(
+                t,
+                RangeScan(self._body_angles[k], self._ranges[k]),
+                lights[k],
+                float(yaw[k]),
+                (float(p[k, 0]), float(p[k, 1])),
+            )
+            for k in range(len(self.robots))
+        ]
+        self.poses = [
+            (float(p[k, 0]), float(p[k, 1]), float(yaw[k])) for k in range(len(self.robots))
+        ]
 
     def sense(self, index: int) -> SensorFrame:
         if not self.connected:
             raise LinkLostError("the simulated world is gone")
         step = self._step_counter()
         if step != self._cache_step:
-            self._cast()
+            self._cast(step)
             self._cache_step = step
         return self._frames[index]
 
@@ -168,7 +191,7 @@ class PybulletTeamIO:
         )
 
     def fail(self, index: int) -> None:
-        """Hardware failure: steering free of control (held straight by friction), wheels drag."""
+        """Hardware failure: steering held straight, wheels drag."""
         rb = self.robots[index]
         c = self.client
         self.failed.add(index)

@@ -1,0 +1,158 @@
+"""Real-time factor of full team runs against bare pybullet stepping of the same world.
+
+For teams of 3 and 15 robots in one arena, in the same run:
+
+- full: ``run_team`` — sensors, one agent per robot, negotiation over the
+  in-memory bus, fuzzy control, collision classification, MCAP record and
+  metrics;
+- bare: the same world (same bodies, obstacles, solver settings) stepped with
+  constant drive commands and no controllers and no sensors — the limit.
+
+Then a fidelity check: the same course run with the default (fast) settings
+and with a high-fidelity reference (50 solver iterations, range and light
+sensors at the 60 Hz control rate). The team's paths must stay within
+``PATH_TOLERANCE_M`` of each other on average and the completion times within
+``TIME_TOLERANCE``.
+
+Last line: JSON with rtf_3, rtf_15, bare_rtf_3, bare_rtf_15, overhead_3,
+overhead_15, fidelity_path_mean_dev_m, fidelity_time_rel_diff.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+import pybullet as pb
+
+from coopnav.hal.base import ActuatorCommand
+from coopnav.hal.sim import SimSensorConfig
+from sim_harness.arena import Arena, Goal, Obstacle, Pose, random_arena
+from sim_harness.record import load_record
+from sim_harness.run import RunSpec, run_team
+from sim_harness.world import PhysicsConfig, World
+
+PATH_TOLERANCE_M = 0.5
+TIME_TOLERANCE = 0.15
+
+
+def bench_arena(n: int) -> Arena:
+    """A 30 m arena with obstacles on the way; wide gaps so large teams fit."""
+    base = random_arena(11, size_range_m=(30.0, 30.0), min_gap_m=3.5 if n > 3 else 2.5)
+    return base.model_copy(
+        update={"start": Pose(x_m=3.0, y_m=3.0, yaw_deg=45.0), "goals": (Goal(x_m=25.0, y_m=25.0),)}
+    )
+
+
+def bare_rtf(arena: Arena, n: int, sim_s: float) -> float:
+    world = World(arena, 0, n)
+    try:
+        for i in range(n):
+            world.io.actuate(i, ActuatorCommand(0.05, 15.0))
+        steps = int(sim_s * world.physics.physics_hz)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            pb.stepSimulation(physicsClientId=world.client)
+        return sim_s / (time.perf_counter() - t0)
+    finally:
+        world.close()
+
+
+def full_rtf(arena: Arena, n: int, sim_s: float) -> float:
+    r = run_team(RunSpec(arena=arena, robots=n, max_time_s=sim_s, plot=False))
+    return r["sim_time_s"] / r["wall_time_s"]
+
+
+def path_of(spec: RunSpec) -> tuple[dict, np.ndarray]:
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        spec.out_dir = Path(d)
+        spec.plot = False
+        result = run_team(spec)
+        rec = load_record(Path(d) / "record.mcap")
+    return result, np.array([[p["x_m"], p["y_m"]] for p in rec["/payload"]])
+
+
+def mean_path_deviation(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean distance from each point of one path to the nearest point of the other (both ways)."""
+
+    def one_way(p, q):
+        return float(np.mean([np.min(np.hypot(*(q - x).T)) for x in p[::10]]))
+
+    return 0.5 * (one_way(a, b) + one_way(b, a))
+
+
+def fidelity() -> dict:
+    arena = Arena(
+        name="fidelity",
+        size_m=(20.0, 12.0),
+        obstacles=(
+            Obstacle(x_m=9.0, y_m=6.2, radius_m=0.7),
+            Obstacle(x_m=14.0, y_m=4.5, radius_m=0.5),
+        ),
+        start=Pose(x_m=2.0, y_m=6.0, yaw_deg=0.0),
+        goals=(Goal(x_m=18.0, y_m=6.0),),
+    )
+    fast, p_fast = path_of(RunSpec(arena=arena))
+    ref, p_ref = path_of(
+        RunSpec(
+            arena=arena,
+            physics=PhysicsConfig(solver_iterations=50),
+            sensors=SimSensorConfig(range_rate_hz=60.0, light_rate_hz=60.0),
+        )
+    )
+    dev = mean_path_deviation(p_fast, p_ref)
+    t_f, t_r = fast["completion_time_s"], ref["completion_time_s"]
+    rel = abs(t_f - t_r) / t_r if (t_f is not None and t_r is not None) else math.inf
+    return {
+        "fast": fast,
+        "ref": ref,
+        "dev": dev,
+        "rel": rel,
+        "ok": dev <= PATH_TOLERANCE_M
+        and rel <= TIME_TOLERANCE
+        and fast["collisions"] == ref["collisions"],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim-s", type=float, default=40.0, help="simulated seconds per measurement")
+    args = ap.parse_args()
+    out = {}
+    print(f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}")
+    for n in (3, 15):
+        arena = bench_arena(n)
+        bare = bare_rtf(arena, n, args.sim_s)
+        full = full_rtf(arena, n, args.sim_s)
+        out[f"rtf_{n}"] = round(full, 2)
+        out[f"bare_rtf_{n}"] = round(bare, 2)
+        out[f"overhead_{n}"] = round(bare / full, 2)
+        print(f"{n:5d}{full:10.2f}{bare:10.2f}{bare / full:9.2f}x")
+    print("targets: rtf_3 >= 20, rtf_15 >= 4, overhead <= 1.5")
+    fid = fidelity()
+    print(
+        f"fidelity vs reference (50 iterations, 60 Hz sensors): mean path deviation "
+        f"{fid['dev']:.3f} m (limit {PATH_TOLERANCE_M}), completion "
+        f"{fid['fast']['completion_time_s']} s vs {fid['ref']['completion_time_s']} s "
+        f"(rel. diff {fid['rel']:.3f}, limit {TIME_TOLERANCE}), collisions "
+        f"{fid['fast']['collisions']} vs {fid['ref']['collisions']}: "
+        f"{'OK' if fid['ok'] else 'DIFFERENT'}"
+    )
+    out.update(
+        {
+            "fidelity_path_mean_dev_m": round(fid["dev"], 4),
+            "fidelity_time_rel_diff": round(fid["rel"], 4),
+            "fidelity_ok": fid["ok"],
+        }
+    )
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
