@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 demo: setup
-	$(VENV)/bin/coopnav-negotiate --out $(OUT)
+	$(VENV)/bin/coopnav-sim demo --out $(OUT)
 
 lint: setup
 	$(PY) -m ruff check .
@@ -27,6 +27,7 @@ test: setup lint
 bench: setup
 	$(PY) benchmarks/fuzzy_vs_skfuzzy.py
 	$(PY) benchmarks/controller_step.py
+	$(PY) benchmarks/sim_speed.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis

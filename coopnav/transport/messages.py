@@ -90,7 +90,13 @@ class NegotiationMessage(BaseModel):
     def to_neighbour_state(self) -> NeighbourState:
         return NeighbourState(
             robot_id=self.robot_id,
-            theta_social_rad=wrap(self.theta_social_rad),
+            # Wrap only when needed: wrapping an angle already in range can move
+            # its last bit, and a decoded message must equal what was sent.
+            theta_social_rad=(
+                self.theta_social_rad
+                if -math.pi <= self.theta_social_rad < math.pi
+                else wrap(self.theta_social_rad)
+            ),
             d_obs_m=self.d_obs_m,
             state=self.state,
             backtrack_until_s=(

@@ -1,0 +1,219 @@
+"""``coopnav-sim``: run teams in the pybullet world.
+
+    coopnav-sim run [--arena FILE | --arena-seed N] [--goal K] [--robots N] [--fail K]
+                    [--seed S] [--max-time-s T] [--config FILE] [--out DIR] [--json]
+    coopnav-sim arena --seed N --out FILE
+    coopnav-sim demo [--out DIR]
+
+User errors (a malformed arena or config file, an impossible option) are
+reported as ``error: ...`` naming the file, the field and the problem, with
+exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from coopnav.core.config import ConfigError, load_config
+
+
+class UserError(Exception):
+    """Reported without a traceback, exit status 2."""
+
+
+def _progress_bar(enabled: bool):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(
+        TextColumn("[bold]sim {task.fields[t]:6.1f} s"),
+        BarColumn(),
+        TextColumn("goal {task.fields[d]:5.1f} m away"),
+        TimeElapsedColumn(),
+        transient=True,
+        disable=not enabled,
+        console=__import__("rich.console").console.Console(stderr=True),
+    )
+
+
+def _load_arena(args: argparse.Namespace):
+    from sim_harness.arena import load_arena, random_arena
+
+    if args.arena is not None and args.arena_seed is not None:
+        raise UserError("give --arena FILE or --arena-seed N, not both")
+    if args.arena is not None:
+        return load_arena(args.arena)
+    return random_arena(args.arena_seed if args.arena_seed is not None else 1)
+
+
+def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
+    from sim_harness.run import RunSpec, run_team
+
+    arena = _load_arena(args)
+    arena.goal(args.goal)  # validates the goal number
+    if not 1 <= args.robots <= 64:
+        raise UserError(f"--robots must be between 1 and 64, got {args.robots}")
+    if args.max_time_s is not None and args.max_time_s <= 0:
+        raise UserError(f"--max-time-s must be positive, got {args.max_time_s}")
+    cfg = load_config(args.config)
+    if args.negotiation is not None:
+        cfg = cfg.model_copy(
+            update={"negotiation": cfg.negotiation.model_copy(update={"scheme": args.negotiation})}
+        )
+    spec = RunSpec(
+        arena=arena,
+        goal_index=args.goal,
+        robots=args.robots,
+        fail=args.fail,
+        seed=args.seed,
+        max_time_s=args.max_time_s,
+        config=cfg,
+        out_dir=args.out,
+        gui=getattr(args, "gui", False),
+    )
+    with _progress_bar(not quiet and sys.stderr.isatty()) as bar:
+        task = bar.add_task("run", total=1.0, t=0.0, d=arena.distance_to_goal(args.goal))
+
+        def progress(t: float, t_max: float, d: float) -> None:
+            bar.update(task, completed=t / t_max, t=t, d=d)
+
+        try:
+            return run_team(spec, progress=progress)
+        except ValueError as exc:
+            raise UserError(str(exc)) from exc
+
+
+def summary_paragraph(r: dict[str, Any], out: Path | None) -> str:
+    col = r["collisions"]
+    if r["reached"]:
+        outcome = (
+            f"reached the goal {r['distance_m']:.1f} m away in "
+            f"{r['completion_time_s']:.1f} s of simulated time"
+        )
+    else:
+        outcome = (
+            f"did not reach the goal {r['distance_m']:.1f} m away within {r['sim_time_s']:.0f} s"
+        )
+    failed = f" ({r['failed']} failed)" if r["failed"] else ""
+    text = (
+        f"A team of {r['robots']} robots{failed} carrying one payload through arena "
+        f"{r['arena']!r} {outcome}, with {col['major']} major and {col['minor']} minor "
+        f"collisions. Heading error (direction of travel vs negotiated heading) averaged "
+        f"{r['heading_error_deg']:.1f} deg; the robots' negotiated headings differed by "
+        f"{r['convergence_error_deg']:.2f} deg on average (convergence error); each robot "
+        f"moved in its required direction {100 * r['cooperation']:.0f}% of the time. "
+        f"The run took {r['wall_time_s']:.1f} s of wall time (real-time factor "
+        f"{r['rtf']:.1f})."
+    )
+    if out is not None:
+        text += f" Picture: {out / 'trajectory.png'}; record (MCAP): {out / 'record.mcap'}."
+    return text
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    result = _run(args, quiet=args.json)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(summary_paragraph(result, args.out))
+    return 0 if result["reached"] else 1
+
+
+def cmd_arena(args: argparse.Namespace) -> int:
+    from sim_harness.arena import random_arena
+
+    arena = random_arena(args.seed)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(arena.to_json() + "\n")
+    print(
+        f"wrote {args.out}: {arena.size_m[0]:.1f} x {arena.size_m[1]:.1f} m, "
+        f"{len(arena.obstacles)} obstacles, {len(arena.goals)} goals"
+    )
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    ns = argparse.Namespace(
+        arena=None,
+        arena_seed=args.arena_seed,
+        goal=args.goal,
+        robots=3,
+        fail=0,
+        seed=0,
+        max_time_s=None,
+        config=None,
+        negotiation=None,
+        out=args.out,
+        json=False,
+    )
+    print(
+        f"coopnav demo: 3 robots carry a payload through random arena {args.arena_seed} "
+        f"to goal {args.goal} (pybullet, one agent per robot)...",
+        flush=True,
+    )
+    result = _run(ns, quiet=False)
+    print(summary_paragraph(result, args.out))
+    return 0 if result["reached"] else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="coopnav-sim", description="Run robot teams in pybullet.")
+    ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one team to one goal")
+    run.add_argument("--arena", type=Path, help="arena JSON file")
+    run.add_argument("--arena-seed", type=int, help="random arena from this seed (default 1)")
+    run.add_argument("--goal", type=int, default=0, help="goal number in the arena")
+    run.add_argument("--robots", type=int, default=3)
+    run.add_argument("--fail", type=int, default=0, help="number of failed robots")
+    run.add_argument("--seed", type=int, default=0, help="noise, loss and failure seed")
+    run.add_argument(
+        "--max-time-s",
+        type=float,
+        default=None,
+        help="time limit (default grows with the distance to the goal)",
+    )
+    run.add_argument("--config", type=Path, help="controller configuration (TOML or JSON)")
+    run.add_argument(
+        "--negotiation",
+        choices=["paper", "ferrante", "average", "none"],
+        help="override the configuration's negotiation scheme",
+    )
+    run.add_argument("--out", type=Path, help="write result.json, record.mcap, trajectory.png")
+    run.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    run.add_argument("--gui", action="store_true", help="pybullet GUI (needs a display)")
+    run.set_defaults(func=cmd_run)
+    arena = sub.add_parser("arena", help="write a random arena file to edit")
+    arena.add_argument("--seed", type=int, required=True)
+    arena.add_argument("--out", type=Path, required=True)
+    arena.set_defaults(func=cmd_arena)
+    demo = sub.add_parser("demo", help="the main job: a 3-robot team through a random arena")
+    demo.add_argument("--out", type=Path, default=Path("out/demo"))
+    demo.add_argument("--arena-seed", type=int, default=1)
+    demo.add_argument("--goal", type=int, default=1)
+    demo.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except (ConfigError, UserError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # bad numbers in options that reach the models
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; the record written so far is complete", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

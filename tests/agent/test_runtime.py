@@ -1,0 +1,87 @@
+import math
+
+import pytest
+
+from coopnav.agent import Agent, AgentFault
+from coopnav.core import ControllerConfig, Mounting, RobotController
+from coopnav.hal import ActuatorCommand, Lifecycle
+from coopnav.hal.fake import FakeHAL, FakeHALConfig
+from coopnav.transport.memory import InMemoryNetwork
+
+
+def make_agent(**cfg):
+    hal = FakeHAL(FakeHALConfig(light_x_m=10.0, light_y_m=3.0, **cfg))
+    net = InMemoryNetwork("t", 1)
+    ctrl = RobotController(0, Mounting(0.5, 0.0, 0.5), ControllerConfig(), 0.0)
+    agent = Agent(0, "t", hal, net.endpoint(0), ctrl, incarnation=1)
+    agent.start()
+    return agent, hal, net
+
+
+def test_agent_drives_toward_the_light_on_the_hal_clock():
+    agent, hal, net = make_agent()
+    for _ in range(600):
+        rec = agent.tick()
+        net.step()
+    assert rec.frame.stamp_s == pytest.approx(10.0)
+    assert rec.message.t_s == rec.frame.stamp_s
+    d0 = math.hypot(10.0, 3.0)
+    assert math.hypot(10.0 - hal.x_m, 3.0 - hal.y_m) < d0 - 1.0
+    # Heading converged on the light's bearing.
+    bearing = math.atan2(3.0 - hal.y_m, 10.0 - hal.x_m)
+    assert abs(math.remainder(hal.yaw_rad - bearing, 2 * math.pi)) < math.radians(10)
+
+
+@pytest.mark.parametrize(
+    "switch", ["lost_feedback", "failing_reads", "nan_readings", "failing_writes"]
+)
+def test_fault_mid_run_stops_the_robot_safely(switch):
+    agent, hal, _net = make_agent()
+    for _ in range(30):
+        agent.tick()
+    assert hal.applied[-1].drive_force_n > 0.0
+    setattr(hal.faults, switch, True)
+    with pytest.raises(AgentFault, match=r"robot 0.*stopped safely"):
+        agent.tick()
+    if switch != "failing_writes":
+        assert hal.applied[-1] == ActuatorCommand.stop()
+    assert hal.state is Lifecycle.INACTIVE
+    # The agent stays stopped: further ticks raise the same fault.
+    with pytest.raises(AgentFault):
+        agent.tick()
+
+
+def test_controller_exception_stops_safely(monkeypatch):
+    agent, hal, _ = make_agent()
+    agent.tick()
+
+    def boom(*a, **k):
+        raise ZeroDivisionError("bug")
+
+    monkeypatch.setattr(agent.controller, "step", boom)
+    with pytest.raises(AgentFault, match="controller failed"):
+        agent.tick()
+    assert hal.applied[-1] == ActuatorCommand.stop()
+
+
+def test_ids_must_agree():
+    hal = FakeHAL()
+    net = InMemoryNetwork("t", 2)
+    ctrl = RobotController(1, Mounting(0.5, 0.0, 0.5))
+    with pytest.raises(ValueError, match="robot ids differ"):
+        Agent(0, "t", hal, net.endpoint(0), ctrl)
+
+
+def test_two_agents_hear_each_other_through_the_bus():
+    net = InMemoryNetwork("t", 2)
+    agents = []
+    for k in range(2):
+        hal = FakeHAL(FakeHALConfig(start_y_m=float(k)))
+        ctrl = RobotController(k, Mounting(0.5, 0.0, 0.5), ControllerConfig(), 0.3 * k)
+        agents.append(Agent(k, "t", hal, net.endpoint(k), ctrl, incarnation=k))
+        agents[-1].start()
+    for _ in range(3):
+        recs = [a.tick() for a in agents]
+        net.step()
+    assert [m.robot_id for m in recs[0].heard] == [1]
+    assert [m.robot_id for m in recs[1].heard] == [0]

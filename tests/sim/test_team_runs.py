@@ -1,0 +1,89 @@
+"""Integration tests in real pybullet: teams driven by the agents through the sim HAL."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_harness.record import load_record
+from sim_harness.run import RunSpec, run_team
+
+
+def run(tmp_path, arena, **kw):
+    result = run_team(RunSpec(arena=arena, out_dir=tmp_path, plot=False, **kw))
+    return result, load_record(tmp_path / "record.mcap")
+
+
+def test_team_drives_straight_to_a_visible_goal(tmp_path, make_arena):
+    r, rec = run(tmp_path, make_arena(goal=(12.0, 5.0)))
+    assert r["reached"]
+    assert r["collisions"] == {"major": 0, "minor": 0}
+    ys = np.array([p["y_m"] for p in rec["/payload"]])
+    assert np.max(np.abs(ys - 5.0)) < 0.3  # it went straight
+    assert r["completion_time_s"] < 10.0 / 0.2  # at least 0.2 m/s on average
+    assert r["heading_error_deg"] < 5.0
+    assert r["cooperation"] > 0.95
+
+
+def test_team_avoids_an_obstacle_on_the_straight_line(tmp_path, make_arena):
+    r, rec = run(tmp_path, make_arena(obstacles=[(8.0, 5.05, 0.6)], goal=(14.0, 5.0)))
+    assert r["reached"]
+    assert r["collisions"]["major"] == 0
+    # The payload centre passed the obstacle with room to spare.
+    pts = np.array([[p["x_m"], p["y_m"]] for p in rec["/payload"]])
+    clearance = np.min(np.hypot(pts[:, 0] - 8.0, pts[:, 1] - 5.05)) - 0.6
+    assert clearance > 0.5
+
+
+def test_only_the_robot_facing_the_obstacle_sees_it_and_the_team_turns(tmp_path, make_arena):
+    r, rec = run(tmp_path, make_arena(obstacles=[(7.0, 5.3, 0.5)], goal=(14.0, 5.0)))
+    first_seen = {}
+    for msg in rec["/robots"]:
+        for rob in msg["robots"]:
+            if rob["d_obs_m"] is not None:
+                first_seen.setdefault(rob["id"], msg["t_s"])
+    assert 0 in first_seen  # the front robot
+    t0 = first_seen[0]
+    # For the first second after the front robot saw it, nobody else did.
+    assert all(t > t0 + 1.0 for k, t in first_seen.items() if k != 0)
+    # Yet every robot's negotiated heading turned away (right, since it is left of the line).
+    k0 = next(i for i, m in enumerate(rec["/robots"]) if m["t_s"] >= t0 + 1.0)
+    for rob in rec["/robots"][k0]["robots"]:
+        assert rob["theta_social_rad"] < math.radians(-5), rob
+    assert r["reached"]
+    assert r["collisions"]["major"] == 0
+
+
+def test_a_failed_robot_is_dragged_and_the_team_still_arrives(tmp_path, make_arena):
+    r, rec = run(tmp_path, make_arena(goal=(10.0, 5.0)), robots=3, fail=[1])
+    assert r["reached"]
+    assert r["failed"] == 1
+    failed_rows = [m["robots"][1] for m in rec["/robots"]]
+    assert all(row["failed"] and row["theta_social_rad"] is None for row in failed_rows)
+    # The failed robot moved with the payload (dragged), though it never drove.
+    assert failed_rows[-1]["x_m"] - failed_rows[0]["x_m"] > 6.0
+    healthy, _ = run(tmp_path / "h", make_arena(goal=(10.0, 5.0)), robots=3)
+    assert r["completion_time_s"] > healthy["completion_time_s"]  # drag slows the team
+
+
+def test_runs_are_reproducible(tmp_path, make_arena):
+    a = make_arena(obstacles=[(8.0, 5.4, 0.5)], goal=(12.0, 5.0))
+    r1, rec1 = run(tmp_path / "1", a, seed=3)
+    r2, rec2 = run(tmp_path / "2", a, seed=3)
+    assert r1["completion_time_s"] == r2["completion_time_s"]
+    assert rec1["/payload"][-1] == rec2["/payload"][-1]
+
+
+def test_time_limit_grows_with_distance(make_arena):
+    from sim_harness.run import default_time_limit_s
+
+    assert default_time_limit_s(40.0) > default_time_limit_s(10.0) >= 40.0 / 0.25
+
+
+@pytest.mark.parametrize("n", [6, 15])
+def test_large_teams_are_built_and_move(tmp_path, make_arena, n):
+    r, rec = run(
+        tmp_path, make_arena(goal=(12.0, 5.0), size=(18.0, 10.0)), robots=n, max_time_s=8.0
+    )
+    assert r["robots"] == n and len(rec["/robots"][0]["robots"]) == n
+    assert rec["/payload"][-1]["x_m"] > 3.0  # moving toward the goal

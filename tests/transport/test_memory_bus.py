@@ -1,0 +1,68 @@
+import math
+
+from coopnav.core import NeighbourState
+from coopnav.transport.bus import BusConfig
+from coopnav.transport.memory import InMemoryNetwork
+from coopnav.transport.messages import Envelope
+
+
+def env(rid, seq, t, pos, team="t"):
+    return Envelope(team, 1, seq, t, NeighbourState(rid, 0.1 * rid, None), pos)
+
+
+def test_range_limit_and_nearest_first():
+    net = InMemoryNetwork("t", 5, BusConfig(comm_range_m=2.0, max_neighbours=2))
+    eps = [net.endpoint(k) for k in range(5)]
+    positions = [(0.0, 0.0), (1.5, 0.0), (0.5, 0.0), (1.0, 0.0), (3.0, 0.0)]
+    for k, ep in enumerate(eps):
+        ep.publish(env(k, 1, 0.0, positions[k]))
+    net.step()
+    heard = eps[0].heard(positions[0], 0.0)
+    assert [m.robot_id for m in heard] == [2, 3]  # nearest two within 2 m
+    heard4 = eps[4].heard(positions[4], 0.0)
+    assert [m.robot_id for m in heard4] == [1, 3]  # robot 0 and 2 are beyond 2 m
+
+
+def test_latency_in_ticks():
+    net = InMemoryNetwork("t", 2, latency_ticks=3)
+    a, b = net.endpoint(0), net.endpoint(1)
+    a.publish(env(0, 1, 0.0, (0.0, 0.0)))
+    for k in range(3):
+        assert b.heard((0.0, 0.0), 0.0) == [], k
+        net.step()
+    assert [m.seq for m in b.heard((0.0, 0.0), 0.0)] == [1]
+
+
+def test_loss_is_seeded_and_counted():
+    def run(seed):
+        net = InMemoryNetwork("t", 2, loss=0.3, seed=seed)
+        a, b = net.endpoint(0), net.endpoint(1)
+        got = []
+        for k in range(200):
+            a.publish(env(0, k + 1, k / 60, (0.0, 0.0)))
+            net.step()
+            h = b.heard((0.0, 0.0), k / 60)
+            got.append(h[0].seq if h else None)
+        return got, b.stats.dropped["lost"]
+
+    g1, lost1 = run(5)
+    g2, lost2 = run(5)
+    g3, _ = run(6)
+    assert g1 == g2 and lost1 == lost2
+    assert g1 != g3
+    assert 30 < lost1 < 90
+    # A receiver keeps the last message it did get.
+    assert all(x is not None for x in g1[5:])
+
+
+def test_stale_and_foreign_messages_are_dropped_and_counted():
+    net = InMemoryNetwork("t", 3, BusConfig(stale_after_s=0.5))
+    a, b = net.endpoint(0), net.endpoint(1)
+    a.publish(env(0, 1, 0.0, (0.0, 0.0)))
+    net.endpoint(2).publish(env(2, 1, 0.0, (0.0, 0.0), team="other"))
+    net.step()
+    assert [m.robot_id for m in b.heard((0.0, 0.0), 0.1)] == [0]
+    assert b.stats.dropped["foreign_team"] == 1
+    assert b.heard((0.0, 0.0), 0.7) == []
+    assert b.stats.dropped["stale"] == 1
+    assert math.isfinite(b.stats.received)
