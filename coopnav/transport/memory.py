@@ -40,6 +40,8 @@ class InMemoryNetwork:
         self.tick = 0
         # Per sender: recent (tick, message, lost-for-receiver mask).
         self._queues: dict[int, deque[tuple[int, Envelope, np.ndarray]]] = {}
+        self._due: list[tuple[Envelope, np.ndarray]] = []
+        self._due_tick = -1
 
     def step(self) -> None:
         self.tick += 1
@@ -57,17 +59,25 @@ class InMemoryNetwork:
         )
         q = self._queues.setdefault(msg.robot_id, deque(maxlen=self.latency_ticks + 2))
         q.append((self.tick, msg, lost))
+        if self.latency_ticks == 0:
+            self._due_tick = -1  # deliverable at once: the snapshot is out of date
 
-    def _deliverable(self, sender: int, receiver: int) -> tuple[Envelope | None, bool]:
-        """Newest message of ``sender`` due at ``receiver`` now, and whether it was lost."""
-        q = self._queues.get(sender)
-        if not q:
-            return None, False
-        due = self.tick - self.latency_ticks
-        for sent_tick, msg, lost in reversed(q):
-            if sent_tick <= due:
-                return msg, bool(lost[receiver])
-        return None, False
+    def due(self) -> list[tuple[Envelope, np.ndarray]]:
+        """Each sender's newest message deliverable now, with its lost-for-receiver mask.
+
+        Computed once per tick and shared by every receiver.
+        """
+        if self._due_tick != self.tick:
+            due_tick = self.tick - self.latency_ticks
+            snapshot = []
+            for q in self._queues.values():
+                for sent_tick, msg, lost in reversed(q):
+                    if sent_tick <= due_tick:
+                        snapshot.append((msg, lost))
+                        break
+            self._due = snapshot
+            self._due_tick = self.tick
+        return self._due
 
 
 class InMemoryEndpoint(NeighbourBus):
@@ -83,17 +93,17 @@ class InMemoryEndpoint(NeighbourBus):
         self.stats.sent += 1
 
     def heard(self, position_m: tuple[float, float] | None, now_s: float) -> list[Envelope]:
-        for sender in self.network._queues:
-            if sender == self.robot_id:
-                continue
-            msg, lost = self.network._deliverable(sender, self.robot_id)
-            if msg is None:
+        me = self.robot_id
+        seen = self._seen
+        for msg, lost in self.network.due():
+            sender = msg.state.robot_id
+            if sender == me:
                 continue
             key = (msg.incarnation, msg.seq)
-            if self._seen.get(sender) == key:
+            if seen.get(sender) == key:
                 continue  # already taken (or already lost) this one
-            self._seen[sender] = key
-            if lost:
+            seen[sender] = key
+            if lost[me]:
                 self.stats.dropped["lost"] += 1
                 continue
             self._selector.offer(msg)
