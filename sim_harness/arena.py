@@ -125,6 +125,12 @@ def random_arena(
         if any(math.hypot(x - gx, y - gy) < 3.0 for gx, gy in goals):
             continue
         goals.append((round(x, 2), round(y, 2)))
+    if len(goals) < n_goals:
+        raise ValueError(
+            f"could not place {n_goals} goals 3 m apart in the far half of a "
+            f"{w:.1f} x {h:.1f} m arena (placed {len(goals)}); use a larger "
+            f"arena or fewer goals"
+        )
     obstacles: list[tuple[float, float, float]] = []
     target = int(density * w * h)
     attempts = 0

@@ -4,6 +4,8 @@
                     [--seed S] [--max-time-s T] [--config FILE] [--out DIR] [--json]
     coopnav-sim arena --seed N --out FILE
     coopnav-sim demo [--out DIR]
+    coopnav-sim bench {success,scalability,robustness,convergence,all} [--jobs N] [--seed S]
+                      [--quick] [--negotiation LIST] [--resume] [--out DIR] [--json]
 
 User errors (a malformed arena or config file, an impossible option) are
 reported as ``error: ...`` naming the file, the field and the problem, with
@@ -160,6 +162,82 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0 if result["reached"] else 1
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    import time
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sim_harness.bench import BENCHES, SCHEMES, execute, plan, summarise
+    from sim_harness.bench_report import write_outputs
+
+    benches = list(BENCHES) if args.bench == "all" else [args.bench]
+    schemes = list(SCHEMES) if args.negotiation == "all" else args.negotiation.split(",")
+    bad = [s for s in schemes if s not in SCHEMES]
+    if bad:
+        raise UserError(
+            f"--negotiation: unknown scheme(s) {bad}; choose from {', '.join(SCHEMES)} or 'all'"
+        )
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be at least 1, got {args.jobs}")
+    config = ""
+    if args.config is not None:
+        load_config(args.config)  # report a bad file now, not in every worker
+        config = str(args.config.resolve())
+    jobs = [j for s in schemes for b in benches for j in plan(b, s, args.seed, args.quick, config)]
+    t0 = time.perf_counter()
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]bench"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[last]}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=args.json and not console.is_terminal,
+    ) as bar:
+        task = bar.add_task("bench", total=len(jobs), last="")
+
+        def done(row: dict[str, Any]) -> None:
+            r = row["result"]
+            bar.update(
+                task,
+                advance=1,
+                last=f"{row['key']}: {'reached' if r['reached'] else 'NOT reached'}",
+            )
+
+        rows = execute(jobs, args.out, args.jobs, args.resume, on_done=done)
+    wall = time.perf_counter() - t0
+    summaries = {
+        s: {
+            b: summarise(b, [r for r in rows if r["job"]["scheme"] == s and r["job"]["bench"] == b])
+            for b in benches
+        }
+        for s in schemes
+    }
+    meta = {
+        "benches": benches,
+        "schemes": schemes,
+        "seed": args.seed,
+        "quick": args.quick,
+        "config": config or None,
+        "jobs": args.jobs,
+        "wall_time_s": wall,
+        "runs": len(rows),
+    }
+    figures = write_outputs(args.out, summaries, rows, wall, meta)
+    primary = summaries[schemes[0]]
+    if args.json:
+        print(json.dumps({**primary, "by_scheme": summaries, "meta": meta}))
+    else:
+        print((args.out / "summary.md").read_text())
+        print(
+            f"{len(rows)} runs in {wall:.0f} s; results in {args.out}/results.json, "
+            f"{len(figures)} figures in {args.out}/"
+        )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="coopnav-sim", description="Run robot teams in pybullet.")
     ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
@@ -196,6 +274,30 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--arena-seed", type=int, default=1)
     demo.add_argument("--goal", type=int, default=1)
     demo.set_defaults(func=cmd_demo)
+    bench = sub.add_parser("bench", help="the paper's experiments")
+    bench.add_argument(
+        "bench", choices=["success", "scalability", "robustness", "convergence", "all"]
+    )
+    bench.add_argument("--jobs", type=int, default=1, help="parallel processes")
+    bench.add_argument("--seed", type=int, default=1, help="chooses arenas and noise")
+    bench.add_argument("--quick", action="store_true", help="a small version (tests, CI)")
+    bench.add_argument(
+        "--negotiation",
+        default="paper",
+        help="scheme(s) to run, comma-separated, or 'all' (paper, ferrante, average, none)",
+    )
+    bench.add_argument(
+        "--config",
+        type=Path,
+        help="controller configuration (TOML or JSON) "
+        "for every run, e.g. configs/gentle_trailing.toml",
+    )
+    bench.add_argument(
+        "--resume", action="store_true", help="keep the runs already in --out and do only the rest"
+    )
+    bench.add_argument("--out", type=Path, default=Path("out/bench"))
+    bench.add_argument("--json", action="store_true", help="print the summaries as one JSON line")
+    bench.set_defaults(func=cmd_bench)
     return ap
 
 

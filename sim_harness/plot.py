@@ -28,6 +28,17 @@ def _team_outline(x: float, y: float, yaw: float, length: float, width: float):
     return pts
 
 
+def _draw_team(ax, pose: dict[str, Any], layout: dict[str, Any], **style: Any) -> None:
+    outline = _team_outline(
+        pose["x_m"],
+        pose["y_m"],
+        pose["yaw_rad"],
+        layout["payload_length_m"],
+        layout["payload_width_m"],
+    )
+    ax.add_patch(Polygon(outline, closed=True, **style))
+
+
 def plot_trajectory(
     record: dict[str, list[Any]], path: str | Path, result: dict[str, Any] | None = None
 ) -> Path:
@@ -55,40 +66,9 @@ def plot_trajectory(
         xs = [p["x_m"] for p in poses]
         ys = [p["y_m"] for p in poses]
         for k in range(SNAPSHOT_EVERY, len(poses) - 1, SNAPSHOT_EVERY):
-            p = poses[k]
-            ax.add_patch(
-                Polygon(
-                    _team_outline(
-                        p["x_m"],
-                        p["y_m"],
-                        p["yaw_rad"],
-                        lay["payload_length_m"],
-                        lay["payload_width_m"],
-                    ),
-                    closed=True,
-                    fc="0.75",
-                    ec="0.45",
-                    lw=0.6,
-                    alpha=0.8,
-                )
-            )
+            _draw_team(ax, poses[k], lay, fc="0.75", ec="0.45", lw=0.6, alpha=0.8)
         for p, label in ((poses[0], "start"), (poses[-1], "end")):
-            ax.add_patch(
-                Polygon(
-                    _team_outline(
-                        p["x_m"],
-                        p["y_m"],
-                        p["yaw_rad"],
-                        lay["payload_length_m"],
-                        lay["payload_width_m"],
-                    ),
-                    closed=True,
-                    fc="tab:blue",
-                    ec="k",
-                    lw=0.8,
-                    alpha=0.9,
-                )
-            )
+            _draw_team(ax, p, lay, fc="tab:blue", ec="k", lw=0.8, alpha=0.9)
             ax.annotate(
                 label, (p["x_m"], p["y_m"]), textcoords="offset points", xytext=(6, 6), fontsize=8
             )

@@ -396,9 +396,7 @@ class World:
                         chassis_hit = True
             if not (payload_hit or robots):
                 continue
-            pos, _ = pb.getBasePositionAndOrientation(bid, physicsClientId=c)
-            sx, sy = self.obstacle_start[k]
-            displaced = math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m
+            displaced = self._displaced(k)
             touching.add(k)
             ev = self._open.get(k)
             if ev is None:
@@ -413,14 +411,16 @@ class World:
         # A displaced obstacle counts even after the contact ended (it was pushed).
         for k in list(self._open):
             ev = self._open[k]
-            if k not in touching and not ev.displaced:
-                pos, _ = pb.getBasePositionAndOrientation(self.obstacle_ids[k], physicsClientId=c)
-                sx, sy = self.obstacle_start[k]
-                if math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m:
-                    ev.displaced = ev.major = True
+            if k not in touching and not ev.displaced and self._displaced(k):
+                ev.displaced = ev.major = True
         for k in list(self._open):
             if k not in touching:
                 self._open.pop(k).t_end_s = self.t_s
+
+    def _displaced(self, k: int) -> bool:
+        pos, _ = pb.getBasePositionAndOrientation(self.obstacle_ids[k], physicsClientId=self.client)
+        sx, sy = self.obstacle_start[k]
+        return math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m
 
     def collision_counts(self) -> dict[str, int]:
         major = sum(1 for e in self.events if e.major)

@@ -238,6 +238,33 @@ class FuzzyConfig(_Model):
         (721, 41), description="precomputed control surface grid (heading error x placement)"
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _merge_with_defaults(cls, data: Any) -> Any:
+        """A file names only what it changes: set and rule tables merge with the
+        defaults (per set, per rule row), instead of replacing them."""
+        if not isinstance(data, dict):
+            return data
+        merged = dict(data)
+        defaults = {
+            "heading_error_deg": _default_error_sets,
+            "placement": _default_placement_sets,
+            "steering": _default_steering_sets,
+            "force": _default_force_sets,
+            "force_rules": _default_force_rules,
+        }
+        for key, factory in defaults.items():
+            if isinstance(data.get(key), dict):
+                merged[key] = {**factory(), **data[key]}
+        if isinstance(data.get("steering_rules"), dict):
+            rules = _default_steering_rules()
+            for placement, row in data["steering_rules"].items():
+                rules[placement] = (
+                    {**rules.get(placement, {}), **row} if isinstance(row, dict) else row
+                )
+            merged["steering_rules"] = rules
+        return merged
+
     @model_validator(mode="after")
     def _rules_reference_sets(self) -> FuzzyConfig:
         for name, sets in (

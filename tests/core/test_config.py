@@ -62,3 +62,20 @@ def test_membership_function_points_validated():
         ControllerConfig.model_validate(
             {"motion": {"fuzzy": {"force": {"S": {"points": [0.5, 0.1, 0.9]}}}}}
         )
+
+
+def test_rule_tables_merge_with_the_defaults(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text(
+        '[motion.fuzzy.steering_rules.TRAIL]\nPL = "SR"\n'
+        '[motion.fuzzy.force_rules]\nPL = "M"\n'
+        "[motion.fuzzy.force.S]\npoints = [0.1, 0.3, 0.5]\n"
+    )
+    cfg = load_config(f)
+    fz = cfg.motion.fuzzy
+    default = ControllerConfig().motion.fuzzy
+    assert fz.steering_rules["TRAIL"]["PL"] == "SR"
+    assert fz.steering_rules["TRAIL"]["NL"] == default.steering_rules["TRAIL"]["NL"]
+    assert fz.steering_rules["LEAD"] == default.steering_rules["LEAD"]
+    assert fz.force_rules["PL"] == "M" and fz.force_rules["Z"] == default.force_rules["Z"]
+    assert fz.force["S"].points == (0.1, 0.3, 0.5) and fz.force["F"] == default.force["F"]

@@ -69,3 +69,8 @@ def test_random_arenas_keep_the_minimum_gap_and_are_seeded(seed):
     assert a == random_arena(seed)
     assert 20.0 <= a.size_m[0] <= 30.0
     assert all(a.distance_to_goal(g) > 10.0 for g in range(5))
+
+
+def test_generator_refuses_impossible_goal_counts():
+    with pytest.raises(ValueError, match="could not place 30 goals"):
+        random_arena(1, size_range_m=(10.0, 10.0), n_goals=30)

@@ -1,0 +1,171 @@
+"""The --quick benches: structure, sanity, every run accounted for, determinism, resume."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sim_harness.bench import BENCHES, execute, plan, summarise
+
+
+@pytest.fixture(scope="module")
+def quick_all(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sim_harness.cli",
+            "bench",
+            "all",
+            "--quick",
+            "--jobs",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    return out, json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_summary_json_has_the_documented_keys_and_sane_rates(quick_all):
+    _, s = quick_all
+    for key in (
+        "success.collision_free_rate",
+        "success.minor_or_better_rate",
+        "scalability.completed_rate",
+        "scalability.collisions_major",
+        "robustness.completed_rate",
+        "convergence.cooperation",
+    ):
+        bench, field = key.split(".")
+        assert field in s[bench], key
+    for bench, field in (
+        ("success", "collision_free_rate"),
+        ("success", "minor_or_better_rate"),
+        ("success", "failed_rate"),
+        ("scalability", "completed_rate"),
+        ("robustness", "completed_rate"),
+        ("convergence", "cooperation"),
+    ):
+        assert 0.0 <= s[bench][field] <= 1.0, (bench, field)
+    su = s["success"]
+    assert su["collision_free_rate"] + su["minor_only_rate"] + su["failed_rate"] == pytest.approx(
+        1.0
+    )
+    assert s["scalability"]["collisions_major"] >= 0
+
+
+def test_every_planned_run_is_accounted_for(quick_all):
+    out, s = quick_all
+    planned = {j.key for b in BENCHES for j in plan(b, "paper", 1, quick=True)}
+    results = json.loads((out / "results.json").read_text())
+    assert {r["key"] for r in results["runs"]} == planned
+    assert s["meta"]["runs"] == len(planned)
+    assert sum(s[b]["runs"] for b in BENCHES) == len(planned)
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    assert len(lines) == len(planned)
+
+
+def test_outputs_markdown_and_figures(quick_all):
+    out, _ = quick_all
+    md = (out / "summary.md").read_text()
+    assert "| success: runs without collision | 88% |" in md
+    assert "degree of cooperation" in md
+    for fig in (
+        "fig13_completion_vs_team_size.png",
+        "fig14_heading_error_vs_team_size.png",
+        "fig15_completion_vs_failed.png",
+        "fig16_collisions_vs_failed.png",
+        "fig17_convergence_error.png",
+        "fig18_cooperation.png",
+    ):
+        assert (out / fig).read_bytes()[:4] == b"\x89PNG", fig
+
+
+def test_deterministic_for_a_fixed_seed_whatever_the_job_count(quick_all, tmp_path):
+    out, _ = quick_all
+    first = {r["key"]: r["result"] for r in json.loads((out / "results.json").read_text())["runs"]}
+    jobs = plan("success", "paper", 1, quick=True)
+    rows = execute(jobs, tmp_path, n_jobs=1, resume=False)
+    for row in rows:
+        a, b = row["result"], first[row["key"]]
+        for k in (
+            "reached",
+            "completion_time_s",
+            "collisions",
+            "heading_error_deg",
+            "convergence_error_deg",
+            "cooperation",
+        ):
+            assert a[k] == b[k], (row["key"], k)
+
+
+def test_resume_keeps_finished_runs_and_does_the_rest(tmp_path):
+    jobs = plan("convergence", "paper", 1, quick=True) + plan("success", "paper", 1, quick=True)[:1]
+    first = execute(jobs[:1], tmp_path, n_jobs=1, resume=False)
+    # A torn line from an interrupted write is ignored.
+    with (tmp_path / "runs.jsonl").open("a") as f:
+        f.write('{"key": "torn')
+    seen = []
+    rows = execute(jobs, tmp_path, n_jobs=1, resume=True, on_done=lambda r: seen.append(r))
+    assert [r["key"] for r in rows] == [j.key for j in jobs]
+    assert rows[0] == first[0]  # taken from the file, not rerun
+    assert len(seen) == len(jobs)
+    assert summarise("convergence", rows[:1])["runs"] == 1
+
+
+def test_baselines_run_on_the_same_courses(tmp_path):
+    paper = plan("success", "paper", 1, quick=True)
+    ferrante = plan("success", "ferrante", 1, quick=True)
+    strip = [(j.arena, j.goal, j.robots, j.fail, j.seed) for j in paper]
+    assert strip == [(j.arena, j.goal, j.robots, j.fail, j.seed) for j in ferrante]
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sim_harness.cli",
+            "bench",
+            "convergence",
+            "--quick",
+            "--negotiation",
+            "paper,none",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    s = json.loads(p.stdout.strip().splitlines()[-1])
+    assert set(s["by_scheme"]) == {"paper", "none"}
+    md = (tmp_path / "summary.md").read_text()
+    assert "| figure | paper | paper | none |" in md
+
+
+def test_unknown_scheme_is_a_user_error(tmp_path):
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sim_harness.cli",
+            "bench",
+            "success",
+            "--negotiation",
+            "vote",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "unknown scheme" in p.stderr and "Traceback" not in p.stderr
