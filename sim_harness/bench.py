@@ -44,10 +44,13 @@ class Job:
     seed: int
     series: bool = False  # keep the per-step convergence/cooperation series
     config: str = ""  # controller configuration file ("" = defaults)
+    selection: str = "nearest"  # neighbour selection on the bus
 
     @property
     def key(self) -> str:
         variant = f"+{Path(self.config).stem}" if self.config else ""
+        if self.selection != "nearest":
+            variant += f"+{self.selection}"
         return (
             f"{self.bench}/{self.scheme}{variant}/{self.arena}/g{self.goal}/n{self.robots}"
             f"/f{self.fail}/s{self.seed}"
@@ -109,11 +112,13 @@ def arena_for(name: str) -> Arena:
     raise ValueError(f"unknown bench arena {name!r}")
 
 
-def plan(bench: str, scheme: str, seed: int, quick: bool, config: str = "") -> list[Job]:
-    """The runs of one bench for one negotiation scheme (and configuration file)."""
+def plan(bench: str, scheme: str, seed: int, quick: bool, config: str = "",
+         selection: str = "nearest") -> list[Job]:
+    """The runs of one bench for one negotiation scheme (configuration, neighbour selection)."""
     import dataclasses
 
-    return [dataclasses.replace(j, config=config) for j in _plan(bench, scheme, seed, quick)]
+    return [dataclasses.replace(j, config=config, selection=selection)
+            for j in _plan(bench, scheme, seed, quick)]
 
 
 def _plan(bench: str, scheme: str, seed: int, quick: bool) -> list[Job]:
@@ -171,9 +176,12 @@ def run_job(job: Job) -> dict[str, Any]:
     arena = arena_for(job.arena)
     row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
     with tempfile.TemporaryDirectory(prefix="coopnav-bench-") as d:
+        from coopnav.transport.bus import BusConfig
+
         result = run_team(
             RunSpec(
                 arena=arena,
+                bus=BusConfig(selection=job.selection),
                 goal_index=job.goal,
                 robots=job.robots,
                 fail=job.fail,

@@ -66,6 +66,8 @@ def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
         cfg = cfg.model_copy(
             update={"negotiation": cfg.negotiation.model_copy(update={"scheme": args.negotiation})}
         )
+    from coopnav.transport.bus import BusConfig
+
     spec = RunSpec(
         arena=arena,
         goal_index=args.goal,
@@ -75,6 +77,7 @@ def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
         max_time_s=args.max_time_s,
         config=cfg,
         out_dir=args.out,
+        bus=BusConfig(selection=getattr(args, "neighbour_selection", "nearest")),
         gui=getattr(args, "gui", False),
     )
     with _progress_bar(not quiet and sys.stderr.isatty()) as bar:
@@ -184,7 +187,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.config is not None:
         load_config(args.config)  # report a bad file now, not in every worker
         config = str(args.config.resolve())
-    jobs = [j for s in schemes for b in benches for j in plan(b, s, args.seed, args.quick, config)]
+    jobs = [
+        j
+        for s in schemes
+        for b in benches
+        for j in plan(b, s, args.seed, args.quick, config, args.neighbour_selection)
+    ]
     t0 = time.perf_counter()
     console = Console(stderr=True)
     with Progress(
@@ -221,6 +229,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "quick": args.quick,
         "config": config or None,
+        "neighbour_selection": args.neighbour_selection,
         "jobs": args.jobs,
         "wall_time_s": wall,
         "runs": len(rows),
@@ -261,6 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["paper", "ferrante", "average", "none"],
         help="override the configuration's negotiation scheme",
     )
+    run.add_argument(
+        "--neighbour-selection",
+        choices=["nearest", "ring"],
+        default="nearest",
+        help="how each robot picks its two neighbours",
+    )
     run.add_argument("--out", type=Path, help="write result.json, record.mcap, trajectory.png")
     run.add_argument("--json", action="store_true", help="print the result as one JSON line")
     run.add_argument("--gui", action="store_true", help="pybullet GUI (needs a display)")
@@ -291,6 +306,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="controller configuration (TOML or JSON) "
         "for every run, e.g. configs/gentle_trailing.toml",
+    )
+    bench.add_argument(
+        "--neighbour-selection",
+        choices=["nearest", "ring"],
+        default="nearest",
+        help="how each robot picks its two neighbours (see docs/experiments.md)",
     )
     bench.add_argument(
         "--resume", action="store_true", help="keep the runs already in --out and do only the rest"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import secrets
 from dataclasses import dataclass
 
@@ -83,6 +84,16 @@ class Agent:
         log.error("%s", fault)
         return fault
 
+    def _team_centre(self, frame: SensorFrame) -> tuple[float, float] | None:
+        """The payload centre, from this robot's position, heading and mounting."""
+        if frame.position_m is None:
+            return None
+        m = self.controller.mounting
+        yaw = frame.yaw_rad - m.yaw_rad
+        c, s = math.cos(yaw), math.sin(yaw)
+        return (frame.position_m[0] - (c * m.x_m - s * m.y_m),
+                frame.position_m[1] - (s * m.x_m + c * m.y_m))
+
     def tick(self) -> TickRecord:
         if self.fault is not None:
             raise self.fault
@@ -92,7 +103,7 @@ class Agent:
             frame = _validate(self.hal.read())
         except HalError as exc:
             raise self._stop_safely("sensor read failed", exc) from exc
-        heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s))
+        heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, self._team_centre(frame)))
         try:
             out = self.controller.step(
                 Perception(frame.yaw_rad, frame.scan, frame.light),

@@ -13,6 +13,7 @@ import abc
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -28,6 +29,12 @@ class BusConfig(BaseModel):
     comm_range_m: float = Field(3.0, gt=0.0, description="neighbours farther away are not heard")
     max_neighbours: int = Field(2, ge=0, le=16)
     stale_after_s: float = Field(0.5, gt=0.0, description="a neighbour silent this long is dropped")
+    selection: Literal["nearest", "ring"] = Field(
+        "nearest",
+        description="nearest: the nearest robots first; ring: the nearest robot on each side "
+        "around the team's centre first (keeps a rigid team's communication graph connected "
+        "with two neighbours), then the nearest others",
+    )
 
 
 @dataclass
@@ -69,9 +76,17 @@ class NeighbourSelector:
         self.latest.pop(robot_id, None)
 
     def select(
-        self, position_m: tuple[float, float] | None, now_s: float
+        self,
+        position_m: tuple[float, float] | None,
+        now_s: float,
+        centre_m: tuple[float, float] | None = None,
     ) -> list[tuple[float, Envelope]]:
-        """(distance, message) of the heard neighbours, nearest first."""
+        """(distance, message) of the heard neighbours, nearest first.
+
+        With ``selection = "ring"`` and the team's centre known, the nearest
+        robot counter-clockwise and the nearest clockwise around the centre
+        are taken first.
+        """
         heard = []
         for rid, msg in list(self.latest.items()):
             if now_s - msg.t_s > self.cfg.stale_after_s:
@@ -86,7 +101,29 @@ class NeighbourSelector:
                 d = math.inf  # no positions: heard, ordered last (by id)
             heard.append((d, rid, msg))
         heard.sort(key=lambda x: (x[0], x[1]))
-        return [(d, m) for d, _, m in heard[: self.cfg.max_neighbours]]
+        limit = self.cfg.max_neighbours
+        if self.cfg.selection == "ring" and centre_m is not None and position_m is not None:
+            heard = _ring_first(heard, position_m, centre_m)[:limit]
+            heard.sort(key=lambda x: (x[0], x[1]))
+            return [(d, m) for d, _, m in heard]
+        return [(d, m) for d, _, m in heard[:limit]]
+
+
+def _ring_first(heard: list[tuple[float, int, Envelope]], position_m: tuple[float, float],
+                centre_m: tuple[float, float]) -> list[tuple[float, int, Envelope]]:
+    """The angularly nearest robot on each side around the centre, then the rest by distance."""
+    a0 = math.atan2(position_m[1] - centre_m[1], position_m[0] - centre_m[0])
+    best: dict[bool, tuple[float, int]] = {}
+    for k, (_d, _rid, msg) in enumerate(heard):
+        if msg.position_m is None:
+            continue
+        a = math.atan2(msg.position_m[1] - centre_m[1], msg.position_m[0] - centre_m[0])
+        da = math.remainder(a - a0, 2.0 * math.pi)
+        side = da > 0.0
+        if side not in best or abs(da) < best[side][0]:
+            best[side] = (abs(da), k)
+    first = sorted({k for _, k in best.values()})
+    return [heard[k] for k in first] + [h for k, h in enumerate(heard) if k not in first]
 
 
 class NeighbourBus(abc.ABC):
@@ -100,13 +137,24 @@ class NeighbourBus(abc.ABC):
         """Send this robot's message to whoever can hear it."""
 
     @abc.abstractmethod
-    def heard(self, position_m: tuple[float, float] | None, now_s: float) -> list[Envelope]:
-        """The neighbours' latest messages this robot uses now, nearest first."""
+    def heard(
+        self,
+        position_m: tuple[float, float] | None,
+        now_s: float,
+        centre_m: tuple[float, float] | None = None,
+    ) -> list[Envelope]:
+        """The neighbours' latest messages this robot uses now, nearest first.
+
+        ``centre_m`` is the team's centre as this robot estimates it (used by
+        ring selection)."""
 
     def neighbours(
-        self, position_m: tuple[float, float] | None, now_s: float
+        self,
+        position_m: tuple[float, float] | None,
+        now_s: float,
+        centre_m: tuple[float, float] | None = None,
     ) -> list[NeighbourState]:
-        return [m.state for m in self.heard(position_m, now_s)]
+        return [m.state for m in self.heard(position_m, now_s, centre_m)]
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources."""

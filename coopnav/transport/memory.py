@@ -92,7 +92,8 @@ class InMemoryEndpoint(NeighbourBus):
         self.network._publish(msg)
         self.stats.sent += 1
 
-    def heard(self, position_m: tuple[float, float] | None, now_s: float) -> list[Envelope]:
+    def heard(self, position_m: tuple[float, float] | None, now_s: float,
+              centre_m: tuple[float, float] | None = None) -> list[Envelope]:
         me = self.robot_id
         seen = self._seen
         for msg, lost in self.network.due():
@@ -107,4 +108,4 @@ class InMemoryEndpoint(NeighbourBus):
                 self.stats.dropped["lost"] += 1
                 continue
             self._selector.offer(msg)
-        return [m for _, m in self._selector.select(position_m, now_s)]
+        return [m for _, m in self._selector.select(position_m, now_s, centre_m)]

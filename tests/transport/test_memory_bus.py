@@ -66,3 +66,20 @@ def test_stale_and_foreign_messages_are_dropped_and_counted():
     assert b.heard((0.0, 0.0), 0.7) == []
     assert b.stats.dropped["stale"] == 1
     assert math.isfinite(b.stats.received)
+
+
+def test_ring_selection_takes_one_neighbour_on_each_side():
+    # Five robots on a circle round (0, 0); robot 0 at angle 0. The two nearest
+    # are both counter-clockwise, so "nearest" picks them; "ring" picks one per side.
+    import math as m
+
+    angles = [0.0, 0.5, 1.0, -1.6, 3.0]
+    pos = [(m.cos(a), m.sin(a)) for a in angles]
+    for selection, expected in (("nearest", [1, 2]), ("ring", [1, 3])):
+        net = InMemoryNetwork("t", 5, BusConfig(comm_range_m=5.0, selection=selection))
+        eps = [net.endpoint(k) for k in range(5)]
+        for k, ep in enumerate(eps):
+            ep.publish(env(k, 1, 0.0, pos[k]))
+        net.step()
+        heard = eps[0].heard(pos[0], 0.0, centre_m=(0.0, 0.0))
+        assert sorted(x.robot_id for x in heard) == expected, selection
