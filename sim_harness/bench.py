@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.core import ControllerConfig
-from sim_harness.arena import Arena, Goal, Obstacle, Pose, random_arena
+from sim_harness.arena import Arena, Goal, Light, Obstacle, Pose, random_arena
 
 BENCHES = ("success", "scalability", "robustness", "convergence")
 SCHEMES = ("paper", "ferrante", "average", "none")
@@ -71,13 +71,19 @@ def scalability_arena() -> Arena:
 
 
 def convergence_arena() -> Arena:
-    """A 3-robot team meets one obstacle slightly off the straight line to the goal."""
+    """A 3-robot team meets one obstacle slightly off the straight line to the goal.
+
+    The light is mounted 3 m high, so the team keeps it in view over the obstacle
+    and avoids with the goal known (Eq. 2), as in the paper's Fig. 17-18; with a
+    low light the obstacle hides the goal and the team turns away from it instead
+    (step 13).
+    """
     return Arena(
         name="convergence",
         size_m=(20.0, 10.0),
         obstacles=(Obstacle(x_m=8.0, y_m=5.25, radius_m=0.6),),
         start=Pose(x_m=2.0, y_m=5.0, yaw_deg=0.0),
-        goals=(Goal(x_m=16.0, y_m=5.0),),
+        goals=(Goal(x_m=16.0, y_m=5.0, light=Light(x_m=16.0, y_m=5.0, z_m=3.0)),),
     )
 
 
