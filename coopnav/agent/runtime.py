@@ -106,7 +106,7 @@ class Agent:
         heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, self._team_centre(frame)))
         try:
             out = self.controller.step(
-                Perception(frame.yaw_rad, frame.scan, frame.light),
+                Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),
                 [m.state for m in heard],
                 frame.stamp_s,
             )

@@ -124,7 +124,7 @@ class TransportConfig(_Model):
 
 
 class BacktrackConfig(_Model):
-    """Backtracking after a too-close reading."""
+    """Backtracking after a too-close reading, or when the robot is stuck."""
 
     duration_s: float = Field(1.0, gt=0.0, le=30.0, description="length of one episode")
     force_fraction: float = Field(
@@ -133,6 +133,14 @@ class BacktrackConfig(_Model):
         le=1.0,
         description="drive force while backtracking, as a fraction of the maximum",
     )
+    stall_window_s: float = Field(
+        3.0,
+        ge=0.0,
+        le=60.0,
+        description="a robot that drives but moves less than stall_distance_m in this long is "
+        "stuck and backtracks (0 disables; needs a position estimate)",
+    )
+    stall_distance_m: float = Field(0.05, gt=0.0, le=5.0)
 
 
 class MembershipFunction(_Model):

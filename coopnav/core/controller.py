@@ -6,6 +6,7 @@ Deterministic given its inputs: no clock (the caller passes ``now_s``), no I/O.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 
 from coopnav.core.behaviours import goal_bearing, nearest_obstacle
@@ -43,6 +44,8 @@ class RobotController:
         self.backtrack_dir = -1
         self._last_message: NeighbourState | None = None
         self._goal_seen: tuple[float, float] | None = None  # (world bearing, time)
+        # (time, position) samples while driving forward, for stall detection.
+        self._track: deque[tuple[float, tuple[float, float]]] = deque()
 
     def team_yaw(self, robot_yaw_rad: float) -> float:
         return wrap(robot_yaw_rad - self.mounting.yaw_rad)
@@ -52,6 +55,20 @@ class RobotController:
         centre, forward (+1) when it is behind."""
         ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
         return -1 if self.mounting.x_m + ahead_of_robot > 0.0 else 1
+
+    def _stalled(self, position_m: tuple[float, float] | None, now_s: float) -> bool:
+        window = self.cfg.backtrack.stall_window_s
+        if position_m is None or window <= 0.0:
+            return False
+        track = self._track
+        track.append((now_s, position_m))
+        while track and now_s - track[0][0] > window:
+            track.popleft()
+        t0, p0 = track[0]
+        if now_s - t0 < 0.9 * window:
+            return False  # not watched long enough yet
+        moved = math.hypot(position_m[0] - p0[0], position_m[1] - p0[1])
+        return moved < self.cfg.backtrack.stall_distance_m
 
     @property
     def message(self) -> NeighbourState | None:
@@ -81,9 +98,17 @@ class RobotController:
 
         # Avoid obstacle: too close starts an episode of our own (never because
         # of a neighbour; mediation adopts neighbours' episodes).
-        if obstacle is not None and obstacle.too_close and now_s >= self.backtrack_until_s:
-            self.backtrack_until_s = now_s + cfg.backtrack.duration_s
-            self.backtrack_dir = self._backtrack_direction(obstacle, team_yaw)
+        if now_s >= self.backtrack_until_s:
+            if obstacle is not None and obstacle.too_close:
+                self.backtrack_until_s = now_s + cfg.backtrack.duration_s
+                self.backtrack_dir = self._backtrack_direction(obstacle, team_yaw)
+                self._track.clear()
+            elif self._stalled(perception.position_m, now_s):
+                # Driving but not moving: pressed against something no working
+                # sensor sees (a failed robot's side is blind). Back off.
+                self.backtrack_until_s = now_s + cfg.backtrack.duration_s
+                self.backtrack_dir = -1
+                self._track.clear()
 
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)

@@ -70,11 +70,13 @@ class Mounting:
 
 @dataclass(frozen=True, slots=True)
 class Perception:
-    """What one robot senses in one control step."""
+    """What one robot senses in one control step (``position_m``: its position
+    estimate, if it has one; used to notice that it is stuck)."""
 
     yaw_rad: float
     scan: RangeScan
     light: LightReading | None
+    position_m: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)

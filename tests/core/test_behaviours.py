@@ -128,3 +128,31 @@ def test_team_heading_turns_toward_visible_goal():
         out = r.step(perception(goal_rel=1.0), [], k / 60)
     assert abs(angle_diff(out.theta_social_rad, 1.0)) < 1e-3
     assert out.command.steering_rad > 0.0  # leading robot steers left toward it
+
+
+def _at(x, goal_rel=0.0):
+    p = perception(goal_rel=goal_rel)
+    from dataclasses import replace
+
+    return replace(p, position_m=(x, 0.0))
+
+
+def test_a_robot_that_drives_but_does_not_move_backtracks():
+    cfg = ControllerConfig()
+    stuck = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    moving = RobotController(1, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    window = cfg.backtrack.stall_window_s
+    n = int(window * 60) + 5
+    for k in range(n):
+        out_stuck = stuck.step(_at(1.0 + 0.0001 * k), [], k / 60)
+        out_moving = moving.step(_at(1.0 + 0.005 * k), [], k / 60)
+        if k < int(0.85 * window * 60):
+            assert out_stuck.state is MotionState.FORWARD
+    assert out_stuck.state is MotionState.BACKTRACK and out_stuck.message.backtrack_dir == -1
+    assert out_stuck.command.drive_force_n < 0.0
+    assert out_moving.state is MotionState.FORWARD
+    # Without a position estimate nothing is inferred.
+    blind = RobotController(2, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    for k in range(n):
+        out = blind.step(perception(goal_rel=0.0), [], k / 60)
+    assert out.state is MotionState.FORWARD
