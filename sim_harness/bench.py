@@ -118,13 +118,16 @@ def arena_for(name: str) -> Arena:
     raise ValueError(f"unknown bench arena {name!r}")
 
 
-def plan(bench: str, scheme: str, seed: int, quick: bool, config: str = "",
-         selection: str = "nearest") -> list[Job]:
+def plan(
+    bench: str, scheme: str, seed: int, quick: bool, config: str = "", selection: str = "nearest"
+) -> list[Job]:
     """The runs of one bench for one negotiation scheme (configuration, neighbour selection)."""
     import dataclasses
 
-    return [dataclasses.replace(j, config=config, selection=selection)
-            for j in _plan(bench, scheme, seed, quick)]
+    return [
+        dataclasses.replace(j, config=config, selection=selection)
+        for j in _plan(bench, scheme, seed, quick)
+    ]
 
 
 def _plan(bench: str, scheme: str, seed: int, quick: bool) -> list[Job]:

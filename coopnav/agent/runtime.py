@@ -91,8 +91,10 @@ class Agent:
         m = self.controller.mounting
         yaw = frame.yaw_rad - m.yaw_rad
         c, s = math.cos(yaw), math.sin(yaw)
-        return (frame.position_m[0] - (c * m.x_m - s * m.y_m),
-                frame.position_m[1] - (s * m.x_m + c * m.y_m))
+        return (
+            frame.position_m[0] - (c * m.x_m - s * m.y_m),
+            frame.position_m[1] - (s * m.x_m + c * m.y_m),
+        )
 
     def tick(self) -> TickRecord:
         if self.fault is not None:

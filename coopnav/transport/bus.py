@@ -109,8 +109,11 @@ class NeighbourSelector:
         return [(d, m) for d, _, m in heard[:limit]]
 
 
-def _ring_first(heard: list[tuple[float, int, Envelope]], position_m: tuple[float, float],
-                centre_m: tuple[float, float]) -> list[tuple[float, int, Envelope]]:
+def _ring_first(
+    heard: list[tuple[float, int, Envelope]],
+    position_m: tuple[float, float],
+    centre_m: tuple[float, float],
+) -> list[tuple[float, int, Envelope]]:
     """The angularly nearest robot on each side around the centre, then the rest by distance."""
     a0 = math.atan2(position_m[1] - centre_m[1], position_m[0] - centre_m[0])
     best: dict[bool, tuple[float, int]] = {}

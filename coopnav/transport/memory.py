@@ -92,8 +92,12 @@ class InMemoryEndpoint(NeighbourBus):
         self.network._publish(msg)
         self.stats.sent += 1
 
-    def heard(self, position_m: tuple[float, float] | None, now_s: float,
-              centre_m: tuple[float, float] | None = None) -> list[Envelope]:
+    def heard(
+        self,
+        position_m: tuple[float, float] | None,
+        now_s: float,
+        centre_m: tuple[float, float] | None = None,
+    ) -> list[Envelope]:
         me = self.robot_id
         seen = self._seen
         for msg, lost in self.network.due():
