@@ -87,3 +87,28 @@ def test_large_teams_are_built_and_move(tmp_path, make_arena, n):
     )
     assert r["robots"] == n and len(rec["/robots"][0]["robots"]) == n
     assert rec["/payload"][-1]["x_m"] > 3.0  # moving toward the goal
+
+
+@pytest.mark.parametrize(("selection", "connected"), [("nearest", False), ("ring", True)])
+def test_ring_selection_connects_a_large_team_in_a_real_run(
+    tmp_path, make_arena, selection, connected
+):
+    """Who actually heard whom, read back from the record of a 9-robot run."""
+    import networkx as nx
+
+    from coopnav.transport.bus import BusConfig
+
+    _, rec = run(
+        tmp_path,
+        make_arena(goal=(12.0, 5.0)),
+        robots=9,
+        max_time_s=2.0,
+        bus=BusConfig(selection=selection),
+    )
+    g = nx.DiGraph()
+    g.add_nodes_from(range(9))
+    for m in rec["/neighbours"][-10:]:
+        for h in m["heard"]:
+            g.add_edge(h["sender"], h["receiver"])
+    assert all(g.in_degree(n) <= 2 for n in g)  # never more than two neighbours
+    assert nx.is_strongly_connected(g) is connected
