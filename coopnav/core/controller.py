@@ -56,6 +56,11 @@ class RobotController:
         ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
         return -1 if self.mounting.x_m + ahead_of_robot > 0.0 else 1
 
+    def _start_backtrack(self, now_s: float, direction: int) -> None:
+        self.backtrack_until_s = now_s + self.cfg.backtrack.duration_s
+        self.backtrack_dir = direction
+        self._track.clear()
+
     def _stalled(self, position_m: tuple[float, float] | None, now_s: float) -> bool:
         window = self.cfg.backtrack.stall_window_s
         if position_m is None or window <= 0.0:
@@ -100,15 +105,11 @@ class RobotController:
         # of a neighbour; mediation adopts neighbours' episodes).
         if now_s >= self.backtrack_until_s:
             if obstacle is not None and obstacle.too_close:
-                self.backtrack_until_s = now_s + cfg.backtrack.duration_s
-                self.backtrack_dir = self._backtrack_direction(obstacle, team_yaw)
-                self._track.clear()
+                self._start_backtrack(now_s, self._backtrack_direction(obstacle, team_yaw))
             elif self._stalled(perception.position_m, now_s):
                 # Driving but not moving: pressed against something no working
                 # sensor sees (a failed robot's side is blind). Back off.
-                self.backtrack_until_s = now_s + cfg.backtrack.duration_s
-                self.backtrack_dir = -1
-                self._track.clear()
+                self._start_backtrack(now_s, -1)
 
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
