@@ -15,8 +15,10 @@ import numpy as np
 
 from coopnav.core import (
     ControllerConfig,
+    ControlOutput,
     LightReading,
     Mounting,
+    NeighbourState,
     Perception,
     RangeScan,
     RobotController,
@@ -25,25 +27,65 @@ from coopnav.core import (
 from coopnav.core.geometry import circular_std
 
 
+class Chain:
+    """Robots in a row; robot i hears robots i-1 and i+1 (at most two neighbours),
+    each round using the messages its neighbours published in the round before."""
+
+    def __init__(
+        self,
+        n: int,
+        cfg: ControllerConfig | None = None,
+        initial_headings: list[float] | None = None,
+    ) -> None:
+        self.cfg = cfg or ControllerConfig()
+        init = initial_headings or [0.0] * n
+        self.robots = [
+            RobotController(
+                i,
+                Mounting(x_m=0.5 - i / max(1, n - 1), y_m=0.0, half_length_m=0.5),
+                self.cfg,
+                initial_heading_rad=init[i],
+            )
+            for i in range(n)
+        ]
+        self.t = 0.0
+        self.outputs: list[ControlOutput] = []
+
+    def neighbours_of(self, i: int) -> list[NeighbourState]:
+        return [
+            m
+            for j in (i - 1, i + 1)
+            if 0 <= j < len(self.robots) and (m := self.robots[j].message) is not None
+        ]
+
+    def round(self, perceptions: list[Perception]) -> list[ControlOutput]:
+        inbox = [self.neighbours_of(i) for i in range(len(self.robots))]
+        self.outputs = [
+            r.step(p, nb, self.t) for r, p, nb in zip(self.robots, perceptions, inbox, strict=True)
+        ]
+        self.t += self.cfg.control_period_s
+        return self.outputs
+
+    @property
+    def headings(self) -> list[float]:
+        return [r.theta_social_rad for r in self.robots]
+
+
 def run_chain(
     n: int, rounds: int, cfg: ControllerConfig, obstacle_deg: float, d_obs_m: float
 ) -> np.ndarray:
-    robots = [
-        RobotController(i, Mounting(0.5 - i / max(1, n - 1), 0.0, 0.5), cfg, 0.0) for i in range(n)
-    ]
+    """Headings per round of a chain in which robot 0 also sees an obstacle."""
     angles = np.linspace(-math.pi / 2, math.pi / 2, 25)
     free = RangeScan(angles, np.full(25, np.inf))
     seen = np.full(25, np.inf)
     seen[int(np.argmin(np.abs(angles - math.radians(obstacle_deg))))] = d_obs_m
     p_free = Perception(0.0, free, LightReading(0.0))
     p_obs = Perception(0.0, RangeScan(angles, seen), LightReading(0.0))
+    chain = Chain(n, cfg)
     history = np.zeros((rounds, n))
     for k in range(rounds):
-        msgs = [r.message for r in robots]
-        for i, r in enumerate(robots):
-            nb = [m for j in (i - 1, i + 1) if 0 <= j < n and (m := msgs[j]) is not None]
-            r.step(p_obs if i == 0 else p_free, nb, k * cfg.control_period_s)
-        history[k] = [r.theta_social_rad for r in robots]
+        chain.round([p_obs] + [p_free] * (n - 1))
+        history[k] = chain.headings
     return history
 
 

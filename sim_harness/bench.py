@@ -19,6 +19,7 @@ from typing import Any
 
 from coopnav.core import ControllerConfig
 from sim_harness.arena import Arena, Goal, Light, Obstacle, Pose, random_arena
+from sim_harness.metrics import mean_or_none
 
 BENCHES = ("success", "scalability", "robustness", "convergence")
 SCHEMES = ("paper", "ferrante", "average", "none")
@@ -219,19 +220,14 @@ def run_job(job: Job) -> dict[str, Any]:
                 c for c, a in zip(s["cooperation"], seen, strict=True) if a and c is not None
             ]
             row["avoidance"] = {
-                "convergence_error_deg": _mean(avoid_conv),
+                "convergence_error_deg": mean_or_none(avoid_conv),
                 "convergence_error_max_deg": max(avoid_conv) if avoid_conv else None,
-                "cooperation": _mean(avoid_coop),
+                "cooperation": mean_or_none(avoid_coop),
                 "steps": len(avoid_conv),
             }
     row["result"] = {k: v for k, v in result.items() if k != "faults"}
     row["result"]["faults"] = len(result["faults"])
     return row
-
-
-def _mean(xs: Iterable[float | None]) -> float | None:
-    vals = [x for x in xs if x is not None]
-    return sum(vals) / len(vals) if vals else None
 
 
 def _std(xs: Iterable[float | None]) -> float | None:
@@ -262,7 +258,7 @@ def summarise(bench: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
             "minor_or_better_rate": (clean + minor) / n,
             "failed_rate": (n - clean - minor) / n,
             "reached_rate": sum(r["reached"] for r in res) / n,
-            "completion_time_mean_s": _mean(r["completion_time_s"] for r in res),
+            "completion_time_mean_s": mean_or_none(r["completion_time_s"] for r in res),
             "collisions_major": sum(r["collisions"]["major"] for r in res),
             "collisions_minor": sum(r["collisions"]["minor"] for r in res),
         }
@@ -297,10 +293,10 @@ def summarise(bench: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
         av = [r["avoidance"] for r in rows]
         return {
             "runs": n,
-            "convergence_error_deg": _mean(a["convergence_error_deg"] for a in av),
+            "convergence_error_deg": mean_or_none(a["convergence_error_deg"] for a in av),
             "convergence_error_max_deg": max((a["convergence_error_max_deg"] or 0.0) for a in av),
-            "cooperation": _mean(a["cooperation"] for a in av),
-            "cooperation_whole_run": _mean(r["cooperation"] for r in res),
+            "cooperation": mean_or_none(a["cooperation"] for a in av),
+            "cooperation_whole_run": mean_or_none(r["cooperation"] for r in res),
             "completed_rate": sum(r["reached"] for r in res) / n,
             "collisions_major": sum(r["collisions"]["major"] for r in res),
         }
@@ -318,11 +314,11 @@ def _group_stats(res: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "runs": len(res),
         "completed_rate": sum(r["reached"] for r in res) / len(res),
-        "completion_time_mean_s": _mean(r["completion_time_s"] for r in res),
+        "completion_time_mean_s": mean_or_none(r["completion_time_s"] for r in res),
         "completion_time_std_s": _std(r["completion_time_s"] for r in res),
-        "heading_error_mean_deg": _mean(r["heading_error_deg"] for r in res),
+        "heading_error_mean_deg": mean_or_none(r["heading_error_deg"] for r in res),
         "heading_error_std_deg": _std(r["heading_error_deg"] for r in res),
-        "convergence_error_mean_deg": _mean(r["convergence_error_deg"] for r in res),
+        "convergence_error_mean_deg": mean_or_none(r["convergence_error_deg"] for r in res),
         "collisions_major": sum(r["collisions"]["major"] for r in res),
         "collisions_minor": sum(r["collisions"]["minor"] for r in res),
     }

@@ -101,10 +101,6 @@ def markdown(summaries: dict[str, dict[str, Any]], wall_s: float) -> str:
     return "\n".join(out) + "\n"
 
 
-def _line(ax, xs, ys, es, label):
-    ax.errorbar(xs, ys, yerr=es, marker="o", capsize=3, label=label)
-
-
 def plots(
     summaries: dict[str, dict[str, Any]], rows: list[dict[str, Any]], out_dir: Path
 ) -> list[Path]:
@@ -160,7 +156,7 @@ def plots(
             es = [v[f"{key}_std{unit}"] for v in g.values()]
             ys = [np.nan if y is None else y for y in ys]
             es = [0.0 if e is None else e for e in es]
-            _line(ax, xs, ys, es, s)
+            ax.errorbar(xs, ys, yerr=es, marker="o", capsize=3, label=s)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.legend()

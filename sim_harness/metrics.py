@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any
 
 from coopnav.core.geometry import angle_diff, circular_mean, circular_std
@@ -61,7 +62,8 @@ def step_series(record: dict[str, list[Any]]) -> dict[str, list[float | None]]:
     return {"t_s": t, "convergence_error_deg": conv, "cooperation": coop, "heading_error_deg": head}
 
 
-def _mean(xs: list[float | None]) -> float | None:
+def mean_or_none(xs: Iterable[float | None]) -> float | None:
+    """Mean of the values that are not None; None when there are none."""
     vals = [x for x in xs if x is not None]
     return sum(vals) / len(vals) if vals else None
 
@@ -94,8 +96,8 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
         "completion_time_s": completion,
         "sim_time_s": last_t,
         "collisions": {"major": kinds.count("major"), "minor": kinds.count("minor")},
-        "heading_error_deg": _mean(series["heading_error_deg"]),
-        "convergence_error_deg": _mean(series["convergence_error_deg"]),
+        "heading_error_deg": mean_or_none(series["heading_error_deg"]),
+        "convergence_error_deg": mean_or_none(series["convergence_error_deg"]),
         "cooperation": good / total if total else None,
         "robots": run["robots"],
         "failed": len(run["failed"]),

@@ -7,7 +7,6 @@ neighbour messages over a range-limited in-memory bus.
 
 from __future__ import annotations
 
-import logging
 import math
 import tempfile
 import time
@@ -28,8 +27,6 @@ from sim_harness.arena import Arena
 from sim_harness.metrics import compute_metrics
 from sim_harness.record import RunRecorder, load_record
 from sim_harness.world import PhysicsConfig, World
-
-log = logging.getLogger(__name__)
 
 TEAM = "sim"
 
@@ -185,7 +182,6 @@ def run_team(
                         ticks[k] = agents[k].tick()
                     except AgentFault as exc:
                         faults.append(str(exc))
-                        log.warning("%s", exc)
                         world.io.fail(k)
                         agents.pop(k).close()
                 if not agents and not ticks:
@@ -193,7 +189,7 @@ def run_team(
                 network.step()
                 x, y, yaw = world.payload_pose()
                 vx, vy = world.payload_velocity()
-                gd = world.distance_to_goal()
+                gd = world.distance_to_goal(x, y)
                 rec.write(
                     "/payload",
                     t,

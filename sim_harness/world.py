@@ -193,7 +193,6 @@ class World:
             )
             self.obstacle_ids.append(bid)
             self.obstacle_start.append((ob.x_m, ob.y_m))
-        self._obstacle_index = {bid: k for k, bid in enumerate(self.obstacle_ids)}
         self._obstacle_xyr = np.array(
             [[o.x_m, o.y_m, o.radius_m] for o in self.arena.obstacles], dtype=float
         ).reshape(-1, 3)
@@ -364,12 +363,9 @@ class World:
         v, _ = pb.getBaseVelocity(self.robot_ids[index], physicsClientId=self.client)
         return v[0], v[1]
 
-    def distance_to_goal(self) -> float:
-        x, y, _ = self.payload_pose()
-        return math.hypot(self.goal.x_m - x, self.goal.y_m - y)
-
-    def reached_goal(self) -> bool:
-        return self.distance_to_goal() <= self.arena.goal_radius_m
+    def distance_to_goal(self, x_m: float, y_m: float) -> float:
+        """Distance from a payload position (e.g. ``payload_pose()``) to the goal."""
+        return math.hypot(self.goal.x_m - x_m, self.goal.y_m - y_m)
 
     def _check_collisions(self) -> None:
         c = self.client

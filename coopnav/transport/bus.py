@@ -72,9 +72,6 @@ class NeighbourSelector:
         self.stats.received += 1
         return True
 
-    def forget(self, robot_id: int) -> None:
-        self.latest.pop(robot_id, None)
-
     def select(
         self,
         position_m: tuple[float, float] | None,
