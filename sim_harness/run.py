@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,11 +18,14 @@ from typing import Any
 import numpy as np
 
 from coopnav.agent import Agent, AgentFault
+from coopnav.agent.report import tick_report
 from coopnav.core import ControllerConfig, RobotController
+from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.noise import NoiseConfig, NoisyHAL
 from coopnav.hal.sim import SimDriveConfig, SimHAL, SimHALConfig, SimSensorConfig
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.memory import InMemoryNetwork
+from coopnav.transport.world_messages import TickReport
 from sim_harness.arena import Arena
 from sim_harness.metrics import compute_metrics
 from sim_harness.record import RunRecorder, load_record
@@ -69,7 +72,9 @@ def choose_failed(n: int, fail: int | list[int], seed: int) -> list[int]:
     return sorted(int(i) for i in rng.choice(n, size=fail, replace=False))
 
 
-def _robot_row(world: World, k: int, failed: bool, rec: Any) -> dict[str, Any]:
+def _robot_row(
+    world: World, k: int, failed: bool, report: TickReport | None, sent: ActuatorCommand | None
+) -> dict[str, Any]:
     x, y, yaw = world.io.poses[k]
     vx, vy = world.robot_velocity(k)
     row: dict[str, Any] = {
@@ -81,33 +86,208 @@ def _robot_row(world: World, k: int, failed: bool, rec: Any) -> dict[str, Any]:
         "vx_mps": vx,
         "vy_mps": vy,
     }
-    if rec is None:
-        row.update(
-            d_obs_m=None,
-            theta_obs_rad=None,
-            light_bearing_rad=None,
-            theta_social_rad=None,
-            state=None,
-            backtrack_dir=None,
-            heading_error_rad=None,
-            steering_rad=None,
-            drive_force_n=None,
-        )
+    if report is None or sent is None:
+        row.update(dict.fromkeys(_CONTROL_FIELDS))
         return row
-    out = rec.output
-    light = rec.frame.light
     row.update(
-        d_obs_m=None if out.obstacle is None else out.obstacle.d_obs_m,
-        theta_obs_rad=None if out.obstacle is None else out.obstacle.theta_obs_rad,
-        light_bearing_rad=None if light is None else light.bearing_rad,
-        theta_social_rad=out.theta_social_rad,
-        state=out.state.value,
-        backtrack_dir=out.message.backtrack_dir,
-        heading_error_rad=out.heading_error_rad,
-        steering_rad=rec.sent.steering_rad,
-        drive_force_n=rec.sent.drive_force_n,
+        d_obs_m=report.d_obs_m,
+        theta_obs_rad=report.theta_obs_rad,
+        light_bearing_rad=report.light_bearing_rad,
+        theta_social_rad=report.theta_social_rad,
+        state=report.state.value,
+        backtrack_dir=report.backtrack_dir,
+        heading_error_rad=report.heading_error_rad,
+        steering_rad=sent.steering_rad,
+        drive_force_n=sent.drive_force_n,
     )
     return row
+
+
+_CONTROL_FIELDS = (
+    "d_obs_m",
+    "theta_obs_rad",
+    "light_bearing_rad",
+    "theta_social_rad",
+    "state",
+    "backtrack_dir",
+    "heading_error_rad",
+    "steering_rad",
+    "drive_force_n",
+)
+
+
+class RunLog:
+    """The record of one team run: the header, one entry per control step, the result.
+
+    Shared by the batch harness and the world server, so both record a run
+    the same way and compute the same result from it.
+    """
+
+    def __init__(
+        self, spec: RunSpec, world: World, failed: list[int], max_time_s: float, out_dir: Path
+    ) -> None:
+        self.spec = spec
+        self.world = world
+        self.failed = failed
+        self.max_time_s = max_time_s
+        self.out_dir = out_dir
+        self.path = out_dir / "record.mcap"
+        self.rec = RunRecorder(self.path)
+        self._n_closed = 0
+        arena = spec.arena
+        self.rec.write(
+            "/run",
+            0.0,
+            {
+                "arena": arena.model_dump(mode="json"),
+                "goal_index": spec.goal_index,
+                "robots": spec.robots,
+                "failed": failed,
+                "seed": spec.seed,
+                "config": spec.config.model_dump(mode="json"),
+                "layout": {
+                    "payload_length_m": world.layout.payload_length_m,
+                    "payload_width_m": world.layout.payload_width_m,
+                    "mounts": [[p.mounting.x_m, p.mounting.y_m] for p in world.layout.places],
+                },
+                "control_hz": spec.physics.control_hz,
+                "max_time_s": max_time_s,
+            },
+        )
+
+    def step(
+        self,
+        reports: dict[int, tuple[TickReport, ActuatorCommand]],
+        dead: Collection[int],
+    ) -> float:
+        """Record the current step (before physics advances); returns the goal distance."""
+        world, rec = self.world, self.rec
+        t = world.t_s
+        x, y, yaw = world.payload_pose()
+        vx, vy = world.payload_velocity()
+        gd = world.distance_to_goal(x, y)
+        rec.write(
+            "/payload",
+            t,
+            {
+                "t_s": t,
+                "x_m": x,
+                "y_m": y,
+                "yaw_rad": yaw,
+                "vx_mps": vx,
+                "vy_mps": vy,
+                "goal_distance_m": gd,
+            },
+        )
+        rows = []
+        for k in range(self.spec.robots):
+            rs = reports.get(k)
+            rows.append(
+                _robot_row(world, k, k in dead, rs[0] if rs else None, rs[1] if rs else None)
+            )
+        rec.write("/robots", t, {"t_s": t, "robots": rows})
+        rec.write(
+            "/neighbours",
+            t,
+            {
+                "t_s": t,
+                "heard": [
+                    {
+                        "receiver": k,
+                        "sender": h.sender,
+                        "seq": h.seq,
+                        "theta_social_rad": h.theta_social_rad,
+                        "d_obs_m": h.d_obs_m,
+                        "state": h.state.value,
+                    }
+                    for k, (rep, _) in reports.items()
+                    for h in rep.heard
+                ],
+            },
+        )
+        return gd
+
+    def closed_collisions(self) -> None:
+        """Record the collisions that have ended since the last call."""
+        events = self.world.events
+        while self._n_closed < len(events) and events[self._n_closed].t_end_s is not None:
+            ev = events[self._n_closed]
+            self.rec.write("/collisions", ev.t_end_s or 0.0, ev.as_dict())
+            self._n_closed += 1
+
+    def finish(self, reached: bool, wall_s: float, faults: list[str], **extra: Any) -> None:
+        world = self.world
+        for ev in world.events[self._n_closed :]:
+            self.rec.write("/collisions", world.t_s, ev.as_dict())
+        self._n_closed = len(world.events)
+        self.rec.write(
+            "/result",
+            world.t_s,
+            {"wall_time_s": wall_s, "faults": faults, "reached": reached, **extra},
+        )
+
+    def close(self) -> None:
+        self.rec.close()
+
+    def result(
+        self, wall0: float, faults: list[str], write_files: bool, **extra: Any
+    ) -> dict[str, Any]:
+        """Metrics from the record, with the run's identity; writes result.json and the plot."""
+        spec, world = self.spec, self.world
+        record = load_record(self.path)
+        result = compute_metrics(record)
+        wall = time.perf_counter() - wall0
+        result.update(
+            {
+                "wall_time_s": wall,
+                "sim_time_s": world.t_s,
+                "arena": spec.arena.name,
+                "goal": spec.goal_index,
+                "seed": spec.seed,
+                "failed_ids": self.failed,
+                "distance_m": spec.arena.distance_to_goal(spec.goal_index),
+                "max_time_s": self.max_time_s,
+                "negotiation": spec.config.negotiation.scheme,
+                "faults": faults,
+                "rtf": round(world.t_s / max(1e-9, wall), 2),
+                **extra,
+            }
+        )
+        if write_files:
+            import json
+
+            (self.out_dir / "result.json").write_text(json.dumps(result, indent=2))
+            if spec.plot:
+                from sim_harness.plot import plot_trajectory
+
+                plot_trajectory(record, self.out_dir / "trajectory.png", result)
+        return result
+
+
+def run_limits(spec: RunSpec) -> tuple[float, list[int]]:
+    """The run's time limit and its failed robots."""
+    distance = spec.arena.distance_to_goal(spec.goal_index)
+    max_time = spec.max_time_s if spec.max_time_s is not None else default_time_limit_s(distance)
+    return max_time, choose_failed(spec.robots, spec.fail, spec.seed)
+
+
+def make_world(spec: RunSpec) -> World:
+    return World(
+        spec.arena,
+        spec.goal_index,
+        spec.robots,
+        spec.physics,
+        spec.sensors,
+        spec.drive,
+        gui=spec.gui,
+    )
+
+
+def robot_hal(spec: RunSpec, world: World, k: int) -> NoisyHAL:
+    """Robot ``k``'s HAL in this world: the sim backend with the run's sensor noise."""
+    return NoisyHAL(
+        SimHAL(SimHALConfig(robot_id=k), world.io), spec.noise, seed=spec.seed * 1000 + k
+    )
 
 
 def run_team(
@@ -119,9 +299,7 @@ def run_team(
     simulated second.
     """
     arena = spec.arena
-    distance = arena.distance_to_goal(spec.goal_index)
-    max_time = spec.max_time_s if spec.max_time_s is not None else default_time_limit_s(distance)
-    failed = choose_failed(spec.robots, spec.fail, spec.seed)
+    max_time, failed = run_limits(spec)
     tmp = None
     if spec.out_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="coopnav-run-")
@@ -129,11 +307,8 @@ def run_team(
     else:
         out_dir = Path(spec.out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-    record_path = out_dir / "record.mcap"
     wall0 = time.perf_counter()
-    world = World(
-        arena, spec.goal_index, spec.robots, spec.physics, spec.sensors, spec.drive, gui=spec.gui
-    )
+    world = make_world(spec)
     network = InMemoryNetwork(
         TEAM, spec.robots, spec.bus, spec.latency_ticks, spec.loss, seed=spec.seed
     )
@@ -143,141 +318,49 @@ def run_team(
         if k in failed:
             world.io.fail(k)
             continue
-        hal = NoisyHAL(
-            SimHAL(SimHALConfig(robot_id=k), world.io), spec.noise, seed=spec.seed * 1000 + k
-        )
         ctrl = RobotController(k, place.mounting, spec.config, initial_heading_rad=yaw0)
-        agents[k] = Agent(k, TEAM, hal, network.endpoint(k), ctrl, incarnation=k)
+        agents[k] = Agent(
+            k, TEAM, robot_hal(spec, world, k), network.endpoint(k), ctrl, incarnation=k
+        )
         agents[k].start()
     faults: list[str] = []
     reached = False
+    dead = set(failed)
     try:
-        with RunRecorder(record_path) as rec:
-            rec.write(
-                "/run",
-                0.0,
-                {
-                    "arena": arena.model_dump(mode="json"),
-                    "goal_index": spec.goal_index,
-                    "robots": spec.robots,
-                    "failed": failed,
-                    "seed": spec.seed,
-                    "config": spec.config.model_dump(mode="json"),
-                    "layout": {
-                        "payload_length_m": world.layout.payload_length_m,
-                        "payload_width_m": world.layout.payload_width_m,
-                        "mounts": [[p.mounting.x_m, p.mounting.y_m] for p in world.layout.places],
-                    },
-                    "control_hz": spec.physics.control_hz,
-                    "max_time_s": max_time,
-                },
-            )
+        log = RunLog(spec, world, failed, max_time, out_dir)
+        try:
             steps_per_s = int(spec.physics.control_hz)
-            n_closed = 0
             while world.t_s < max_time:
-                t = world.t_s
-                ticks: dict[int, Any] = {}
+                reports: dict[int, tuple[TickReport, ActuatorCommand]] = {}
                 for k in list(agents):
                     try:
-                        ticks[k] = agents[k].tick()
+                        tr = agents[k].tick()
                     except AgentFault as exc:
                         faults.append(str(exc))
                         world.io.fail(k)
+                        dead.add(k)
                         agents.pop(k).close()
-                if not agents and not ticks:
+                        continue
+                    reports[k] = (tick_report(tr), tr.sent)
+                if not agents and not reports:
                     world.io.sense(0)  # keep poses fresh for the record
                 network.step()
-                x, y, yaw = world.payload_pose()
-                vx, vy = world.payload_velocity()
-                gd = world.distance_to_goal(x, y)
-                rec.write(
-                    "/payload",
-                    t,
-                    {
-                        "t_s": t,
-                        "x_m": x,
-                        "y_m": y,
-                        "yaw_rad": yaw,
-                        "vx_mps": vx,
-                        "vy_mps": vy,
-                        "goal_distance_m": gd,
-                    },
-                )
-                rec.write(
-                    "/robots",
-                    t,
-                    {
-                        "t_s": t,
-                        "robots": [
-                            _robot_row(world, k, k not in agents, ticks.get(k))
-                            for k in range(spec.robots)
-                        ],
-                    },
-                )
-                rec.write(
-                    "/neighbours",
-                    t,
-                    {
-                        "t_s": t,
-                        "heard": [
-                            {
-                                "receiver": k,
-                                "sender": m.robot_id,
-                                "seq": m.seq,
-                                "theta_social_rad": m.state.theta_social_rad,
-                                "d_obs_m": m.state.d_obs_m,
-                                "state": m.state.state.value,
-                            }
-                            for k, tr in ticks.items()
-                            for m in tr.heard
-                        ],
-                    },
-                )
+                gd = log.step(reports, dead)
                 if gd <= arena.goal_radius_m:
                     reached = True
                     break
                 world.step()
-                for ev in world.events[n_closed:]:
-                    if ev.t_end_s is None:
-                        break
-                    rec.write("/collisions", ev.t_end_s, ev.as_dict())
-                    n_closed += 1
+                log.closed_collisions()
                 if progress is not None and world.steps % steps_per_s == 0:
                     progress(world.t_s, max_time, gd)
-            for ev in world.events[n_closed:]:
-                rec.write("/collisions", world.t_s, ev.as_dict())
-            wall = time.perf_counter() - wall0
-            summary_stub = {"wall_time_s": wall, "faults": faults, "reached": reached}
-            rec.write("/result", world.t_s, summary_stub)
+            log.finish(reached, time.perf_counter() - wall0, faults)
+        finally:
+            log.close()
     finally:
         for a in agents.values():
             a.close()
         world.close()
-    record = load_record(record_path)
-    result = compute_metrics(record)
-    result.update(
-        {
-            "wall_time_s": time.perf_counter() - wall0,
-            "sim_time_s": world.t_s,
-            "arena": arena.name,
-            "goal": spec.goal_index,
-            "seed": spec.seed,
-            "failed_ids": failed,
-            "distance_m": distance,
-            "max_time_s": max_time,
-            "negotiation": spec.config.negotiation.scheme,
-            "faults": faults,
-            "rtf": round(world.t_s / max(1e-9, time.perf_counter() - wall0), 2),
-        }
-    )
-    if spec.out_dir is not None:
-        import json
-
-        (out_dir / "result.json").write_text(json.dumps(result, indent=2))
-        if spec.plot:
-            from sim_harness.plot import plot_trajectory
-
-            plot_trajectory(record, out_dir / "trajectory.png", result)
+    result = log.result(wall0, faults, write_files=spec.out_dir is not None)
     if tmp is not None:
         tmp.cleanup()
     return result

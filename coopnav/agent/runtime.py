@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import secrets
+import time
 from dataclasses import dataclass
 
 from coopnav.core import ControlOutput, Perception, RobotController
@@ -67,7 +67,9 @@ class Agent:
         self.hal = hal
         self.bus = bus
         self.controller = controller
-        self.incarnation = incarnation if incarnation is not None else secrets.randbits(62)
+        # Nanoseconds since the epoch at start: a restarted agent has a larger incarnation,
+        # so its neighbours can tell a restart from a replay of older messages.
+        self.incarnation = incarnation if incarnation is not None else time.time_ns()
         self.seq = 0
         self.fault: AgentFault | None = None
 

@@ -65,12 +65,24 @@ class NeighbourSelector:
         if msg.robot_id == self.robot_id:
             return False
         prev = self.latest.get(msg.robot_id)
-        if prev is not None and prev.incarnation == msg.incarnation and msg.seq <= prev.seq:
-            self.stats.dropped["out_of_order"] += 1
-            return False
+        if prev is not None:
+            if msg.incarnation < prev.incarnation:
+                # Incarnations grow with each start of an agent: an older one is a replay.
+                self.stats.dropped["replayed"] += 1
+                return False
+            if msg.incarnation == prev.incarnation and msg.seq <= prev.seq:
+                self.stats.dropped["out_of_order"] += 1
+                return False
         self.latest[msg.robot_id] = msg
         self.stats.received += 1
         return True
+
+    def depart(self, robot_id: int, incarnation: int) -> None:
+        """The robot's agent ``incarnation`` left (its presence token is gone)."""
+        prev = self.latest.get(robot_id)
+        if prev is not None and prev.incarnation <= incarnation:
+            del self.latest[robot_id]
+            self.stats.dropped["departed"] += 1
 
     def select(
         self,

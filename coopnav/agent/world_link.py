@@ -1,0 +1,238 @@
+"""An agent's link to the world server that owns its robot's physics.
+
+Implements the sim HAL backend's port (``SimPort``) over Zenoh: ``sense()``
+waits for the world server's next sensor frame for this robot, ``actuate()``
+sends the command for that frame's tick, the clock is the frame's sim time.
+The world server is found by team name and robot number (the key space in
+docs/zenoh.md). A world server that disappears (its liveliness token goes)
+or stays silent past ``frame_timeout_s`` raises ``LinkLostError``; a run the
+world server has ended raises ``RunEnded``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import Counter
+
+import numpy as np
+import zenoh
+
+from coopnav.core.types import LightReading, Mounting, RangeScan
+from coopnav.hal.base import ActuatorCommand, ActuatorLimits, LinkLostError, SensorFrame
+from coopnav.transport import keys
+from coopnav.transport.auth import TeamKey
+from coopnav.transport.messages import MessageError
+from coopnav.transport.world_messages import (
+    ActMessage,
+    EndMessage,
+    ReportMessage,
+    SenseMessage,
+    TickReport,
+    decode_world,
+    encode_world,
+)
+
+log = logging.getLogger(__name__)
+
+
+class RunEnded(LinkLostError):
+    """The world server ended the run (goal reached or time up)."""
+
+
+class WorldLink:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        team: str,
+        robot_id: int,
+        incarnation: int,
+        key: TeamKey | None = None,
+        frame_timeout_s: float = 5.0,
+    ) -> None:
+        self.team = team
+        self.robot_id = robot_id
+        self.incarnation = incarnation
+        self.key = key
+        self.frame_timeout_s = frame_timeout_s
+        self.dropped: Counter[str] = Counter()
+        self._cv = threading.Condition()
+        self._latest: SenseMessage | None = None
+        self._consumed_tick = -1
+        self._tick = -1
+        self._t_s = 0.0
+        self._ended: str | None = None
+        self._lost: str | None = None
+        self._world_seen = False
+        self._act_key = keys.act_key(team, robot_id)
+        self._report_key = keys.report_key(team, robot_id)
+        self._act_pub = session.declare_publisher(self._act_key, express=True)
+        self._report_pub = session.declare_publisher(self._report_key, express=True)
+        self._subs = [
+            session.declare_subscriber(keys.sense_key(team, robot_id), self._on_sense),
+            session.declare_subscriber(keys.world_end_key(team), self._on_end),
+            session.liveliness().declare_subscriber(
+                keys.world_presence_key(team), self._on_world_presence, history=True
+            ),
+        ]
+        self.limits = ActuatorLimits(math.radians(35.0), 20.0)  # replaced by the first frame
+        self.mounting: Mounting | None = None
+        self.max_time_s: float | None = None
+
+    # -- Zenoh threads -----------------------------------------------------
+    def _verified(self, sample: zenoh.Sample) -> bytes | None:
+        data = sample.payload.to_bytes()
+        if self.key is not None:
+            att = sample.attachment
+            tag = att.to_bytes() if att is not None else None
+            if not self.key.verify(str(sample.key_expr), data, tag):
+                self.dropped["unauthenticated"] += 1
+                return None
+        return data
+
+    def _on_sense(self, sample: zenoh.Sample) -> None:
+        data = self._verified(sample)
+        if data is None:
+            return
+        try:
+            msg = decode_world(data, SenseMessage)
+        except MessageError as exc:
+            self.dropped[exc.reason] += 1
+            return
+        if msg.team != self.team or msg.robot_id != self.robot_id:
+            self.dropped["key_mismatch"] += 1
+            return
+        with self._cv:
+            if self._latest is None or msg.tick > self._latest.tick:
+                self._latest = msg
+                self._cv.notify_all()
+            else:
+                self.dropped["out_of_order"] += 1
+
+    def _on_end(self, sample: zenoh.Sample) -> None:
+        data = self._verified(sample)
+        if data is None:
+            return
+        try:
+            msg = decode_world(data, EndMessage)
+        except MessageError as exc:
+            self.dropped[exc.reason] += 1
+            return
+        with self._cv:
+            self._ended = msg.reason
+            self._cv.notify_all()
+
+    def _on_world_presence(self, sample: zenoh.Sample) -> None:
+        with self._cv:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._lost = "the world server left"
+            else:
+                self._world_seen = True
+                self._lost = None
+            self._cv.notify_all()
+
+    # -- the agent's thread ------------------------------------------------
+    def _next(self, timeout_s: float) -> SenseMessage:
+        with self._cv:
+            ok = self._cv.wait_for(
+                lambda: (
+                    self._ended is not None
+                    or self._lost is not None
+                    or (self._latest is not None and self._latest.tick > self._consumed_tick)
+                ),
+                timeout=timeout_s,
+            )
+            if self._ended is not None:
+                raise RunEnded(f"the world server ended the run ({self._ended})")
+            if self._lost is not None:
+                raise LinkLostError(f"team {self.team!r}: {self._lost}")
+            if not ok or self._latest is None:
+                who = "answered" if self._world_seen else "was found"
+                raise LinkLostError(
+                    f"no sensor frame for robot {self.robot_id} of team {self.team!r} in "
+                    f"{timeout_s:g} s (world server {who}: is `coopnav-sim world --team "
+                    f"{self.team}` running, with a Zenoh configuration that reaches this one?)"
+                )
+            msg = self._latest
+            self._consumed_tick = msg.tick
+            return msg
+
+    def wait_ready(self, timeout_s: float = 30.0) -> None:
+        """Wait for the first frame; take the robot's mounting and limits from it."""
+        msg = self._next(timeout_s)
+        self._consumed_tick = msg.tick - 1  # hand the same frame to the first sense()
+        m = msg.mounting
+        self.mounting = Mounting(m.x_m, m.y_m, m.half_length_m, m.yaw_rad)
+        self.limits = ActuatorLimits(msg.steering_limit_rad, msg.max_drive_force_n)
+        self.max_time_s = msg.max_time_s
+        self._t_s = msg.t_s
+
+    @property
+    def tick(self) -> int:
+        return self._tick
+
+    def clock(self) -> float:
+        return self._t_s
+
+    def sense(self, index: int) -> SensorFrame:
+        msg = self._next(self.frame_timeout_s)
+        self._tick = msg.tick
+        self._t_s = msg.t_s
+        ranges = np.array([math.inf if r is None else r for r in msg.ranges_m], dtype=float)
+        light = (
+            None
+            if msg.light_bearing_rad is None
+            else LightReading(
+                msg.light_bearing_rad,
+                msg.light_intensity if msg.light_intensity is not None else 1.0,
+            )
+        )
+        return SensorFrame(
+            msg.t_s,
+            RangeScan(np.array(msg.angles_rad, dtype=float), ranges),
+            light,
+            msg.yaw_rad,
+            msg.position_m,
+        )
+
+    def _put(self, pub: zenoh.Publisher, key_expr: str, data: bytes) -> None:
+        if self.key is not None:
+            pub.put(data, attachment=self.key.sign(key_expr, data))
+        else:
+            pub.put(data)
+
+    def actuate(self, index: int, cmd: ActuatorCommand) -> None:
+        if self._tick < 0:
+            return  # no frame answered yet: nothing is driving
+        msg = ActMessage(
+            team=self.team,
+            robot_id=self.robot_id,
+            incarnation=self.incarnation,
+            tick=self._tick,
+            steering_rad=cmd.steering_rad,
+            drive_force_n=cmd.drive_force_n,
+        )
+        try:
+            self._put(self._act_pub, self._act_key, encode_world(msg))
+        except zenoh.ZError as exc:
+            raise LinkLostError(f"cannot send the command: {exc}") from exc
+
+    def report(self, report: TickReport, bus: dict[str, object] | None = None) -> None:
+        msg = ReportMessage.model_construct(
+            v=1,
+            team=self.team,
+            robot_id=self.robot_id,
+            incarnation=self.incarnation,
+            tick=self._tick,
+            report=report,
+            bus=bus,
+        )
+        self._put(self._report_pub, self._report_key, encode_world(msg))
+
+    def close(self) -> None:
+        for entity in (*self._subs, self._act_pub, self._report_pub):
+            try:
+                entity.undeclare()
+            except Exception as exc:
+                log.debug("undeclare failed: %s", exc)

@@ -1,0 +1,164 @@
+"""The neighbour bus over Zenoh, peer to peer.
+
+Each robot publishes its negotiation messages on
+``coopnav/v1/<team>/robot/<id>/state`` and subscribes to every robot of its
+team; its presence is a liveliness token
+``@coopnav/v1/<team>/agent/<id>/<incarnation>``. Zenoh delivers on its own
+threads; the callbacks only decode and queue, and the agent's thread takes
+the queue at ``heard()``, so the selection rule (team, order, staleness,
+range, ``max_neighbours`` nearest first) is the same ``NeighbourSelector`` the
+in-memory bus uses.
+
+Drops, all counted in ``stats.dropped`` and never raised: ``oversized``,
+``unauthenticated`` (team key set and the tag is missing or wrong),
+``malformed``, ``non_finite``, ``wrong_version``, ``key_mismatch`` (the
+message's robot is not the key's), ``foreign_team``, ``replayed``,
+``out_of_order``, ``stale``, ``departed`` (presence token gone).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from coopnav.transport import keys
+from coopnav.transport.auth import TeamKey
+from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
+from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
+
+log = logging.getLogger(__name__)
+
+
+class ZenohBus(NeighbourBus):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        team: str,
+        robot_id: int,
+        incarnation: int,
+        cfg: BusConfig | None = None,
+        key: TeamKey | None = None,
+        listener: Callable[[Envelope], None] | None = None,
+    ) -> None:
+        self.session = session
+        self.team = team
+        self.robot_id = robot_id
+        self.incarnation = incarnation
+        self.cfg = cfg or BusConfig()
+        self.key = key
+        self.stats = BusStats()
+        self._listener = listener
+        self._selector = NeighbourSelector(robot_id, team, self.cfg, self.stats)
+        # Filled by Zenoh's threads, emptied by the agent's: deque append/popleft are atomic.
+        self._inbox: deque[tuple[str, Any]] = deque()
+        self._lock = threading.Lock()
+        self._closed = False
+        self._key_expr = keys.state_key(team, robot_id)
+        self._pub = session.declare_publisher(self._key_expr, express=True)
+        self._sub = session.declare_subscriber(keys.state_wildcard(team), self._on_sample)
+        self._token = session.liveliness().declare_token(
+            keys.agent_presence_key(team, robot_id, incarnation)
+        )
+        self._presence = session.liveliness().declare_subscriber(
+            keys.agent_presence_wildcard(team), self._on_presence
+        )
+
+    # -- receive (Zenoh threads) ------------------------------------------
+    def accept(self, key_expr: str, payload: bytes, tag: bytes | None) -> Envelope | None:
+        """Check and decode one received sample; queue it or its drop reason."""
+        sender = keys.robot_id_of(key_expr)
+        if sender == self.robot_id:
+            return None  # our own message
+        reason = None
+        env = None
+        if len(payload) > MAX_MESSAGE_BYTES:
+            reason = "oversized"
+        elif self.key is not None and not self.key.verify(key_expr, payload, tag):
+            reason = "unauthenticated"
+        else:
+            try:
+                msg = decode(payload)
+            except MessageError as exc:
+                reason = exc.reason
+            else:
+                if msg.robot_id != sender:
+                    reason = "key_mismatch"
+                else:
+                    env = Envelope.from_wire(msg)
+        if env is None:
+            self._inbox.append(("drop", reason))
+            return None
+        self._inbox.append(("msg", env))
+        return env
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            att = sample.attachment
+            env = self.accept(
+                str(sample.key_expr),
+                sample.payload.to_bytes(),
+                att.to_bytes() if att is not None else None,
+            )
+            if env is not None and self._listener is not None:
+                self._listener(env)
+        except Exception:  # never let a bad sample take down Zenoh's thread
+            log.exception("dropping a sample that could not be handled")
+            self._inbox.append(("drop", "malformed"))
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        who = keys.presence_of(str(sample.key_expr))
+        if who is not None and who[0] != self.robot_id:
+            self._inbox.append(("depart", who))
+
+    # -- the agent's thread -----------------------------------------------
+    def poll(self) -> None:
+        """Take what Zenoh has delivered into the selector and the counters."""
+        with self._lock:
+            inbox, sel, dropped = self._inbox, self._selector, self.stats.dropped
+            while inbox:
+                kind, item = inbox.popleft()
+                if kind == "msg":
+                    sel.offer(item)
+                elif kind == "drop":
+                    dropped[item] += 1
+                else:
+                    sel.depart(*item)
+
+    def publish(self, msg: Envelope) -> None:
+        if self._closed:
+            return
+        data = msg.to_wire().encode()
+        if self.key is not None:
+            self._pub.put(data, attachment=self.key.sign(self._key_expr, data))
+        else:
+            self._pub.put(data)
+        self.stats.sent += 1
+
+    def heard(
+        self,
+        position_m: tuple[float, float] | None,
+        now_s: float,
+        centre_m: tuple[float, float] | None = None,
+    ) -> list[Envelope]:
+        self.poll()
+        with self._lock:
+            return [m for _, m in self._selector.select(position_m, now_s, centre_m)]
+
+    def close(self) -> None:
+        """Undeclare the token, subscribers and publisher (the session stays open)."""
+        if self._closed:
+            return
+        self._closed = True
+        for entity in (self._token, self._presence, self._sub, self._pub):
+            try:
+                entity.undeclare()
+            except Exception as exc:  # the session may already be closed
+                log.debug("undeclare failed: %s", exc)
+        self.poll()

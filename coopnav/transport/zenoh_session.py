@@ -1,0 +1,74 @@
+"""Opening a Zenoh session from the user's configuration file.
+
+The file is passed to Zenoh unchanged (endpoints, scouting, TLS, access
+control). ``listen``/``connect`` endpoints given on the command line are
+added on top. Without a file: peer mode, default scouting, and a link lease
+of 2 s instead of Zenoh's 10 s, so a robot that vanishes is noticed quickly.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import zenoh
+
+DEFAULT_LEASE_MS = 2000
+
+
+class ZenohConfigError(ValueError):
+    """The Zenoh configuration could not be loaded or a session could not be opened."""
+
+
+def make_config(
+    path: str | Path | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+) -> zenoh.Config:
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ZenohConfigError(f"{p}: Zenoh configuration file not found")
+        try:
+            conf = zenoh.Config.from_file(str(p))
+        except Exception as exc:  # zenoh raises ZError with the parser's message
+            raise ZenohConfigError(f"{p}: invalid Zenoh configuration: {exc}") from None
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("transport/link/tx/lease", str(DEFAULT_LEASE_MS))
+    try:
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    except Exception as exc:
+        raise ZenohConfigError(f"invalid Zenoh endpoint in {listen or connect}: {exc}") from None
+    return conf
+
+
+def open_session(
+    path: str | Path | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+) -> zenoh.Session:
+    conf = make_config(path, listen, connect)
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:
+        where = f" ({path})" if path is not None else ""
+        raise ZenohConfigError(f"cannot open a Zenoh session{where}: {exc}") from None
+
+
+def loopback_config_text(listen_port: int | None, connect_ports: list[int]) -> str:
+    """A JSON5 configuration for one machine: multicast scouting off, explicit endpoints.
+
+    ``listen_port`` 0 or ``None`` listens on an ephemeral port."""
+    conf = {
+        "mode": "peer",
+        "listen": {"endpoints": [f"tcp/127.0.0.1:{listen_port or 0}"]},
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in connect_ports]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": DEFAULT_LEASE_MS}}},
+    }
+    return json.dumps(conf, indent=2)
