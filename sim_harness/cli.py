@@ -4,6 +4,8 @@
                     [--seed S] [--max-time-s T] [--config FILE] [--out DIR] [--json]
     coopnav-sim arena --seed N --out FILE
     coopnav-sim demo [--out DIR]
+    coopnav-sim world --robots N --team T [--arena FILE | --arena-seed N] [--goal K]
+                      [--lockstep | --realtime] [--zenoh-config FILE] [--out DIR] [--json]
     coopnav-sim bench {success,scalability,robustness,convergence,all} [--jobs N] [--seed S]
                       [--quick] [--negotiation LIST] [--resume] [--out DIR] [--json]
 
@@ -247,6 +249,64 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_world(args: argparse.Namespace) -> int:
+    from coopnav.transport.auth import TeamKey, TeamKeyError
+    from coopnav.transport.zenoh_session import ZenohConfigError, open_session
+    from sim_harness.run import RunSpec
+    from sim_harness.world_server import WorldServer
+
+    arena = _load_arena(args)
+    arena.goal(args.goal)
+    if not 1 <= args.robots <= 64:
+        raise UserError(f"--robots must be between 1 and 64, got {args.robots}")
+    if args.max_time_s is not None and args.max_time_s <= 0:
+        raise UserError(f"--max-time-s must be positive, got {args.max_time_s}")
+    try:
+        key = TeamKey.from_file(args.team_key) if args.team_key else None
+    except TeamKeyError as exc:
+        raise UserError(str(exc)) from None
+    spec = RunSpec(
+        arena=arena,
+        goal_index=args.goal,
+        robots=args.robots,
+        fail=args.fail,
+        seed=args.seed,
+        max_time_s=args.max_time_s,
+    )
+    try:
+        session = open_session(args.zenoh_config, args.listen, args.connect)
+    except ZenohConfigError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        server = WorldServer(
+            spec,
+            args.team,
+            session,
+            mode="realtime" if args.realtime else "lockstep",
+            key=key,
+            deadline_s=args.deadline_ms / 1000.0,
+            join_timeout_s=args.join_timeout_s,
+            rate=args.rate,
+        )
+        with _progress_bar(not args.json and sys.stderr.isatty()) as bar:
+            task = bar.add_task("run", total=1.0, t=0.0, d=arena.distance_to_goal(args.goal))
+
+            def progress(t: float, t_max: float, d: float) -> None:
+                bar.update(task, completed=t / t_max, t=t, d=d)
+
+            try:
+                result = server.run(args.out, progress)
+            except ValueError as exc:
+                raise UserError(str(exc)) from exc
+    finally:
+        session.close()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(summary_paragraph(result, args.out))
+    return 0 if result["reached"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="coopnav-sim", description="Run robot teams in pybullet.")
     ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
@@ -289,6 +349,43 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--arena-seed", type=int, default=1)
     demo.add_argument("--goal", type=int, default=1)
     demo.set_defaults(func=cmd_demo)
+    world = sub.add_parser(
+        "world", help="serve one team's world to agent processes (coopnav-agent --hal sim)"
+    )
+    world.add_argument("--arena", type=Path, help="arena JSON file")
+    world.add_argument("--arena-seed", type=int, help="random arena from this seed (default 1)")
+    world.add_argument("--goal", type=int, default=0, help="goal number in the arena")
+    world.add_argument("--robots", type=int, required=True)
+    world.add_argument("--team", required=True, help="the agents' team name")
+    world.add_argument("--fail", type=int, default=0, help="robots failed from the start")
+    world.add_argument("--seed", type=int, default=0, help="sensor noise and failure seed")
+    world.add_argument("--max-time-s", type=float, default=None)
+    mode = world.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="step when every live agent has answered (default)",
+    )
+    mode.add_argument("--realtime", action="store_true", help="step on the wall clock")
+    world.add_argument(
+        "--rate", type=float, default=1.0, help="real-time mode: simulated seconds per second"
+    )
+    world.add_argument(
+        "--deadline-ms",
+        type=float,
+        default=500.0,
+        help="lock-step: an agent silent this long for a tick is a failed robot",
+    )
+    world.add_argument(
+        "--join-timeout-s", type=float, default=30.0, help="wait this long for agents at start"
+    )
+    world.add_argument("--zenoh-config", type=Path, help="Zenoh configuration file, unchanged")
+    world.add_argument("--connect", action="append", default=[], help="Zenoh endpoint")
+    world.add_argument("--listen", action="append", default=[], help="Zenoh endpoint")
+    world.add_argument("--team-key", type=Path, help="file with the team's shared secret")
+    world.add_argument("--out", type=Path, help="write result.json, record.mcap, trajectory.png")
+    world.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    world.set_defaults(func=cmd_world)
     bench = sub.add_parser("bench", help="the paper's experiments")
     bench.add_argument(
         "bench", choices=["success", "scalability", "robustness", "convergence", "all"]

@@ -19,7 +19,14 @@ import time
 from dataclasses import dataclass
 
 from coopnav.core import ControlOutput, Perception, RobotController
-from coopnav.hal.base import ActuatorCommand, HalError, Lifecycle, RobotHAL, SensorFrame
+from coopnav.hal.base import (
+    ActuatorCommand,
+    EndOfRun,
+    HalError,
+    Lifecycle,
+    RobotHAL,
+    SensorFrame,
+)
 from coopnav.hal.base import validate_frame as _validate
 from coopnav.transport.bus import NeighbourBus
 from coopnav.transport.messages import Envelope
@@ -83,7 +90,7 @@ class Agent:
             self.hal.deactivate()
         fault = AgentFault(self.robot_id, what, exc)
         self.fault = fault
-        log.error("%s", fault)
+        log.log(logging.INFO if isinstance(exc, EndOfRun) else logging.ERROR, "%s", fault)
         return fault
 
     def _team_centre(self, frame: SensorFrame) -> tuple[float, float] | None:

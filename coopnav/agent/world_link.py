@@ -20,7 +20,13 @@ import numpy as np
 import zenoh
 
 from coopnav.core.types import LightReading, Mounting, RangeScan
-from coopnav.hal.base import ActuatorCommand, ActuatorLimits, LinkLostError, SensorFrame
+from coopnav.hal.base import (
+    ActuatorCommand,
+    ActuatorLimits,
+    EndOfRun,
+    LinkLostError,
+    SensorFrame,
+)
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey
 from coopnav.transport.messages import MessageError
@@ -37,7 +43,7 @@ from coopnav.transport.world_messages import (
 log = logging.getLogger(__name__)
 
 
-class RunEnded(LinkLostError):
+class RunEnded(EndOfRun):
     """The world server ended the run (goal reached or time up)."""
 
 
@@ -158,7 +164,7 @@ class WorldLink:
             self._consumed_tick = msg.tick
             return msg
 
-    def wait_ready(self, timeout_s: float = 30.0) -> None:
+    def wait_ready(self, timeout_s: float = 30.0) -> SenseMessage:
         """Wait for the first frame; take the robot's mounting and limits from it."""
         msg = self._next(timeout_s)
         self._consumed_tick = msg.tick - 1  # hand the same frame to the first sense()
@@ -167,6 +173,7 @@ class WorldLink:
         self.limits = ActuatorLimits(msg.steering_limit_rad, msg.max_drive_force_n)
         self.max_time_s = msg.max_time_s
         self._t_s = msg.t_s
+        return msg
 
     @property
     def tick(self) -> int:

@@ -54,6 +54,10 @@ class LinkLostError(ReadError):
     """The link to the robot (or world) is gone; the robot must be stopped."""
 
 
+class EndOfRun(HalError):
+    """The other side ended the run normally (e.g. a world server's run finished)."""
+
+
 class Lifecycle(StrEnum):
     UNCONFIGURED = "unconfigured"
     INACTIVE = "inactive"

@@ -21,6 +21,12 @@ class FakeHALConfig(BaseModel):
 
     type: Literal["fake"] = "fake"
     period_s: float = Field(1.0 / 60.0, gt=0.0, description="clock advance per read()")
+    clock: Literal["steps", "wall"] = Field(
+        "steps",
+        description="steps: the clock advances period_s per read(); wall: the clock is the "
+        "system's wall clock (shared by robots whose clocks are synchronised), and the "
+        "robot moves by the wall time between reads",
+    )
     start_x_m: float = 0.0
     start_y_m: float = 0.0
     start_yaw_deg: float = 0.0

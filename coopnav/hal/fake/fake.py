@@ -9,6 +9,8 @@ the light bearing is exact (no occlusion). The clock advances by
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,8 +49,10 @@ class FakeHAL(RobotHAL):
         self.faults = FakeFaults()
         self.x_m, self.y_m = cfg.start_x_m, cfg.start_y_m
         self.yaw_rad = math.radians(cfg.start_yaw_deg)
-        self.t_s = 0.0
-        self.applied: list[ActuatorCommand] = []
+        self.t_s = time.time() if cfg.clock == "wall" else 0.0
+        self._wall_s: float | None = None
+        # The latest commands written (a bounded history: an agent may run for days).
+        self.applied: deque[ActuatorCommand] = deque(maxlen=10_000)
         self._angles = (
             np.linspace(-0.5, 0.5, cfg.rays) * math.radians(cfg.fov_deg)
             if cfg.rays > 1
@@ -98,8 +102,15 @@ class FakeHAL(RobotHAL):
             raise LinkLostError("fake: feedback lost")
         if self.faults.failing_reads:
             raise ReadError("fake: sensor read failed")
-        self._integrate(self.cfg.period_s)
-        self.t_s += self.cfg.period_s
+        if self.cfg.clock == "wall":
+            now = time.time()
+            dt = self.cfg.period_s if self._wall_s is None else max(0.0, now - self._wall_s)
+            self._wall_s = now
+            self._integrate(dt)
+            self.t_s = now
+        else:
+            self._integrate(self.cfg.period_s)
+            self.t_s += self.cfg.period_s
         if self.faults.stuck_sensor and self._last_frame is not None:
             return self._last_frame
         ranges = self._ranges()

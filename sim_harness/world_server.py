@@ -1,0 +1,400 @@
+"""The world server: owns a team's pybullet world and serves each robot to its agent process.
+
+Agents (``coopnav-agent --hal sim``) find their world by team name and robot
+number over Zenoh (docs/zenoh.md). Each tick the server sends every served
+robot its sensor frame (through the same sim HAL and sensor noise a batch run
+uses), applies the commands that come back, records the run exactly as
+``coopnav-sim run`` does and computes the same result.
+
+Modes:
+
+- lock-step: the world steps when every live agent has answered the current
+  tick (its report arrived) or ``deadline_s`` of wall time passes. An agent
+  that misses the deadline, or whose presence token disappears, is a failed
+  robot (no steering, no drive, wheels drag) until it answers again.
+- real-time: the world steps at ``rate`` × real time whatever the agents do;
+  commands apply as they arrive; an agent silent for ``silent_after_s`` is a
+  failed robot until it answers again.
+
+All Zenoh callbacks only queue; pybullet is touched by the server's thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tempfile
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+
+from coopnav.hal.base import ActuatorCommand, HalError, SensorFrame
+from coopnav.hal.noise import NoisyHAL
+from coopnav.transport import keys
+from coopnav.transport.auth import TeamKey
+from coopnav.transport.messages import MessageError
+from coopnav.transport.world_messages import (
+    ActMessage,
+    EndMessage,
+    MountingWire,
+    ReportMessage,
+    SenseMessage,
+    TickReport,
+    decode_world,
+    encode_world,
+)
+from sim_harness.run import RunLog, RunSpec, make_world, robot_hal, run_limits
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["lockstep", "realtime"]
+END_GRACE_S = 0.3
+
+
+@dataclass
+class Served:
+    """One robot the server serves, and what its agent last did."""
+
+    hal: NoisyHAL
+    mounting: MountingWire
+    incarnation: int = -1
+    live: bool = False  # answering: its physics follows its commands
+    sent: ActuatorCommand | None = None
+    report: TickReport | None = None
+    report_tick: int = -1
+    last_answer_wall_s: float = -math.inf
+    bus: dict[str, Any] | None = None
+
+
+class WorldServer:
+    def __init__(
+        self,
+        spec: RunSpec,
+        team: str,
+        session: zenoh.Session,
+        *,
+        mode: Mode = "lockstep",
+        key: TeamKey | None = None,
+        deadline_s: float = 0.5,
+        join_timeout_s: float = 30.0,
+        rate: float = 1.0,
+        silent_after_s: float = 0.5,
+    ) -> None:
+        if deadline_s <= 0 or join_timeout_s < 0 or rate <= 0 or silent_after_s <= 0:
+            raise ValueError(
+                "deadline, rate and silence timeout must be positive, join timeout >= 0"
+            )
+        self.spec = spec
+        self.team = team
+        self.session = session
+        self.mode = mode
+        self.key = key
+        self.deadline_s = deadline_s
+        self.join_timeout_s = join_timeout_s
+        self.rate = rate
+        self.silent_after_s = silent_after_s
+        self.dropped: Counter[str] = Counter()
+        self.events: list[str] = []  # who joined, failed, answered again, and when
+        self.faults: list[str] = []
+        self._inbox: deque[tuple[str, Any]] = deque()
+        self._cv = threading.Condition()
+        self.tick = -1
+
+    # -- Zenoh threads: decode, check and queue ----------------------------
+    def _payload(self, sample: zenoh.Sample) -> bytes | None:
+        data = sample.payload.to_bytes()
+        if self.key is not None:
+            att = sample.attachment
+            if not self.key.verify(
+                str(sample.key_expr), data, att.to_bytes() if att is not None else None
+            ):
+                self._queue("drop", "unauthenticated")
+                return None
+        return data
+
+    def _queue(self, kind: str, item: Any) -> None:
+        with self._cv:
+            self._inbox.append((kind, item))
+            self._cv.notify_all()
+
+    def _on_agent_message(self, sample: zenoh.Sample) -> None:
+        data = self._payload(sample)
+        if data is None:
+            return
+        key_expr = str(sample.key_expr)
+        model: type[ActMessage] | type[ReportMessage] = (
+            ActMessage if key_expr.endswith("/act") else ReportMessage
+        )
+        try:
+            msg = decode_world(data, model)
+        except MessageError as exc:
+            self._queue("drop", exc.reason)
+            return
+        if msg.team != self.team or msg.robot_id != keys.robot_id_of(key_expr):
+            self._queue("drop", "key_mismatch")
+            return
+        self._queue("act" if model is ActMessage else "report", msg)
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        who = keys.presence_of(str(sample.key_expr))
+        if who is None:
+            return
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._queue("gone", who)
+
+    # -- the server's thread ----------------------------------------------
+    def _revive(self, k: int, inc: int) -> None:
+        s = self.served[k]
+        if not s.live:
+            s.live = True
+            self.world.io.failed.discard(k)
+            self.dead.discard(k)
+            self.events.append(f"t={self.world.t_s:.2f}s robot {k} answering (agent {inc})")
+            log.info("robot %d answering (agent incarnation %d)", k, inc)
+
+    def _fail(self, k: int, why: str) -> None:
+        s = self.served[k]
+        if s.live:
+            s.live = False
+            s.sent = None
+            self.world.io.fail(k)
+            self.dead.add(k)
+            self.events.append(f"t={self.world.t_s:.2f}s robot {k} failed: {why}")
+            self.faults.append(f"robot {k} at t={self.world.t_s:.2f}s: {why}")
+            log.warning("robot %d is a failed robot: %s", k, why)
+
+    def _take(self, msg: ActMessage | ReportMessage) -> Served | None:
+        s = self.served.get(msg.robot_id)
+        if s is None:
+            self.dropped["not_served"] += 1
+            return None
+        if msg.incarnation < s.incarnation:
+            self.dropped["superseded"] += 1  # an older agent of this robot, or a replay
+            return None
+        s.incarnation = msg.incarnation
+        return s
+
+    def _drain(self) -> None:
+        while True:
+            with self._cv:
+                if not self._inbox:
+                    return
+                kind, item = self._inbox.popleft()
+            if kind == "drop":
+                self.dropped[item] += 1
+            elif kind == "gone":
+                k, inc = item
+                s = self.served.get(k)
+                if s is not None and inc >= s.incarnation:
+                    self._fail(k, "its agent left")
+            elif kind == "act":
+                s = self._take(item)
+                if s is None:
+                    continue
+                self._revive(item.robot_id, item.incarnation)
+                try:
+                    s.sent = s.hal.write(ActuatorCommand(item.steering_rad, item.drive_force_n))
+                except HalError as exc:
+                    log.error("robot %d: command not applied: %s", item.robot_id, exc)
+                s.last_answer_wall_s = time.monotonic()
+            else:  # report
+                s = self._take(item)
+                if s is None:
+                    continue
+                s.report, s.report_tick, s.bus = item.report, item.tick, item.bus
+                s.last_answer_wall_s = time.monotonic()
+
+    def _publish_frames(self, max_time_s: float) -> None:
+        for k, s in self.served.items():
+            frame: SensorFrame = s.hal.read()
+            msg = SenseMessage.model_construct(
+                v=1,
+                team=self.team,
+                robot_id=k,
+                tick=self.tick,
+                t_s=frame.stamp_s,
+                yaw_rad=frame.yaw_rad,
+                position_m=frame.position_m,
+                angles_rad=frame.scan.angles_rad.tolist(),
+                ranges_m=[
+                    r if math.isfinite(r) and r >= 0.0 else None
+                    for r in frame.scan.ranges_m.tolist()
+                ],
+                light_bearing_rad=None if frame.light is None else frame.light.bearing_rad,
+                light_intensity=None if frame.light is None else frame.light.intensity,
+                mounting=s.mounting,
+                steering_limit_rad=s.hal.limits.steering_limit_rad,
+                max_drive_force_n=s.hal.limits.max_drive_force_n,
+                max_time_s=max_time_s,
+            )
+            self._put(keys.sense_key(self.team, k), encode_world(msg))
+
+    def _put(self, key_expr: str, data: bytes) -> None:
+        if self.key is not None:
+            self.session.put(key_expr, data, attachment=self.key.sign(key_expr, data))
+        else:
+            self.session.put(key_expr, data)
+
+    def _wait(self, until_wall_s: float, done: Callable[[], bool]) -> None:
+        """Apply what arrives until ``done()`` or the wall clock reaches ``until_wall_s``."""
+        while True:
+            self._drain()
+            if done():
+                return
+            left = until_wall_s - time.monotonic()
+            if left <= 0:
+                return
+            with self._cv:
+                if not self._inbox:
+                    self._cv.wait(timeout=left)
+
+    def _answered(self) -> bool:
+        return all(s.report_tick >= self.tick for s in self.served.values() if s.live)
+
+    def _records(self) -> dict[int, tuple[TickReport, ActuatorCommand]]:
+        return {
+            k: (s.report, s.sent)
+            for k, s in self.served.items()
+            if s.live and s.report is not None and s.sent is not None and s.report_tick == self.tick
+        }
+
+    def _join(self) -> None:
+        """Tick 0: offer every robot its first frame until all have answered or time is up."""
+        self.tick = 0
+        end = time.monotonic() + self.join_timeout_s
+        everyone = lambda: all(s.report_tick >= 0 for s in self.served.values())  # noqa: E731
+        while True:
+            self._publish_frames(self._max_time_s)
+            self._wait(min(end, time.monotonic() + 0.2), everyone)
+            if everyone() or time.monotonic() >= end:
+                break
+        missing = sorted(k for k, s in self.served.items() if s.report_tick < 0)
+        if missing:
+            log.warning(
+                "no agent answered for robots %s within %.0f s; they start as failed robots",
+                missing,
+                self.join_timeout_s,
+            )
+            self.events.append(f"robots {missing} had no agent at the start")
+            self.faults.append(f"robots {missing}: no agent at the start")
+
+    def run(
+        self,
+        out_dir: Path | None = None,
+        progress: Callable[[float, float, float], None] | None = None,
+    ) -> dict[str, Any]:
+        spec = self.spec
+        max_time, failed = run_limits(spec)
+        self._max_time_s = max_time
+        tmp = None
+        if out_dir is None:
+            tmp = tempfile.TemporaryDirectory(prefix="coopnav-world-")
+            out = Path(tmp.name)
+        else:
+            out = Path(out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+        wall0 = time.perf_counter()
+        self.world = world = make_world(spec)
+        self.dead: set[int] = set(range(spec.robots))
+        self.served: dict[int, Served] = {}
+        for k, place in enumerate(world.layout.places):
+            world.io.fail(k)  # until its agent answers
+            if k in failed:
+                continue
+            hal = robot_hal(spec, world, k)
+            hal.configure()
+            hal.activate()
+            m = place.mounting
+            self.served[k] = Served(
+                hal,
+                MountingWire(
+                    x_m=m.x_m, y_m=m.y_m, half_length_m=m.half_length_m, yaw_rad=m.yaw_rad
+                ),
+            )
+        team = self.team
+        s = self.session
+        entities = [
+            s.liveliness().declare_token(keys.world_presence_key(team)),
+            s.declare_subscriber(keys.act_wildcard(team), self._on_agent_message),
+            s.declare_subscriber(keys.report_wildcard(team), self._on_agent_message),
+            s.liveliness().declare_subscriber(
+                keys.agent_presence_wildcard(team), self._on_presence, history=True
+            ),
+        ]
+        reached = False
+        reason: Literal["reached", "time_limit", "stopped"] = "stopped"
+        try:
+            runlog = RunLog(spec, world, failed, max_time, out)
+            try:
+                self._join()
+                period = 1.0 / (spec.physics.control_hz * self.rate)
+                next_wall = time.monotonic()
+                steps_per_s = int(spec.physics.control_hz)
+                first = True
+                while world.t_s < max_time:
+                    if not first:
+                        self.tick += 1
+                        self._publish_frames(max_time)
+                    first = False
+                    if self.mode == "lockstep":
+                        self._wait(time.monotonic() + self.deadline_s, self._answered)
+                        for k, sv in self.served.items():
+                            if sv.live and sv.report_tick < self.tick:
+                                self._fail(k, f"no answer within {self.deadline_s:g} s")
+                    else:
+                        next_wall += period
+                        self._wait(next_wall, lambda: False)
+                        now = time.monotonic()
+                        if now - next_wall > 1.0:
+                            next_wall = now  # fell far behind: do not race to catch up
+                        for k, sv in self.served.items():
+                            if sv.live and now - sv.last_answer_wall_s > self.silent_after_s:
+                                self._fail(k, f"silent for {self.silent_after_s:g} s")
+                    gd = runlog.step(self._records(), self.dead)
+                    if gd <= spec.arena.goal_radius_m:
+                        reached = True
+                        break
+                    world.step()
+                    runlog.closed_collisions()
+                    if progress is not None and world.steps % steps_per_s == 0:
+                        progress(world.t_s, max_time, gd)
+                reason = "reached" if reached else "time_limit"
+                runlog.finish(reached, time.perf_counter() - wall0, self.faults, events=self.events)
+            finally:
+                runlog.close()
+                self._put(
+                    keys.world_end_key(team),
+                    encode_world(EndMessage(team=team, reason=reason)),
+                )
+                # Let the end message reach the agents before the presence token goes,
+                # so they exit as "run ended", not "world server lost".
+                time.sleep(END_GRACE_S)
+        finally:
+            for e in entities:
+                try:
+                    e.undeclare()
+                except Exception as exc:
+                    log.debug("undeclare failed: %s", exc)
+            for sv in self.served.values():
+                sv.hal.close()
+            world.close()
+        result = runlog.result(
+            wall0,
+            self.faults,
+            write_files=out_dir is not None,
+            events=self.events,
+            mode=self.mode,
+            team=team,
+            ticks=self.tick + 1,
+            server_dropped=dict(self.dropped),
+            transport={str(k): sv.bus for k, sv in self.served.items() if sv.bus is not None},
+        )
+        if tmp is not None:
+            tmp.cleanup()
+        return result

@@ -1,0 +1,87 @@
+"""A process on the team's keys that publishes what a team must ignore.
+
+    python intruder.py CONFIG TEAM SECONDS [--forge]
+
+Garbage bytes, another team's message, a wrong protocol version, a
+non-finite angle, an oversized message and a message whose robot is not
+its key's, all on robot 1's state key. With ``--forge`` (the team has a
+key, the intruder does not) also well-formed messages that would steer the
+team (robot 1 heading backwards with a huge sequence number) and a full
+reverse command on robot 0's actuator key, signed with a wrong key.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from coopnav.transport import keys
+from coopnav.transport.auth import TeamKey
+from coopnav.transport.zenoh_session import open_session
+
+FORGED_THETA = 3.0
+FORGED_SEQ = 2**40
+
+
+def message(team: str, robot: int, **over: object) -> bytes:
+    m = {
+        "v": 1,
+        "team": team,
+        "robot_id": robot,
+        "incarnation": 2**62,
+        "seq": FORGED_SEQ,
+        "t_s": 0.0,
+        "theta_social_rad": FORGED_THETA,
+        "state": "forward",
+        "position_m": [4.0, 4.0],
+    }
+    m.update(over)
+    return json.dumps(m).encode()
+
+
+def main() -> None:
+    conf, team, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    forge = "--forge" in sys.argv
+    s = open_session(conf)
+    k1 = keys.state_key(team, 1)
+    bad = [
+        (k1, b"\x00\xffnot json"),
+        (k1, message("other-team", 1)),
+        (k1, message(team, 1, v=99)),
+        (k1, message(team, 1).replace(b'"t_s": 0.0', b'"t_s": 1e999')),
+        (k1, message(team, 1, pad="x" * 2000)),
+        (k1, message(team, 2)),
+    ]
+    wrong = TeamKey(b"not the team key, not at all")
+    if forge:
+        act = json.dumps(
+            {
+                "v": 1,
+                "team": team,
+                "robot_id": 0,
+                "incarnation": 2**62,
+                "tick": 10**9,
+                "steering_rad": 0.6,
+                "drive_force_n": -20.0,
+            }
+        ).encode()
+        bad += [(k1, message(team, 1)), (keys.act_key(team, 0), act)]
+    sent = 0
+    end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end:
+            for key, data in bad:
+                if forge:
+                    s.put(key, data, attachment=wrong.sign(key, data))
+                else:
+                    s.put(key, data)
+                sent += 1
+            time.sleep(0.02)
+    finally:
+        s.close()
+    print(json.dumps({"sent": sent}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

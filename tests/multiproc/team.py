@@ -1,0 +1,126 @@
+"""Real processes on loopback: a world server and agents, each with its own Zenoh session.
+
+Multicast scouting is off; every process connects to the world server's
+explicit endpoint and gossip finds the rest (peer to peer).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from coopnav.transport.zenoh_session import loopback_config_text
+
+BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def short_arena(path: Path, goal_x_m: float = 8.5) -> Path:
+    """A short course with an obstacle just off the straight line to the goal."""
+    path.write_text(
+        json.dumps(
+            {
+                "name": "short",
+                "size_m": [goal_x_m + 4.0, 8.0],
+                "obstacles": [{"x_m": 5.5, "y_m": 4.3, "radius_m": 0.4}],
+                "start": {"x_m": 2.0, "y_m": 4.0, "yaw_deg": 0.0},
+                "goals": [{"x_m": goal_x_m, "y_m": 4.0}],
+                "goal_radius_m": 1.0,
+            }
+        )
+    )
+    return path
+
+
+@dataclass
+class Team:
+    """The Zenoh configurations, key and processes of one team under test."""
+
+    dir: Path
+    name: str
+    port: int = field(default_factory=free_port)
+    procs: list[subprocess.Popen[str]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.world_conf = self.dir / "world.json5"
+        self.world_conf.write_text(loopback_config_text(self.port, []))
+        self.peer_conf = self.dir / "peer.json5"
+        self.peer_conf.write_text(loopback_config_text(0, [self.port]))
+        self.key = self.dir / "team.key"
+        self.key.write_text(os.urandom(32).hex())
+
+    def _start(self, args: list[str], log: str) -> subprocess.Popen[str]:
+        p = subprocess.Popen(
+            args,
+            stdout=subprocess.PIPE,
+            stderr=open(self.dir / log, "w"),  # noqa: SIM115 - closed with the process
+            text=True,
+            cwd=ROOT,
+        )
+        self.procs.append(p)
+        return p
+
+    def world(self, *extra: str, robots: int = 3) -> subprocess.Popen[str]:
+        return self._start(
+            [
+                str(BIN / "coopnav-sim"),
+                "world",
+                "--robots",
+                str(robots),
+                "--team",
+                self.name,
+                "--zenoh-config",
+                str(self.world_conf),
+                "--out",
+                str(self.dir / "out"),
+                "--json",
+                *extra,
+            ],
+            "world.err",
+        )
+
+    def agent(self, robot: int, *extra: str, hal: str = "sim") -> subprocess.Popen[str]:
+        conf = [] if "--zenoh-config" in extra else ["--zenoh-config", str(self.peer_conf)]
+        return self._start(
+            [
+                str(BIN / "coopnav-agent"),
+                "--hal",
+                hal,
+                "--team",
+                self.name,
+                "--robot",
+                str(robot),
+                *conf,
+                *extra,
+            ],
+            f"agent{robot}-{len(self.procs)}.err",
+        )
+
+    def stop_all(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGKILL)
+            p.wait(timeout=10)
+            if p.stdout is not None:
+                p.stdout.close()
+
+
+def last_json(p: subprocess.Popen[str], timeout_s: float) -> tuple[int, dict[str, Any]]:
+    """Wait for the process; its exit status and its last stdout line as JSON."""
+    out, _ = p.communicate(timeout=timeout_s)
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    assert lines, "the process printed nothing on stdout"
+    return p.returncode, json.loads(lines[-1])

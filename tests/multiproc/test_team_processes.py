@@ -1,0 +1,209 @@
+"""A team as separate processes: world server + one coopnav-agent per robot, over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sim_harness.record import load_record
+from tests.multiproc import intruder
+from tests.multiproc.team import Team, last_json, short_arena
+
+RUN_TIMEOUT_S = 120
+
+
+@pytest.fixture
+def team(tmp_path: Path, request: pytest.FixtureRequest):
+    t = Team(tmp_path, request.node.name.replace("_", "-")[:40])
+    yield t
+    t.stop_all()
+
+
+def _check_agents_ended(agents) -> list[dict]:
+    statuses = []
+    for a in agents:
+        code, status = last_json(a, 30)
+        assert code == 0, status
+        assert "ended the run" in status["stopped"]
+        statuses.append(status)
+    return statuses
+
+
+def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json")
+    world = team.world("--arena", str(arena), "--lockstep")
+    agents = [team.agent(k) for k in range(3)]
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"], result
+    assert result["mode"] == "lockstep"
+    assert result["collisions"]["major"] == 0
+    assert result["faults"] == []
+    statuses = _check_agents_ended(agents)
+    # Every robot negotiated with both others over Zenoh, and nothing was dropped.
+    for s in statuses:
+        assert s["heard_from"] == sorted({0, 1, 2} - {s["robot"]})
+        dropped = {r: n for r, n in s["bus"]["dropped"].items() if r != "departed"}
+        assert s["bus"]["received"] > 100 and dropped == {}, s  # (the others leave at the end)
+    assert set(result["transport"]) == {"0", "1", "2"}
+    # Recorded like a batch run: the same channels, one step per tick.
+    rec = load_record(team.dir / "out" / "record.mcap")
+    assert len(rec["/payload"]) == result["ticks"]
+    assert {r["sender"] for r in rec["/neighbours"][-1]["heard"]} == {0, 1, 2}
+    assert (team.dir / "out" / "trajectory.png").stat().st_size > 10_000
+
+
+def test_realtime_team_of_processes_reaches_the_goal(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json")
+    world = team.world("--arena", str(arena), "--realtime", "--rate", "3")
+    agents = [team.agent(k) for k in range(3)]
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"], result
+    assert result["mode"] == "realtime"
+    assert result["collisions"]["major"] == 0
+    # Paced by the wall clock: never faster than the requested rate.
+    assert result["wall_time_s"] >= result["sim_time_s"] / 3.0
+    _check_agents_ended(agents)
+
+
+def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
+    world = team.world("--arena", str(arena), "--lockstep")
+    agents = [team.agent(k) for k in range(3)]
+    time.sleep(3.0)  # the team is under way
+    assert world.poll() is None
+    agents[1].send_signal(signal.SIGKILL)
+    agents[1].wait(timeout=10)
+    time.sleep(1.5)
+    again = team.agent(1)
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"], result
+    left = [e for e in result["events"] if "robot 1 failed" in e]
+    back = [e for e in result["events"] if "robot 1 answering" in e]
+    assert len(left) == 1 and len(back) == 2, result["events"]
+    t_left = float(left[0].split("s ")[0][2:])
+    t_back = float(back[1].split("s ")[0][2:])
+    assert t_back > t_left
+    rec = load_record(team.dir / "out" / "record.mcap")
+    stale_s = 0.5
+    # Between leaving and rejoining, nobody used robot 1 once its last message was stale.
+    used = [
+        (n["t_s"], h)
+        for n in rec["/neighbours"]
+        for h in n["heard"]
+        if h["sender"] == 1 and h["receiver"] != 1
+    ]
+    assert not [t for t, _ in used if t_left + stale_s < t < t_back]
+    # After rejoining, the others hear the new agent: its sequence numbers start again.
+    before = [h["seq"] for t, h in used if t <= t_left]
+    after = [h["seq"] for t, h in used if t > t_back + 1.0]
+    assert before and after and min(after) < max(before)
+    for a in (agents[0], agents[2], again):
+        code, status = last_json(a, 30)
+        assert code == 0, status
+
+
+def _intruder(team: Team, seconds: float, forge: bool):
+    return team._start(
+        [
+            sys.executable,
+            str(Path(intruder.__file__)),
+            str(team.peer_conf),
+            team.name,
+            str(seconds),
+            *(["--forge"] if forge else []),
+        ],
+        "intruder.err",
+    )
+
+
+def _used_forged(rec) -> list[dict]:
+    return [
+        h
+        for n in rec["/neighbours"]
+        for h in n["heard"]
+        if h["seq"] >= intruder.FORGED_SEQ
+        or h["sender"] not in (0, 1, 2)
+        or h["theta_social_rad"] == intruder.FORGED_THETA
+    ]
+
+
+def test_garbage_and_foreign_messages_are_dropped_and_counted(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json")
+    world = team.world("--arena", str(arena), "--lockstep")
+    agents = [team.agent(k) for k in range(3)]
+    bad = _intruder(team, 60.0, forge=False)
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"] and result["collisions"]["major"] == 0, result
+    statuses = _check_agents_ended(agents)
+    bad.send_signal(signal.SIGKILL)
+    assert not _used_forged(load_record(team.dir / "out" / "record.mcap"))
+    for s in statuses:
+        if s["robot"] == 1:
+            continue  # its own key: not subscribed as a neighbour's
+        dropped = s["bus"]["dropped"]
+        for reason in (
+            "malformed",
+            "foreign_team",
+            "wrong_version",
+            "non_finite",
+            "oversized",
+            "key_mismatch",
+        ):
+            assert dropped.get(reason, 0) > 0, (reason, dropped)
+
+
+def test_unauthenticated_messages_cannot_steer_the_team(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json")
+    key = ["--team-key", str(team.key)]
+    world = team.world("--arena", str(arena), "--lockstep", *key)
+    agents = [team.agent(k, *key) for k in range(3)]
+    bad = _intruder(team, 60.0, forge=True)
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"] and result["collisions"]["major"] == 0, result
+    statuses = _check_agents_ended(agents)
+    bad.send_signal(signal.SIGKILL)
+    assert not _used_forged(load_record(team.dir / "out" / "record.mcap"))
+    # The forged command never reached robot 0's wheels: the server dropped it.
+    assert result["server_dropped"].get("unauthenticated", 0) > 0
+    for s in statuses:
+        if s["robot"] != 1:
+            assert s["bus"]["dropped"].get("unauthenticated", 0) > 0, s
+
+
+def test_each_robot_hears_only_its_neighbours_within_range(team: Team) -> None:
+    # Five fake robots in a row, 2 m apart, all driving the same way; range 3 m.
+    agents = []
+    for k in range(5):
+        cfg = team.dir / f"fake{k}.json"
+        cfg.write_text(json.dumps({"start_x_m": 2.0 * k, "start_yaw_deg": 90.0}))
+        # Robot 0 listens on the team's endpoint (there is no world server); gossip
+        # connects the rest peer to peer.
+        conf = team.world_conf if k == 0 else team.peer_conf
+        args = ["--fake-config", str(cfg), "--comm-range-m", "3", "--zenoh-config", str(conf)]
+        agents.append(team.agent(k, *args, hal="fake"))
+    time.sleep(4.0)
+    for a in agents:
+        assert a.poll() is None, "an agent exited early"
+        a.send_signal(signal.SIGTERM)
+    statuses = []
+    for a in agents:
+        code, status = last_json(a, 30)
+        assert code == 0 and status["stopped"] == "signal SIGTERM", status
+        statuses.append(status)
+    for k, status in enumerate(statuses):
+        near = [j for j in (k - 1, k + 1) if 0 <= j < 5]
+        assert status["heard_from"] == near, status
+        # The farther robots' messages did arrive (more than the neighbours sent), unused.
+        assert status["bus"]["received"] > sum(statuses[j]["bus"]["sent"] for j in near)
+
+
+def test_agent_without_a_world_stops_with_a_clear_message(team: Team) -> None:
+    a = team.agent(0, "--connect-timeout-s", "1")
+    code, status = last_json(a, 30)
+    assert code == 1
+    assert "no sensor frame for robot 0" in status["stopped"]
