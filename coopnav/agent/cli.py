@@ -189,6 +189,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             status["stopped"] = str(exc)
             code = 1
+    except ZenohConfigError:
+        raise  # a user error: exit status 2
     except Exception as exc:  # a lost link before the agent ran, or a bug: stop, say why
         from coopnav.hal.base import HalError
 

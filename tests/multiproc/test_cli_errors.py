@@ -1,0 +1,47 @@
+"""User errors of the multi-process commands: a clear message, exit status 2, no traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coopnav.agent.cli import main as agent_main
+from sim_harness.cli import main as sim_main
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--hal", "sim", "--team", "bad team", "--robot", "0"], "--team 'bad team'"),
+        (["--hal", "sim", "--team", "t", "--robot", "-1"], "--robot must be >= 0"),
+        (["--hal", "fake", "--team", "t", "--robot", "0", "--comm-range-m", "0"], "--comm-range-m"),
+        (["--hal", "fake", "--team", "t", "--robot", "0", "--mounting", "1,2"], "--mounting"),
+        (["--hal", "fake", "--team", "t", "--robot", "0", "--team-key", "/nope"], "/nope"),
+        (["--hal", "fake", "--team", "t", "--robot", "0", "--zenoh-config", "/nope"], "/nope"),
+    ],
+)
+def test_agent_option_errors(argv, message, capsys) -> None:
+    assert agent_main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
+
+
+def test_agent_fake_config_errors_name_the_field(tmp_path: Path, capsys) -> None:
+    f = tmp_path / "fake.json"
+    f.write_text('{"rays": 0}')
+    assert (
+        agent_main(["--hal", "fake", "--team", "t", "--robot", "0", "--fake-config", str(f)]) == 2
+    )
+    err = capsys.readouterr().err
+    assert "fake.json" in err and "'rays'" in err
+
+
+def test_world_option_errors(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "zenoh.json5"
+    bad.write_text("{mode: 3")
+    argv = ["world", "--robots", "3", "--team", "t", "--zenoh-config", str(bad)]
+    assert sim_main(argv) == 2
+    assert "zenoh.json5: invalid Zenoh configuration" in capsys.readouterr().err
+    assert sim_main(["world", "--robots", "0", "--team", "t"]) == 2
+    assert "--robots" in capsys.readouterr().err

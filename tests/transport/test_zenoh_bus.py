@@ -1,0 +1,150 @@
+"""The Zenoh bus with real sessions in this process, on loopback, multicast off."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from coopnav.core import NeighbourState
+from coopnav.transport import keys
+from coopnav.transport.auth import TeamKey, TeamKeyError
+from coopnav.transport.bus import BusConfig, BusStats, NeighbourSelector
+from coopnav.transport.messages import Envelope
+from coopnav.transport.zenoh_bus import ZenohBus
+from coopnav.transport.zenoh_session import ZenohConfigError, loopback_config_text, open_session
+from tests.multiproc.team import free_port
+
+KEY = TeamKey(b"k" * 32)
+
+
+def env(rid: int, seq: int, t: float = 0.0, inc: int = 1, team: str = "t") -> Envelope:
+    return Envelope(team, inc, seq, t, NeighbourState(rid, 0.25, 1.0), (float(rid), 0.0))
+
+
+@pytest.fixture
+def sessions(tmp_path: Path) -> Iterator[tuple[object, object]]:
+    port = free_port()
+    (tmp_path / "a.json5").write_text(loopback_config_text(port, []))
+    (tmp_path / "b.json5").write_text(loopback_config_text(0, [port]))
+    a = open_session(tmp_path / "a.json5")
+    b = open_session(tmp_path / "b.json5")
+    yield a, b
+    a.close()
+    b.close()
+
+
+def wait_heard(bus: ZenohBus, n: int, now_s: float = 0.0) -> list[Envelope]:
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        got = bus.heard((0.0, 0.0), now_s)
+        if len(got) >= n:
+            return got
+        time.sleep(0.02)
+    return bus.heard((0.0, 0.0), now_s)
+
+
+def test_two_sessions_negotiate_and_presence_is_tracked(sessions) -> None:
+    sa, sb = sessions
+    a = ZenohBus(sa, "t", 0, 11, key=KEY)
+    b = ZenohBus(sb, "t", 1, 22, key=KEY)
+    time.sleep(0.3)  # discovery
+    a.publish(env(0, 1, inc=11))
+    got = wait_heard(b, 1)
+    assert [(m.robot_id, m.seq, m.state.theta_social_rad) for m in got] == [(0, 1, 0.25)]
+    assert a.stats.sent == 1 and b.stats.received == 1
+    a.close()  # undeclares its presence token: b forgets robot 0 at once
+    end = time.monotonic() + 5.0
+    while b.heard((0.0, 0.0), 0.0) and time.monotonic() < end:
+        time.sleep(0.02)
+    assert b.heard((0.0, 0.0), 0.0) == []
+    assert b.stats.dropped["departed"] == 1
+    b.close()
+
+
+def test_each_bad_sample_is_dropped_under_its_reason(sessions) -> None:
+    sa, sb = sessions
+    b = ZenohBus(sb, "t", 1, 22, key=KEY)
+    time.sleep(0.3)
+    k0 = keys.state_key("t", 0)
+    good = env(0, 5).to_wire().encode()
+    cases = {
+        "unauthenticated": (k0, good, b"\0" * 16),
+        "malformed": (k0, b"{not json", None),
+        "wrong_version": (k0, good.replace(b'"v":1', b'"v":2'), None),
+        "non_finite": (k0, good.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
+        "oversized": (k0, b" " * 5000, None),
+        "key_mismatch": (keys.state_key("t", 3), good, None),
+    }
+    for reason, (key_expr, data, tag) in cases.items():
+        if tag is None:
+            tag = KEY.sign(key_expr, data)
+        sa.put(key_expr, data, attachment=tag)
+        deadline = time.monotonic() + 5.0
+        while b.stats.dropped[reason] == 0 and time.monotonic() < deadline:
+            b.poll()
+            time.sleep(0.01)
+        assert b.stats.dropped[reason] == 1, (reason, b.stats.as_dict())
+    assert b.heard((0.0, 0.0), 0.0) == [] and b.stats.received == 0
+    b.close()
+
+
+def test_accept_checks_without_a_network(sessions) -> None:
+    _, sb = sessions
+    b = ZenohBus(sb, "t", 1, 22)  # no team key: unsigned messages are accepted
+    good = env(0, 5).to_wire().encode()
+    assert b.accept(keys.state_key("t", 0), good, None) is not None
+    assert b.accept(keys.state_key("t", 1), good, None) is None  # our own key: ignored
+    b.close()
+
+
+def test_selector_rejects_replays_and_forgets_departed_robots() -> None:
+    stats = BusStats()
+    sel = NeighbourSelector(9, "t", BusConfig(), stats)
+    assert sel.offer(env(0, 5, inc=100))
+    assert not sel.offer(env(0, 5, inc=100))  # same message again
+    assert not sel.offer(env(0, 9, inc=50))  # an older incarnation: a replay
+    assert sel.offer(env(0, 1, inc=200))  # a restart: a newer incarnation, seq from 1
+    assert not sel.offer(env(0, 3, team="u", inc=300))
+    assert dict(stats.dropped) == {"out_of_order": 1, "replayed": 1, "foreign_team": 1}
+    sel.depart(0, 100)  # an old incarnation's token going does not drop the new one
+    assert 0 in sel.latest
+    sel.depart(0, 200)
+    assert 0 not in sel.latest and stats.dropped["departed"] == 1
+
+
+def test_team_key_signs_key_and_payload(tmp_path: Path) -> None:
+    tag = KEY.sign("a/b", b"x")
+    assert KEY.verify("a/b", b"x", tag)
+    assert not KEY.verify("a/c", b"x", tag)  # bound to the key expression
+    assert not KEY.verify("a/b", b"y", tag)
+    assert not KEY.verify("a/b", b"x", None)
+    assert not TeamKey(b"j" * 32).verify("a/b", b"x", tag)
+    f = tmp_path / "team.key"
+    f.write_text("short\n")
+    with pytest.raises(TeamKeyError, match=r"team\.key: a team key needs at least 16 bytes"):
+        TeamKey.from_file(f)
+    with pytest.raises(TeamKeyError, match="cannot read team key"):
+        TeamKey.from_file(tmp_path / "missing.key")
+    f.write_text("0123456789abcdef0123456789abcdef\n")
+    assert TeamKey.from_file(f).verify(
+        "a/b", b"x", TeamKey(f.read_bytes().strip()).sign("a/b", b"x")
+    )
+
+
+def test_zenoh_configuration_errors_name_the_file(tmp_path: Path) -> None:
+    with pytest.raises(ZenohConfigError, match="not found"):
+        open_session(tmp_path / "nope.json5")
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{mode: 3")
+    with pytest.raises(ZenohConfigError, match=r"bad\.json5: invalid Zenoh configuration"):
+        open_session(bad)
+
+
+def test_key_space_parsing() -> None:
+    assert keys.robot_id_of(keys.state_key("t", 7)) == 7
+    assert keys.robot_id_of("coopnav/v1/t/robot/x/state") is None
+    assert keys.presence_of(keys.agent_presence_key("t", 3, 99)) == (3, 99)
+    assert keys.presence_of(keys.world_presence_key("t")) is None
