@@ -37,7 +37,7 @@ import zenoh
 from coopnav.hal.base import ActuatorCommand, HalError, SensorFrame
 from coopnav.hal.noise import NoisyHAL
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey
+from coopnav.transport.auth import TeamKey, seal, unseal
 from coopnav.transport.messages import MessageError
 from coopnav.transport.world_messages import (
     ActMessage,
@@ -108,14 +108,9 @@ class WorldServer:
 
     # -- Zenoh threads: decode, check and queue ----------------------------
     def _payload(self, sample: zenoh.Sample) -> bytes | None:
-        data = sample.payload.to_bytes()
-        if self.key is not None:
-            att = sample.attachment
-            if not self.key.verify(
-                str(sample.key_expr), data, att.to_bytes() if att is not None else None
-            ):
-                self._queue("drop", "unauthenticated")
-                return None
+        data = unseal(self.key, str(sample.key_expr), sample.payload.to_bytes())
+        if data is None:
+            self._queue("drop", "unauthenticated")
         return data
 
     def _queue(self, kind: str, item: Any) -> None:
@@ -236,10 +231,7 @@ class WorldServer:
             self._put(keys.sense_key(self.team, k), encode_world(msg))
 
     def _put(self, key_expr: str, data: bytes) -> None:
-        if self.key is not None:
-            self.session.put(key_expr, data, attachment=self.key.sign(key_expr, data))
-        else:
-            self.session.put(key_expr, data)
+        self.session.put(key_expr, seal(self.key, key_expr, data))
 
     def _wait(self, until_wall_s: float, done: Callable[[], bool]) -> None:
         """Apply what arrives until ``done()`` or the wall clock reaches ``until_wall_s``."""

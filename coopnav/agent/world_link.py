@@ -28,7 +28,7 @@ from coopnav.hal.base import (
     SensorFrame,
 )
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey
+from coopnav.transport.auth import TeamKey, seal, unseal
 from coopnav.transport.messages import MessageError
 from coopnav.transport.world_messages import (
     ActMessage,
@@ -88,13 +88,9 @@ class WorldLink:
 
     # -- Zenoh threads -----------------------------------------------------
     def _verified(self, sample: zenoh.Sample) -> bytes | None:
-        data = sample.payload.to_bytes()
-        if self.key is not None:
-            att = sample.attachment
-            tag = att.to_bytes() if att is not None else None
-            if not self.key.verify(str(sample.key_expr), data, tag):
-                self.dropped["unauthenticated"] += 1
-                return None
+        data = unseal(self.key, str(sample.key_expr), sample.payload.to_bytes())
+        if data is None:
+            self.dropped["unauthenticated"] += 1
         return data
 
     def _on_sense(self, sample: zenoh.Sample) -> None:
@@ -204,10 +200,7 @@ class WorldLink:
         )
 
     def _put(self, pub: zenoh.Publisher, key_expr: str, data: bytes) -> None:
-        if self.key is not None:
-            pub.put(data, attachment=self.key.sign(key_expr, data))
-        else:
-            pub.put(data)
+        pub.put(seal(self.key, key_expr, data))
 
     def actuate(self, index: int, cmd: ActuatorCommand) -> None:
         if self._tick < 0:

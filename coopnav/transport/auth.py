@@ -1,11 +1,11 @@
 """Message authentication with a team key.
 
-A tag is HMAC-SHA256 over the key expression and the payload, truncated to
-16 bytes, carried as the Zenoh attachment. A peer without the key cannot
-produce a tag the team accepts; binding the key expression stops a message
-signed for one robot's key being replayed on another's. Replays of a
-robot's own messages are rejected by sequence number and incarnation
-(``NeighbourSelector``).
+A tag is a keyed BLAKE2b MAC (16 bytes) over the key expression and the
+message, appended to the message in the Zenoh payload (``seal``/``unseal``).
+A peer without the key cannot produce a tag the team accepts; binding the key
+expression stops a message signed for one robot's key being replayed on
+another's. Replays of a robot's own messages are rejected by sequence number
+and incarnation (``NeighbourSelector``).
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ class TeamKey:
             raise TeamKeyError(
                 f"a team key needs at least {MIN_KEY_BYTES} bytes, got {len(secret)}"
             )
-        self._secret = secret
+        # BLAKE2b takes keys of up to 64 bytes; a longer secret is hashed down to one.
+        self._secret = secret if len(secret) <= 64 else hashlib.blake2b(secret).digest()
 
     @classmethod
     def from_file(cls, path: str | Path) -> TeamKey:
@@ -47,12 +48,27 @@ class TeamKey:
             raise TeamKeyError(f"{p}: {exc}") from None
 
     def sign(self, key_expr: str, payload: bytes) -> bytes:
-        mac = hmac.new(self._secret, key_expr.encode(), hashlib.sha256)
+        mac = hashlib.blake2b(key_expr.encode(), key=self._secret, digest_size=TAG_BYTES)
         mac.update(b"\0")
         mac.update(payload)
-        return mac.digest()[:TAG_BYTES]
+        return mac.digest()
 
     def verify(self, key_expr: str, payload: bytes, tag: bytes | None) -> bool:
         if tag is None or len(tag) != TAG_BYTES:
             return False
         return hmac.compare_digest(self.sign(key_expr, payload), tag)
+
+
+def seal(key: TeamKey | None, key_expr: str, data: bytes) -> bytes:
+    """The payload to publish: the message, followed by its tag when the team has a key."""
+    return data if key is None else data + key.sign(key_expr, data)
+
+
+def unseal(key: TeamKey | None, key_expr: str, payload: bytes) -> bytes | None:
+    """The message inside a received payload, or ``None`` if its tag is missing or wrong."""
+    if key is None:
+        return payload
+    data, tag = payload[:-TAG_BYTES], payload[-TAG_BYTES:]
+    if len(payload) <= TAG_BYTES or not key.verify(key_expr, data, tag):
+        return None
+    return data

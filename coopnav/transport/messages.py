@@ -60,6 +60,35 @@ class Envelope:
             position_m=self.position_m,
         )
 
+    def encode(self) -> bytes:
+        """The wire encoding of ``to_wire().encode()``, formatted directly (the hot path).
+
+        The values are this process's own; receivers validate them against the
+        schema as for any message (a non-finite number makes it malformed)."""
+        st = self.state
+        parts = [
+            f'{{"v":{PROTOCOL_VERSION},"team":"{self.team}","robot_id":{st.robot_id},'
+            f'"incarnation":{self.incarnation},"seq":{self.seq},"t_s":{self.t_s!r},'
+            f'"theta_social_rad":{st.theta_social_rad!r}'
+        ]
+        if st.d_obs_m is not None:
+            parts.append(f',"d_obs_m":{st.d_obs_m!r}')
+        parts.append(f',"state":"{st.state.value}"')
+        if st.backtrack_until_s != -math.inf:
+            parts.append(f',"backtrack_until_s":{st.backtrack_until_s!r}')
+        parts.append(
+            f',"backtrack_dir":{st.backtrack_dir},"informed":{"true" if st.informed else "false"}'
+        )
+        if st.avoid_hops is not None:
+            parts.append(f',"avoid_hops":{st.avoid_hops}')
+        if self.position_m is not None:
+            parts.append(f',"position_m":[{self.position_m[0]!r},{self.position_m[1]!r}]')
+        parts.append("}")
+        data = "".join(parts).encode()
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise MessageError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+        return data
+
     @staticmethod
     def from_wire(msg: NegotiationMessage) -> Envelope:
         return Envelope(

@@ -27,7 +27,7 @@ from typing import Any
 import zenoh
 
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey
+from coopnav.transport.auth import TAG_BYTES, TeamKey, seal, unseal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
 from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
 
@@ -59,8 +59,14 @@ class ZenohBus(NeighbourBus):
         self._lock = threading.Lock()
         self._closed = False
         self._key_expr = keys.state_key(team, robot_id)
-        self._pub = session.declare_publisher(self._key_expr, express=True)
-        self._sub = session.declare_subscriber(keys.state_wildcard(team), self._on_sample)
+        # One session per robot: its own messages are not delivered back to it (a
+        # local delivery would run our callback inside every publish).
+        self._pub = session.declare_publisher(
+            self._key_expr, express=True, allowed_destination=zenoh.Locality.REMOTE
+        )
+        self._sub = session.declare_subscriber(
+            keys.state_wildcard(team), self._on_sample, allowed_origin=zenoh.Locality.REMOTE
+        )
         self._token = session.liveliness().declare_token(
             keys.agent_presence_key(team, robot_id, incarnation)
         )
@@ -69,20 +75,23 @@ class ZenohBus(NeighbourBus):
         )
 
     # -- receive (Zenoh threads) ------------------------------------------
-    def accept(self, key_expr: str, payload: bytes, tag: bytes | None) -> Envelope | None:
-        """Check and decode one received sample; queue it or its drop reason."""
+    def accept(self, key_expr: str, payload: bytes) -> Envelope | None:
+        """Check and decode one received payload; queue it or its drop reason."""
         sender = keys.robot_id_of(key_expr)
         if sender == self.robot_id:
             return None  # our own message
         reason = None
         env = None
-        if len(payload) > MAX_MESSAGE_BYTES:
+        data = None
+        if len(payload) > MAX_MESSAGE_BYTES + TAG_BYTES:
             reason = "oversized"
-        elif self.key is not None and not self.key.verify(key_expr, payload, tag):
-            reason = "unauthenticated"
         else:
+            data = unseal(self.key, key_expr, payload)
+            if data is None:
+                reason = "unauthenticated"
+        if data is not None:
             try:
-                msg = decode(payload)
+                msg = decode(data)
             except MessageError as exc:
                 reason = exc.reason
             else:
@@ -98,12 +107,7 @@ class ZenohBus(NeighbourBus):
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            att = sample.attachment
-            env = self.accept(
-                str(sample.key_expr),
-                sample.payload.to_bytes(),
-                att.to_bytes() if att is not None else None,
-            )
+            env = self.accept(str(sample.key_expr), sample.payload.to_bytes())
             if env is not None and self._listener is not None:
                 self._listener(env)
         except Exception:  # never let a bad sample take down Zenoh's thread
@@ -134,11 +138,7 @@ class ZenohBus(NeighbourBus):
     def publish(self, msg: Envelope) -> None:
         if self._closed:
             return
-        data = msg.to_wire().encode()
-        if self.key is not None:
-            self._pub.put(data, attachment=self.key.sign(self._key_expr, data))
-        else:
-            self._pub.put(data)
+        self._pub.put(seal(self.key, self._key_expr, msg.encode()))
         self.stats.sent += 1
 
     def heard(

@@ -17,7 +17,7 @@ import sys
 import time
 
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey
+from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.zenoh_session import open_session
 
 FORGED_THETA = 3.0
@@ -73,7 +73,7 @@ def main() -> None:
         while time.monotonic() < end:
             for key, data in bad:
                 if forge:
-                    s.put(key, data, attachment=wrong.sign(key, data))
+                    s.put(key, seal(wrong, key, data))
                 else:
                     s.put(key, data)
                 sent += 1

@@ -33,6 +33,9 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
     e = Envelope("team-a", 77, seq, t, ns, pos)
     back = Envelope.from_wire(decode(e.to_wire().encode()))
     assert back == e
+    # The direct encoding is the same message (numbers may be spelled differently).
+    assert json.loads(e.encode()) == json.loads(e.to_wire().encode())
+    assert Envelope.from_wire(decode(e.encode())) == e
 
 
 @pytest.mark.parametrize(

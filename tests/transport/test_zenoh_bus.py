@@ -10,7 +10,7 @@ import pytest
 
 from coopnav.core import NeighbourState
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey, TeamKeyError
+from coopnav.transport.auth import TeamKey, TeamKeyError, seal, unseal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourSelector
 from coopnav.transport.messages import Envelope
 from coopnav.transport.zenoh_bus import ZenohBus
@@ -71,17 +71,15 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions) -> None:
     k0 = keys.state_key("t", 0)
     good = env(0, 5).to_wire().encode()
     cases = {
-        "unauthenticated": (k0, good, b"\0" * 16),
+        "unauthenticated": (k0, good + b"\0" * 16, False),
         "malformed": (k0, b"{not json", None),
         "wrong_version": (k0, good.replace(b'"v":1', b'"v":2'), None),
         "non_finite": (k0, good.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
-        "oversized": (k0, b" " * 5000, None),
+        "oversized": (k0, b" " * 5000, False),
         "key_mismatch": (keys.state_key("t", 3), good, None),
     }
-    for reason, (key_expr, data, tag) in cases.items():
-        if tag is None:
-            tag = KEY.sign(key_expr, data)
-        sa.put(key_expr, data, attachment=tag)
+    for reason, (key_expr, data, sign) in cases.items():
+        sa.put(key_expr, seal(KEY, key_expr, data) if sign is None else data)
         deadline = time.monotonic() + 5.0
         while b.stats.dropped[reason] == 0 and time.monotonic() < deadline:
             b.poll()
@@ -95,8 +93,8 @@ def test_accept_checks_without_a_network(sessions) -> None:
     _, sb = sessions
     b = ZenohBus(sb, "t", 1, 22)  # no team key: unsigned messages are accepted
     good = env(0, 5).to_wire().encode()
-    assert b.accept(keys.state_key("t", 0), good, None) is not None
-    assert b.accept(keys.state_key("t", 1), good, None) is None  # our own key: ignored
+    assert b.accept(keys.state_key("t", 0), good) is not None
+    assert b.accept(keys.state_key("t", 1), good) is None  # our own key: ignored
     b.close()
 
 
@@ -122,6 +120,9 @@ def test_team_key_signs_key_and_payload(tmp_path: Path) -> None:
     assert not KEY.verify("a/b", b"y", tag)
     assert not KEY.verify("a/b", b"x", None)
     assert not TeamKey(b"j" * 32).verify("a/b", b"x", tag)
+    assert unseal(KEY, "a/b", seal(KEY, "a/b", b"msg")) == b"msg"
+    assert unseal(KEY, "a/b", b"msg") is None  # too short to carry a tag
+    assert unseal(None, "a/b", b"msg") == b"msg"
     f = tmp_path / "team.key"
     f.write_text("short\n")
     with pytest.raises(TeamKeyError, match=r"team\.key: a team key needs at least 16 bytes"):
