@@ -28,6 +28,7 @@ bench: setup
 	$(PY) benchmarks/fuzzy_vs_skfuzzy.py
 	$(PY) benchmarks/controller_step.py
 	$(PY) benchmarks/sim_speed.py
+	$(PY) benchmarks/transport_latency.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -149,3 +150,14 @@ def test_key_space_parsing() -> None:
     assert keys.robot_id_of("coopnav/v1/t/robot/x/state") is None
     assert keys.presence_of(keys.agent_presence_key("t", 3, 99)) == (3, 99)
     assert keys.presence_of(keys.world_presence_key("t")) is None
+
+
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[2] / "configs/zenoh").glob("*.json5"))
+)
+def test_shipped_zenoh_configurations_load(path: Path) -> None:
+    from coopnav.transport.zenoh_session import make_config
+
+    conf = make_config(path)
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 2000
