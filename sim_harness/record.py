@@ -22,6 +22,7 @@ from typing import Any
 
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
+from pydantic_core import from_json, to_json
 
 _NUM = {"type": "number"}
 _NUM_OR_NULL = {"type": ["number", "null"]}
@@ -151,7 +152,7 @@ class RunRecorder:
             self._ch[topic],
             log_time=ns,
             publish_time=ns,
-            data=json.dumps(message, separators=(",", ":")).encode(),
+            data=to_json(message),  # compact JSON, as json.dumps writes it but faster
             sequence=self._seq,
         )
 
@@ -175,7 +176,7 @@ def read_record(
     with Path(path).open("rb") as f:
         reader = make_reader(f)
         for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
-            yield channel.topic, message.log_time / 1e9, json.loads(message.data)
+            yield channel.topic, message.log_time / 1e9, from_json(message.data)
 
 
 def load_record(path: str | Path) -> dict[str, list[Any]]:

@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from coopnav.agent import Agent, AgentFault
-from coopnav.agent.report import tick_report
+from coopnav.agent import Agent, AgentFault, TickRecord
 from coopnav.core import ControllerConfig, RobotController
 from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.noise import NoiseConfig, NoisyHAL
@@ -73,7 +72,11 @@ def choose_failed(n: int, fail: int | list[int], seed: int) -> list[int]:
 
 
 def _robot_row(
-    world: World, k: int, failed: bool, report: TickReport | None, sent: ActuatorCommand | None
+    world: World,
+    k: int,
+    failed: bool,
+    report: TickRecord | TickReport | None,
+    sent: ActuatorCommand | None,
 ) -> dict[str, Any]:
     x, y, yaw = world.io.poses[k]
     vx, vy = world.robot_velocity(k)
@@ -89,6 +92,23 @@ def _robot_row(
     if report is None or sent is None:
         row.update(dict.fromkeys(_CONTROL_FIELDS))
         return row
+    if isinstance(report, TickRecord):  # an in-process tick: read it directly
+        out = report.output
+        obs = out.obstacle
+        light = report.frame.light
+        err = out.heading_error_rad
+        row.update(
+            d_obs_m=None if obs is None else obs.d_obs_m,
+            theta_obs_rad=None if obs is None else obs.theta_obs_rad,
+            light_bearing_rad=None if light is None else light.bearing_rad,
+            theta_social_rad=out.theta_social_rad,
+            state=out.state.value,
+            backtrack_dir=out.message.backtrack_dir,
+            heading_error_rad=err if err is not None and math.isfinite(err) else None,
+            steering_rad=sent.steering_rad,
+            drive_force_n=sent.drive_force_n,
+        )
+        return row
     row.update(
         d_obs_m=report.d_obs_m,
         theta_obs_rad=report.theta_obs_rad,
@@ -101,6 +121,32 @@ def _robot_row(
         drive_force_n=sent.drive_force_n,
     )
     return row
+
+
+def _heard_rows(k: int, report: TickRecord | TickReport) -> list[dict[str, Any]]:
+    if isinstance(report, TickRecord):
+        return [
+            {
+                "receiver": k,
+                "sender": m.state.robot_id,
+                "seq": m.seq,
+                "theta_social_rad": m.state.theta_social_rad,
+                "d_obs_m": m.state.d_obs_m,
+                "state": m.state.state.value,
+            }
+            for m in report.heard
+        ]
+    return [
+        {
+            "receiver": k,
+            "sender": h.sender,
+            "seq": h.seq,
+            "theta_social_rad": h.theta_social_rad,
+            "d_obs_m": h.d_obs_m,
+            "state": h.state.value,
+        }
+        for h in report.heard
+    ]
 
 
 _CONTROL_FIELDS = (
@@ -157,7 +203,7 @@ class RunLog:
 
     def step(
         self,
-        reports: dict[int, tuple[TickReport, ActuatorCommand]],
+        reports: dict[int, tuple[TickRecord | TickReport, ActuatorCommand]],
         dead: Collection[int],
     ) -> float:
         """Record the current step (before physics advances); returns the goal distance."""
@@ -191,18 +237,7 @@ class RunLog:
             t,
             {
                 "t_s": t,
-                "heard": [
-                    {
-                        "receiver": k,
-                        "sender": h.sender,
-                        "seq": h.seq,
-                        "theta_social_rad": h.theta_social_rad,
-                        "d_obs_m": h.d_obs_m,
-                        "state": h.state.value,
-                    }
-                    for k, (rep, _) in reports.items()
-                    for h in rep.heard
-                ],
+                "heard": [h for k, (rep, _) in reports.items() for h in _heard_rows(k, rep)],
             },
         )
         return gd
@@ -331,7 +366,7 @@ def run_team(
         try:
             steps_per_s = int(spec.physics.control_hz)
             while world.t_s < max_time:
-                reports: dict[int, tuple[TickReport, ActuatorCommand]] = {}
+                reports: dict[int, tuple[TickRecord | TickReport, ActuatorCommand]] = {}
                 for k in list(agents):
                     try:
                         tr = agents[k].tick()
@@ -341,7 +376,7 @@ def run_team(
                         dead.add(k)
                         agents.pop(k).close()
                         continue
-                    reports[k] = (tick_report(tr), tr.sent)
+                    reports[k] = (tr, tr.sent)
                 if not agents and not reports:
                     world.io.sense(0)  # keep poses fresh for the record
                 network.step()

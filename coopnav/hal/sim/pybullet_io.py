@@ -76,6 +76,9 @@ class PybulletTeamIO:
         self._cache_step = -1
         self._range_step = -(10**9)
         self._ranges = np.full(self._body_angles.shape, np.inf)
+        self._scans = [
+            RangeScan(self._body_angles[k], self._ranges[k]) for k in range(len(self.robots))
+        ]
         self._frames: list[SensorFrame] = []
         self.poses: list[tuple[float, float, float]] = []
 
@@ -109,6 +112,10 @@ class PybulletTeamIO:
                 (h[2] if h[0] >= 0 else np.inf for h in hits), float, count=len(hits)
             )
             self._ranges = (frac * r).reshape(world.shape)
+            # One scan object per sensor update: readers can tell a new scan from the last.
+            self._scans = [
+                RangeScan(self._body_angles[k], self._ranges[k]) for k in range(len(self.robots))
+            ]
         if self.light is not None and step - self._light_step >= self._light_every:
             self._light_step = step
             lights: list[LightReading | None] = [None] * len(self.robots)
@@ -137,7 +144,7 @@ class PybulletTeamIO:
         self._frames = [
             SensorFrame(
                 t,
-                RangeScan(self._body_angles[k], self._ranges[k]),
+                self._scans[k],
                 lights[k],
                 float(yaw[k]),
                 (float(p[k, 0]), float(p[k, 1])),
