@@ -10,7 +10,8 @@ For teams of 3 and 15 robots in one arena, in the same run:
 
 Then a fidelity check: the same course run with the default (fast) settings
 and with a high-fidelity reference (50 solver iterations, range and light
-sensors at the 60 Hz control rate). The team's paths must stay within
+sensors at the 60 Hz control rate, range rays cast by pybullet against the
+collision shapes). The team's paths must stay within
 ``PATH_TOLERANCE_M`` of each other on average and the completion times within
 ``TIME_TOLERANCE``.
 
@@ -103,7 +104,9 @@ def fidelity() -> dict:
         RunSpec(
             arena=arena,
             physics=PhysicsConfig(solver_iterations=50),
-            sensors=SimSensorConfig(range_rate_hz=60.0, light_rate_hz=60.0),
+            sensors=SimSensorConfig(
+                range_rate_hz=60.0, light_rate_hz=60.0, range_casting="pybullet"
+            ),
         )
     )
     dev = mean_path_deviation(p_fast, p_ref)
@@ -123,13 +126,20 @@ def fidelity() -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=40.0, help="simulated seconds per measurement")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="measurements of each, interleaved; the best counts"
+    )
     args = ap.parse_args()
     out = {}
     print(f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}")
     for n in (3, 15):
         arena = bench_arena(n)
-        bare = bare_rtf(arena, n, args.sim_s)
-        full = full_rtf(arena, n, args.sim_s)
+        # Interleaved repeats, best of each (as timeit does): this machine's speed drifts
+        # by 10-20 % over seconds, and both sides get the same treatment.
+        bare = full = 0.0
+        for _ in range(args.repeat):
+            bare = max(bare, bare_rtf(arena, n, args.sim_s))
+            full = max(full, full_rtf(arena, n, args.sim_s))
         out[f"rtf_{n}"] = round(full, 2)
         out[f"bare_rtf_{n}"] = round(bare, 2)
         out[f"overhead_{n}"] = round(bare / full, 2)
@@ -137,7 +147,8 @@ def main() -> None:
     print("targets: rtf_3 >= 20, rtf_15 >= 4, overhead <= 1.5")
     fid = fidelity()
     print(
-        f"fidelity vs reference (50 iterations, 60 Hz sensors): mean path deviation "
+        f"fidelity vs reference (50 iterations, 60 Hz sensors, pybullet rays): mean path "
+        f"deviation "
         f"{fid['dev']:.3f} m (limit {PATH_TOLERANCE_M}), completion "
         f"{fid['fast']['completion_time_s']} s vs {fid['ref']['completion_time_s']} s "
         f"(rel. diff {fid['rel']:.3f}, limit {TIME_TOLERANCE}), collisions "

@@ -128,8 +128,11 @@ class RunRecorder:
     """Writes the record. Always ``close()`` it (it is a context manager): the
     file is finished even when a run is interrupted, so nothing recorded is lost."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, keep: bool = False) -> None:
+        """``keep``: also keep every message written, by topic, in ``kept`` (the record's
+        content without reading the file back)."""
         self.path = Path(path)
+        self.kept: dict[str, list[Any]] | None = {t: [] for t in SCHEMAS} if keep else None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = self.path.open("wb")
         self._w = Writer(self._f, compression=CompressionType.ZSTD)
@@ -148,6 +151,8 @@ class RunRecorder:
     def write(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
         ns = round(t_s * 1e9)
         self._seq += 1
+        if self.kept is not None:
+            self.kept.setdefault(topic, []).append(message)
         self._w.add_message(
             self._ch[topic],
             log_time=ns,

@@ -178,7 +178,7 @@ class RunLog:
         self.max_time_s = max_time_s
         self.out_dir = out_dir
         self.path = out_dir / "record.mcap"
-        self.rec = RunRecorder(self.path)
+        self.rec = RunRecorder(self.path, keep=True)
         self._n_closed = 0
         arena = spec.arena
         self.rec.write(
@@ -269,7 +269,9 @@ class RunLog:
     ) -> dict[str, Any]:
         """Metrics from the record, with the run's identity; writes result.json and the plot."""
         spec, world = self.spec, self.world
-        record = load_record(self.path)
+        # The messages as written to the record (tests check that reading the file
+        # back gives the same metrics).
+        record = self.rec.kept if self.rec.kept is not None else load_record(self.path)
         result = compute_metrics(record)
         wall = time.perf_counter() - wall0
         result.update(

@@ -136,6 +136,10 @@ class World:
             clock=lambda: self.t_s,
             step_counter=lambda: self.steps,
             control_hz=self.physics.control_hz,
+            obstacles=[
+                (bid, ob.x_m, ob.y_m, ob.radius_m)
+                for bid, ob in zip(self.obstacle_ids, self.arena.obstacles, strict=True)
+            ],
         )
 
     # -- construction ------------------------------------------------------

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from sim_harness.metrics import compute_metrics
 from sim_harness.record import load_record
 from sim_harness.run import RunSpec, run_team
 
@@ -29,6 +30,9 @@ def test_team_avoids_an_obstacle_on_the_straight_line(tmp_path, make_arena):
     r, rec = run(tmp_path, make_arena(obstacles=[(8.0, 5.05, 0.6)], goal=(14.0, 5.0)))
     assert r["reached"]
     assert r["collisions"]["major"] == 0
+    # The result is what the record file says: the metrics recomputed from it agree.
+    again = compute_metrics(rec)
+    assert again == {k: r[k] for k in again}
     # The payload centre passed the obstacle with room to spare.
     pts = np.array([[p["x_m"], p["y_m"]] for p in rec["/payload"]])
     clearance = np.min(np.hypot(pts[:, 0] - 8.0, pts[:, 1] - 5.05)) - 0.6

@@ -26,6 +26,12 @@ class SimSensorConfig(BaseModel):
         le=1000.0,
         description="range sensor update rate; between updates the last scan is returned",
     )
+    range_casting: Literal["analytic", "pybullet"] = Field(
+        "analytic",
+        description="analytic: range rays intersected with the obstacles' current circles "
+        "(exact for the upright cylinders of an arena, and cheap); pybullet: rayTestBatch "
+        "against the collision shapes (the reference)",
+    )
     light_fov_deg: float = Field(200.0, gt=0.0, le=360.0)
     light_range_m: float = Field(80.0, gt=0.0)
     light_rate_hz: float = Field(20.0, gt=0.0, le=1000.0, description="light sensor update rate")

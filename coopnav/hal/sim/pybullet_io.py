@@ -1,9 +1,13 @@
 """Sensing and actuation of a team of simulated robots in one pybullet world.
 
-All range rays of the team are cast in one ``rayTestBatch`` per sensor
-update, the light rays in a second one. Range rays see only obstacles
-(collision group 1), so the team's own bodies never count; light rays are
-also blocked by the team's bodies (the carried object occludes the light).
+All range rays of the team are cast together once per sensor update. Range
+rays see only obstacles (collision group 1), so the team's own bodies never
+count: by default they are intersected analytically with the circles of the
+upright cylindrical obstacles near the team, at their current poses (exact,
+and several times cheaper than pybullet's ray test against convex shapes);
+``range_casting = "pybullet"`` uses one ``rayTestBatch`` instead. The light
+rays are one ``rayTestBatch``, also blocked by the team's bodies (the
+carried object occludes the light).
 """
 
 from __future__ import annotations
@@ -50,8 +54,13 @@ class PybulletTeamIO:
         clock: Callable[[], float],
         step_counter: Callable[[], int],
         control_hz: float = 60.0,
+        obstacles: Sequence[tuple[int, float, float, float]] = (),
     ) -> None:
+        """``obstacles``: (body id, x, y, radius) of the upright cylinders range rays see."""
         self.client = client
+        self._obst_ids = [o[0] for o in obstacles]
+        self._obst_xy = np.array([[o[1], o[2]] for o in obstacles], dtype=float).reshape(-1, 2)
+        self._obst_r = np.array([o[3] for o in obstacles], dtype=float)
         self.robots = list(robots)
         self.light = light_position_m
         self.sensors = sensors
@@ -72,6 +81,7 @@ class PybulletTeamIO:
         self._light_step = -(10**9)
         self._lights: list[LightReading | None] = [None] * len(self.robots)
         self.failed: set[int] = set()
+        self._applied: dict[int, tuple[float, float]] = {}  # last (steering, drive) sent
         self.connected = True
         self._cache_step = -1
         self._range_step = -(10**9)
@@ -99,46 +109,15 @@ class PybulletTeamIO:
         if step - self._range_step >= self._range_every:
             self._range_step = step
             world = yaw[:, None] + self._body_angles
-            r = self.sensors.range_m
-            n_rays = world.shape[1]
-            froms = np.repeat(sensor, n_rays, axis=0)
-            tos = froms.copy()
-            tos[:, 0] += r * np.cos(world).ravel()
-            tos[:, 1] += r * np.sin(world).ravel()
-            hits = pb.rayTestBatch(
-                froms.tolist(), tos.tolist(), collisionFilterMask=GROUP_OBSTACLE, physicsClientId=c
-            )
-            frac = np.fromiter(
-                (h[2] if h[0] >= 0 else np.inf for h in hits), float, count=len(hits)
-            )
-            self._ranges = (frac * r).reshape(world.shape)
+            if self.sensors.range_casting == "analytic":
+                self._ranges = self._cast_circles(sensor[:, :2], world)
+            else:
+                self._ranges = self._cast_pybullet(sensor, world)
             # One scan object per sensor update: readers can tell a new scan from the last.
             self._scans = [
                 RangeScan(self._body_angles[k], self._ranges[k]) for k in range(len(self.robots))
             ]
-        if self.light is not None and step - self._light_step >= self._light_every:
-            self._light_step = step
-            lights: list[LightReading | None] = [None] * len(self.robots)
-            target = [self.light] * len(self.robots)
-            hits = pb.rayTestBatch(
-                sensor.tolist(),
-                target,
-                collisionFilterMask=GROUP_OBSTACLE | GROUP_TEAM,
-                physicsClientId=c,
-            )
-            half_fov = math.radians(self.sensors.light_fov_deg) / 2
-            for k, rb in enumerate(self.robots):
-                if hits[k][0] >= 0:
-                    continue  # occluded
-                dx, dy = self.light[0] - sensor[k, 0], self.light[1] - sensor[k, 1]
-                dist = math.hypot(dx, dy)
-                bearing = wrap(math.atan2(dy, dx) - yaw[k])
-                if (
-                    abs(wrap(bearing - rb.sensor_yaw_rad)) <= half_fov
-                    and dist <= self.sensors.light_range_m
-                ):
-                    lights[k] = LightReading(bearing, 1.0 / (1.0 + (dist / 10.0) ** 2))
-            self._lights = lights
+        self._cast_light(step, sensor, yaw)
         lights = self._lights
         t = self.clock()
         self._frames = [
@@ -154,6 +133,92 @@ class PybulletTeamIO:
         self.poses = [
             (float(p[k, 0]), float(p[k, 1]), float(yaw[k])) for k in range(len(self.robots))
         ]
+
+    def _cast_pybullet(self, sensor: np.ndarray, world: np.ndarray) -> np.ndarray:
+        c = self.client
+        r = self.sensors.range_m
+        n_rays = world.shape[1]
+
+        froms = np.repeat(sensor, n_rays, axis=0)
+        tos = froms.copy()
+        tos[:, 0] += r * np.cos(world).ravel()
+        tos[:, 1] += r * np.sin(world).ravel()
+        hits = pb.rayTestBatch(
+            froms.tolist(), tos.tolist(), collisionFilterMask=GROUP_OBSTACLE, physicsClientId=c
+        )
+        frac = np.fromiter((h[2] if h[0] >= 0 else np.inf for h in hits), float, count=len(hits))
+        return (frac * r).reshape(world.shape)
+
+    def _cast_circles(self, sensor_xy: np.ndarray, world: np.ndarray) -> np.ndarray:
+        """Ranges of horizontal rays to the nearest obstacle circle (inf: nothing in reach)."""
+        r_max = self.sensors.range_m
+        out = np.full(world.shape, np.inf)
+        if not self._obst_ids:
+            return out
+        centre = sensor_xy.mean(axis=0)
+        reach = (
+            float(np.max(np.hypot(*(sensor_xy - centre).T)))
+            + r_max
+            + float(self._obst_r.max())
+            + 0.5
+        )
+        d = np.hypot(*(self._obst_xy - centre).T)
+        near = np.nonzero(d <= reach)[0]
+        if near.size == 0:
+            return out
+        c = self.client
+        # Obstacles near the team may have been pushed: use their poses now. Far ones
+        # cannot have moved (nothing touched them) since they were last near.
+        for i in near.tolist():
+            pos, _ = pb.getBasePositionAndOrientation(self._obst_ids[i], physicsClientId=c)
+            self._obst_xy[i, 0], self._obst_xy[i, 1] = pos[0], pos[1]
+        cx, cy = self._obst_xy[near, 0], self._obst_xy[near, 1]
+        rad = self._obst_r[near]
+        dx, dy = np.cos(world)[..., None], np.sin(world)[..., None]  # (robots, rays, 1)
+        fx = (sensor_xy[:, 0, None] - cx)[:, None, :]  # (robots, 1, obstacles)
+        fy = (sensor_xy[:, 1, None] - cy)[:, None, :]
+        b = fx * dx + fy * dy
+        cc = fx * fx + fy * fy - rad * rad
+        disc = b * b - cc
+        with np.errstate(invalid="ignore"):
+            t = -b - np.sqrt(disc)
+        t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+        t = np.where(cc <= 0.0, 0.0, t)  # a sensor inside an obstacle reads zero
+        ranges = t.min(axis=2)
+        ranges[ranges > r_max] = np.inf
+        return ranges
+
+    def _cast_light(self, step: int, sensor: np.ndarray, yaw: np.ndarray) -> None:
+        """Bearing and intensity for each robot whose sensor faces the light, within
+        range, if nothing (an obstacle or the team itself) blocks the line of sight."""
+        if self.light is None or step - self._light_step < self._light_every:
+            return
+        self._light_step = step
+        lx, ly, _ = self.light
+        half_fov = math.radians(self.sensors.light_fov_deg) / 2
+        lights: list[LightReading | None] = [None] * len(self.robots)
+        candidates = []
+        for k, rb in enumerate(self.robots):
+            dx, dy = lx - sensor[k, 0], ly - sensor[k, 1]
+            dist = math.hypot(dx, dy)
+            bearing = wrap(math.atan2(dy, dx) - yaw[k])
+            if (
+                abs(wrap(bearing - rb.sensor_yaw_rad)) <= half_fov
+                and dist <= self.sensors.light_range_m
+            ):
+                candidates.append((k, bearing, dist))
+        if candidates:
+            # Only the robots that could see it cast a line-of-sight ray.
+            hits = pb.rayTestBatch(
+                [sensor[k].tolist() for k, _, _ in candidates],
+                [self.light] * len(candidates),
+                collisionFilterMask=GROUP_OBSTACLE | GROUP_TEAM,
+                physicsClientId=self.client,
+            )
+            for (k, bearing, dist), hit in zip(candidates, hits, strict=True):
+                if hit[0] < 0:  # nothing in the way
+                    lights[k] = LightReading(bearing, 1.0 / (1.0 + (dist / 10.0) ** 2))
+        self._lights = lights
 
     def sense(self, index: int) -> SensorFrame:
         if not self.connected:
@@ -173,35 +238,43 @@ class PybulletTeamIO:
         rb = self.robots[index]
         c = self.client
         steer = cmd.steering_rad
-        pb.setJointMotorControlArray(
-            rb.body_id,
-            list(rb.steer_joints),
-            pb.POSITION_CONTROL,
-            targetPositions=[steer, steer],
-            forces=[5.0, 5.0],
-            physicsClientId=c,
-        )
+        last = self._applied.get(index)
+        # The motors keep their targets: send only what changed (a saturated or
+        # held steering angle, a steady stop).
+        if last is None or last[0] != steer:
+            pb.setJointMotorControlArray(
+                rb.body_id,
+                list(rb.steer_joints),
+                pb.POSITION_CONTROL,
+                targetPositions=[steer, steer],
+                forces=[5.0, 5.0],
+                physicsClientId=c,
+            )
         # A torque-limited motor: the drive command sets both the speed it
         # drives toward and the torque it may use, like a voltage on a DC motor.
-        frac = cmd.drive_force_n / self.drive.max_drive_force_n
-        omega = frac * self.drive.max_speed_mps / rb.wheel_radius_m
-        torque = abs(cmd.drive_force_n) * rb.wheel_radius_m / 2.0
-        if cmd.drive_force_n == 0.0:
-            torque = self.drive.max_drive_force_n * rb.wheel_radius_m / 2.0  # hold: brake
-        pb.setJointMotorControlArray(
-            rb.body_id,
-            list(rb.wheel_joints),
-            pb.VELOCITY_CONTROL,
-            targetVelocities=[omega, omega],
-            forces=[torque, torque],
-            physicsClientId=c,
-        )
+        drive = cmd.drive_force_n
+        if last is None or last[1] != drive:
+            frac = drive / self.drive.max_drive_force_n
+            omega = frac * self.drive.max_speed_mps / rb.wheel_radius_m
+            torque = abs(drive) * rb.wheel_radius_m / 2.0
+            if drive == 0.0:
+                torque = self.drive.max_drive_force_n * rb.wheel_radius_m / 2.0  # hold: brake
+            pb.setJointMotorControlArray(
+                rb.body_id,
+                list(rb.wheel_joints),
+                pb.VELOCITY_CONTROL,
+                targetVelocities=[omega, omega],
+                forces=[torque, torque],
+                physicsClientId=c,
+            )
+        self._applied[index] = (steer, drive)
 
     def fail(self, index: int) -> None:
         """Hardware failure: steering held straight, wheels drag."""
         rb = self.robots[index]
         c = self.client
         self.failed.add(index)
+        self._applied.pop(index, None)
         pb.setJointMotorControlArray(
             rb.body_id,
             list(rb.steer_joints),
