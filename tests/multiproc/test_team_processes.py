@@ -207,3 +207,31 @@ def test_agent_without_a_world_stops_with_a_clear_message(team: Team) -> None:
     code, status = last_json(a, 30)
     assert code == 1
     assert "no sensor frame for robot 0" in status["stopped"]
+
+
+def test_agents_stop_when_the_world_server_is_lost(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
+    world = team.world("--arena", str(arena), "--lockstep")
+    agents = [team.agent(k) for k in range(3)]
+    time.sleep(3.0)
+    assert world.poll() is None
+    world.send_signal(signal.SIGKILL)
+    for a in agents:
+        code, status = last_json(a, 30)
+        assert code == 1, status
+        assert "world server" in status["stopped"] and "stopped safely" in status["stopped"]
+
+
+def test_a_terminated_world_server_finishes_its_record(team: Team) -> None:
+    arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
+    world = team.world("--arena", str(arena), "--lockstep")
+    agents = [team.agent(k) for k in range(3)]
+    time.sleep(3.0)
+    world.send_signal(signal.SIGTERM)
+    world.wait(timeout=30)
+    assert world.returncode == 130
+    rec = load_record(team.dir / "out" / "record.mcap")  # a complete, readable file
+    assert len(rec["/payload"]) > 60
+    for a in agents:  # told the run ended: a normal stop
+        code, status = last_json(a, 30)
+        assert code == 0 and "stopped" in status["stopped"], status
