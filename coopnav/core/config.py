@@ -115,6 +115,13 @@ class TransportConfig(_Model):
         description="while the light is occluded, its last seen world bearing stands in for "
         "it this long",
     )
+    goal_fix: bool = Field(
+        False,
+        description="locate the light from the bearings seen at different places (needs a "
+        "position estimate); while it is out of sight, steer toward that fix instead of "
+        "the last bearing, for up to goal_fix_memory_s",
+    )
+    goal_fix_memory_s: float = Field(120.0, ge=0.0, le=3600.0)
     tangent_deg: float = Field(
         35.0,
         ge=0.0,

@@ -9,6 +9,8 @@ import math
 from collections import deque
 from collections.abc import Sequence
 
+import numpy as np
+
 from coopnav.core.behaviours import goal_bearing, nearest_obstacle
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
@@ -44,6 +46,11 @@ class RobotController:
         self.backtrack_dir = -1
         self._last_message: NeighbourState | None = None
         self._goal_seen: tuple[float, float] | None = None  # (world bearing, time)
+        self._side: float | None = None  # tangent side last turned to, and when
+        # Light sightings (x, y, unit bearing) for locating the goal, and the fix.
+        self._sights: deque[tuple[float, float, float, float]] = deque(maxlen=40)
+        self._fix_cache: tuple[tuple[float, float] | None] | None = None
+        self._side_seen_s = -math.inf
         # (time, position) samples while driving forward, for stall detection.
         self._track: deque[tuple[float, tuple[float, float]]] = deque()
 
@@ -75,6 +82,35 @@ class RobotController:
         moved = math.hypot(position_m[0] - p0[0], position_m[1] - p0[1])
         return moved < self.cfg.backtrack.stall_distance_m
 
+    def _sighting(self, pos: tuple[float, float], bearing: float) -> None:
+        """Keep the light's bearing as seen from here (one sighting per 0.25 m moved)."""
+        sights = self._sights
+        if sights and math.hypot(pos[0] - sights[-1][0], pos[1] - sights[-1][1]) < 0.25:
+            return
+        sights.append((pos[0], pos[1], math.cos(bearing), math.sin(bearing)))
+        self._fix_cache = None
+
+    def _goal_fix(self) -> tuple[float, float] | None:
+        """Least-squares meeting point of the sighting lines, if they are far enough apart
+        in angle to fix it and it lies ahead of every sighting."""
+        if self._fix_cache is not None:
+            return self._fix_cache[0]
+        fix = None
+        if len(self._sights) >= 3:
+            a = np.zeros((2, 2))
+            b = np.zeros(2)
+            for x, y, ux, uy in self._sights:
+                m = np.array([[1.0 - ux * ux, -ux * uy], [-ux * uy, 1.0 - uy * uy]])
+                a += m
+                b += m @ np.array([x, y])
+            # Bearings spread by a few degrees at least (smallest eigenvalue per sighting).
+            if np.linalg.eigvalsh(a)[0] / len(self._sights) >= math.sin(math.radians(3.0)) ** 2:
+                g = np.linalg.solve(a, b)
+                if all((g[0] - x) * ux + (g[1] - y) * uy > 0.0 for x, y, ux, uy in self._sights):
+                    fix = (float(g[0]), float(g[1]))
+        self._fix_cache = (fix,)
+        return fix
+
     @property
     def message(self) -> NeighbourState | None:
         """The state last published to neighbours (None before the first step)."""
@@ -89,8 +125,20 @@ class RobotController:
             perception.scan, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
         )
         goal = goal_bearing(perception.light, perception.yaw_rad)
+        pos = perception.position_m
         if goal is not None:
             self._goal_seen = (goal, now_s)
+            if cfg.transport.goal_fix and pos is not None:
+                self._sighting(pos, goal)
+        elif (
+            cfg.transport.goal_fix
+            and pos is not None
+            and self._goal_seen is not None
+            and now_s - self._goal_seen[1] <= cfg.transport.goal_fix_memory_s
+            and (fix := self._goal_fix()) is not None
+        ):
+            # Out of sight: steer toward where the bearings seen so far meet.
+            goal = math.atan2(fix[1] - pos[1], fix[0] - pos[0])
         elif (
             self._goal_seen is not None
             and now_s - self._goal_seen[1] <= cfg.transport.goal_memory_s

@@ -1,0 +1,52 @@
+"""Locating the light from bearings seen at different places, and steering to it unseen."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from coopnav.core import ControllerConfig, LightReading, Perception, RangeScan, RobotController
+from coopnav.core.types import Mounting
+
+LIGHT = (10.0, 4.0)
+
+
+def _perceive(x: float, y: float, seen: bool) -> Perception:
+    bearing = math.atan2(LIGHT[1] - y, LIGHT[0] - x)  # robot yaw 0: body = world
+    light = LightReading(bearing, 1.0) if seen else None
+    return Perception(0.0, RangeScan.empty(), light, (x, y))
+
+
+def _controller(goal_fix: bool) -> RobotController:
+    cfg = ControllerConfig.model_validate(
+        {"transport": {"goal_fix": goal_fix, "goal_memory_s": 60.0}}
+    )
+    return RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+
+
+@pytest.mark.parametrize("goal_fix", [True, False])
+def test_the_fix_points_at_the_light_after_it_is_lost(goal_fix: bool) -> None:
+    ctrl = _controller(goal_fix)
+    t = 0.0
+    for k in range(20):  # drive along x, seeing the light
+        ctrl.step(_perceive(0.3 * k, 0.0, True), [], t)
+        t += 0.1
+    # Lost from sight, then carried on past it: where is the goal now?
+    here = (12.0, 1.0)
+    out = ctrl.step(_perceive(*here, False), [], t)
+    truth = math.atan2(LIGHT[1] - here[1], LIGHT[0] - here[0])
+    err = abs(math.remainder(out.goal_bearing_rad - truth, 2 * math.pi))
+    if goal_fix:
+        assert err < math.radians(1.0)  # triangulated: right from anywhere
+    else:
+        assert err > math.radians(30.0)  # the last bearing, from far back, is wrong here
+
+
+def test_no_fix_from_parallel_bearings() -> None:
+    ctrl = _controller(True)
+    for k in range(10):  # the light straight ahead all the way: lines never cross
+        p = Perception(0.0, RangeScan.empty(), LightReading(0.0, 1.0), (0.3 * k, 0.0))
+        ctrl.step(p, [], 0.1 * k)
+    out = ctrl.step(Perception(0.0, RangeScan.empty(), None, (3.0, 1.0)), [], 1.0)
+    assert out.goal_bearing_rad == pytest.approx(0.0)  # falls back to the last bearing
