@@ -116,7 +116,7 @@ class TransportConfig(_Model):
         "it this long",
     )
     goal_fix: bool = Field(
-        False,
+        True,
         description="locate the light from the bearings seen at different places (needs a "
         "position estimate); while it is out of sight, steer toward that fix instead of "
         "the last bearing, for up to goal_fix_memory_s",

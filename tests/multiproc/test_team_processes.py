@@ -90,14 +90,21 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     assert t_back > t_left
     rec = load_record(team.dir / "out" / "record.mcap")
     stale_s = 0.5
-    # Between leaving and rejoining, nobody used robot 1 once its last message was stale.
     used = [
         (n["t_s"], h)
         for n in rec["/neighbours"]
         for h in n["heard"]
         if h["sender"] == 1 and h["receiver"] != 1
     ]
-    assert not [t for t, _ in used if t_left + stale_s < t < t_back]
+    # The killed agent's messages in its last second; the restarted agent numbers its
+    # messages from 1 again, so within a second of joining its numbers are far lower.
+    assert t_left > 3.0
+    old_min_seq = min(h["seq"] for t, h in used if t_left - 1.0 <= t <= t_left)
+    assert old_min_seq > 120
+    # Nobody used the killed agent's messages once they were stale.
+    assert not [
+        t for t, h in used if t > t_left + stale_s and h["seq"] >= old_min_seq and t < t_back + 1
+    ]
     # After rejoining, the others hear the new agent: its sequence numbers start again.
     before = [h["seq"] for t, h in used if t <= t_left]
     after = [h["seq"] for t, h in used if t > t_back + 1.0]
