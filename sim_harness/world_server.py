@@ -55,6 +55,7 @@ log = logging.getLogger(__name__)
 
 Mode = Literal["lockstep", "realtime"]
 END_GRACE_S = 0.3
+REALTIME_REPORT_LAG = 3  # ticks
 
 
 @dataclass
@@ -250,10 +251,13 @@ class WorldServer:
         return all(s.report_tick >= self.tick for s in self.served.values() if s.live)
 
     def _records(self) -> dict[int, tuple[TickReport, ActuatorCommand]]:
+        """What each live robot's agent did for this tick. In real time an agent may
+        answer a tick or two late; its latest report stands for the tick meanwhile."""
+        oldest = self.tick if self.mode == "lockstep" else self.tick - REALTIME_REPORT_LAG
         return {
             k: (s.report, s.sent)
             for k, s in self.served.items()
-            if s.live and s.report is not None and s.sent is not None and s.report_tick == self.tick
+            if s.live and s.report is not None and s.sent is not None and s.report_tick >= oldest
         }
 
     def _join(self) -> None:
