@@ -122,6 +122,16 @@ class TransportConfig(_Model):
         "the last bearing, for up to goal_fix_memory_s",
     )
     goal_fix_memory_s: float = Field(120.0, ge=0.0, le=3600.0)
+    goal_fix_max_std_m: float = Field(
+        0.5, gt=0.0, le=100.0, description="a fix less certain than this is not used"
+    )
+    goal_fix_after_m: float = Field(
+        1.0,
+        ge=0.0,
+        le=100.0,
+        description="the fix replaces the last seen bearing once the robot is this far from "
+        "where it last saw the light (before that, the bearing is the better estimate)",
+    )
     tangent_deg: float = Field(
         35.0,
         ge=0.0,

@@ -26,6 +26,8 @@ from coopnav.core.types import (
     Perception,
 )
 
+GOAL_BEARING_SIGMA_DEG = 3.0  # light bearing noise allowed for in the goal fix
+
 
 class RobotController:
     """The per-robot algorithm. Call ``step`` once per control period."""
@@ -91,22 +93,36 @@ class RobotController:
         self._fix_cache = None
 
     def _goal_fix(self) -> tuple[float, float] | None:
-        """Least-squares meeting point of the sighting lines, if they are far enough apart
-        in angle to fix it and it lies ahead of every sighting."""
+        """Where the sighting lines meet (weighted least squares), if that is known to
+        within ``goal_fix_max_std_m`` and lies ahead of every sighting.
+
+        Each line's sideways uncertainty grows with the distance from where it was
+        seen (bearing noise × distance), so near-parallel lines or short baselines
+        give a long uncertainty ellipse and no fix."""
         if self._fix_cache is not None:
             return self._fix_cache[0]
         fix = None
         if len(self._sights) >= 3:
-            a = np.zeros((2, 2))
-            b = np.zeros(2)
-            for x, y, ux, uy in self._sights:
-                m = np.array([[1.0 - ux * ux, -ux * uy], [-ux * uy, 1.0 - uy * uy]])
-                a += m
-                b += m @ np.array([x, y])
-            # Bearings spread by a few degrees at least (smallest eigenvalue per sighting).
-            if np.linalg.eigvalsh(a)[0] / len(self._sights) >= math.sin(math.radians(3.0)) ** 2:
+            sights = np.array(self._sights)  # (n, 4): x, y, ux, uy
+            p, u = sights[:, :2], sights[:, 2:]
+            # Projectors onto each line's normal: I - u uᵀ.
+            m = np.eye(2)[None] - u[:, :, None] * u[:, None, :]
+            sigma = math.radians(GOAL_BEARING_SIGMA_DEG)
+            w = np.ones(len(p))
+            g = None
+            for _ in range(2):  # unweighted, then weighted by the distances it implies
+                a = np.einsum("n,nij->ij", w, m)
+                b = np.einsum("n,nij,nj->i", w, m, p)
+                if np.linalg.cond(a) > 1e8:
+                    break
                 g = np.linalg.solve(a, b)
-                if all((g[0] - x) * ux + (g[1] - y) * uy > 0.0 for x, y, ux, uy in self._sights):
+                d = np.maximum(np.hypot(*(g - p).T), 0.5)
+                w = 1.0 / (sigma * d) ** 2
+            if g is not None:
+                cov = np.linalg.inv(np.einsum("n,nij->ij", w, m))
+                std = math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))
+                ahead = np.all(np.einsum("ni,ni->n", g - p, u) > 0.0)
+                if std <= self.cfg.transport.goal_fix_max_std_m and ahead:
                     fix = (float(g[0]), float(g[1]))
         self._fix_cache = (fix,)
         return fix
@@ -135,9 +151,13 @@ class RobotController:
             and pos is not None
             and self._goal_seen is not None
             and now_s - self._goal_seen[1] <= cfg.transport.goal_fix_memory_s
+            and self._sights
+            and math.hypot(pos[0] - self._sights[-1][0], pos[1] - self._sights[-1][1])
+            > cfg.transport.goal_fix_after_m
             and (fix := self._goal_fix()) is not None
         ):
-            # Out of sight: steer toward where the bearings seen so far meet.
+            # Out of sight and moved on, so the last bearing is stale: steer toward
+            # where the bearings seen so far meet.
             goal = math.atan2(fix[1] - pos[1], fix[0] - pos[0])
         elif (
             self._goal_seen is not None

@@ -29,11 +29,11 @@ def _controller(goal_fix: bool) -> RobotController:
 def test_the_fix_points_at_the_light_after_it_is_lost(goal_fix: bool) -> None:
     ctrl = _controller(goal_fix)
     t = 0.0
-    for k in range(20):  # drive along x, seeing the light
+    for k in range(40):  # drive along x past the light, seeing it
         ctrl.step(_perceive(0.3 * k, 0.0, True), [], t)
         t += 0.1
-    # Lost from sight, then carried on past it: where is the goal now?
-    here = (12.0, 1.0)
+    # Lost from sight, then carried on: where is the goal now?
+    here = (13.0, 4.0)
     out = ctrl.step(_perceive(*here, False), [], t)
     truth = math.atan2(LIGHT[1] - here[1], LIGHT[0] - here[0])
     err = abs(math.remainder(out.goal_bearing_rad - truth, 2 * math.pi))
@@ -50,3 +50,14 @@ def test_no_fix_from_parallel_bearings() -> None:
         ctrl.step(p, [], 0.1 * k)
     out = ctrl.step(Perception(0.0, RangeScan.empty(), None, (3.0, 1.0)), [], 1.0)
     assert out.goal_bearing_rad == pytest.approx(0.0)  # falls back to the last bearing
+
+
+def test_no_fix_from_a_short_baseline() -> None:
+    # Three sightings within half a metre, 8 m from the light: the lines cross, but
+    # where is uncertain by metres along the bearing, so the last bearing is kept.
+    ctrl = _controller(True)
+    for k in range(3):
+        ctrl.step(_perceive(0.25 * k, 0.0, True), [], 0.1 * k)
+    last = math.atan2(LIGHT[1], LIGHT[0] - 0.5)
+    out = ctrl.step(_perceive(2.0, -1.0, False), [], 0.5)
+    assert out.goal_bearing_rad == pytest.approx(last)
