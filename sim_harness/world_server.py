@@ -206,7 +206,7 @@ class WorldServer:
                 s.report, s.report_tick, s.bus = item.report, item.tick, item.bus
                 s.last_answer_wall_s = time.monotonic()
 
-    def _publish_frames(self, max_time_s: float) -> None:
+    def _publish_frames(self) -> None:
         for k, s in self.served.items():
             frame: SensorFrame = s.hal.read()
             msg = SenseMessage.model_construct(
@@ -227,7 +227,6 @@ class WorldServer:
                 mounting=s.mounting,
                 steering_limit_rad=s.hal.limits.steering_limit_rad,
                 max_drive_force_n=s.hal.limits.max_drive_force_n,
-                max_time_s=max_time_s,
             )
             self._put(keys.sense_key(self.team, k), encode_world(msg))
 
@@ -266,7 +265,7 @@ class WorldServer:
         end = time.monotonic() + self.join_timeout_s
         everyone = lambda: all(s.report_tick >= 0 for s in self.served.values())  # noqa: E731
         while True:
-            self._publish_frames(self._max_time_s)
+            self._publish_frames()
             self._wait(min(end, time.monotonic() + 0.2), everyone)
             if everyone() or time.monotonic() >= end:
                 break
@@ -287,7 +286,6 @@ class WorldServer:
     ) -> dict[str, Any]:
         spec = self.spec
         max_time, failed = run_limits(spec)
-        self._max_time_s = max_time
         tmp = None
         if out_dir is None:
             tmp = tempfile.TemporaryDirectory(prefix="coopnav-world-")
@@ -336,7 +334,7 @@ class WorldServer:
                 while world.t_s < max_time:
                     if not first:
                         self.tick += 1
-                        self._publish_frames(max_time)
+                        self._publish_frames()
                     first = False
                     if self.mode == "lockstep":
                         self._wait(time.monotonic() + self.deadline_s, self._answered)

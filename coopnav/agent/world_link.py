@@ -84,7 +84,6 @@ class WorldLink:
         ]
         self.limits = ActuatorLimits(math.radians(35.0), 20.0)  # replaced by the first frame
         self.mounting: Mounting | None = None
-        self.max_time_s: float | None = None
 
     # -- Zenoh threads -----------------------------------------------------
     def _verified(self, sample: zenoh.Sample) -> bytes | None:
@@ -167,7 +166,6 @@ class WorldLink:
         m = msg.mounting
         self.mounting = Mounting(m.x_m, m.y_m, m.half_length_m, m.yaw_rad)
         self.limits = ActuatorLimits(msg.steering_limit_rad, msg.max_drive_force_n)
-        self.max_time_s = msg.max_time_s
         self._t_s = msg.t_s
         return msg
 

@@ -50,7 +50,6 @@ class SenseMessage(_Strict):
     mounting: MountingWire
     steering_limit_rad: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     max_drive_force_n: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
-    max_time_s: NonNegative | None = None
 
 
 class HeardWire(_Strict):
