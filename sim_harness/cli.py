@@ -22,6 +22,7 @@ import logging
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,8 +57,9 @@ def _load_arena(args: argparse.Namespace):
     return random_arena(args.arena_seed if args.arena_seed is not None else 1)
 
 
-def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
-    from sim_harness.run import RunSpec, run_team
+def _team_spec(args: argparse.Namespace, **extra: Any):  # -> RunSpec (imported lazily)
+    """The team run the options ask for (arena, goal, team, failures, seed, time limit)."""
+    from sim_harness.run import RunSpec
 
     arena = _load_arena(args)
     arena.goal(args.goal)  # validates the goal number
@@ -65,35 +67,59 @@ def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
         raise UserError(f"--robots must be between 1 and 64, got {args.robots}")
     if args.max_time_s is not None and args.max_time_s <= 0:
         raise UserError(f"--max-time-s must be positive, got {args.max_time_s}")
-    cfg = load_config(args.config)
-    if args.negotiation is not None:
-        cfg = cfg.model_copy(
-            update={"negotiation": cfg.negotiation.model_copy(update={"scheme": args.negotiation})}
-        )
-    from coopnav.transport.bus import BusConfig
-
-    spec = RunSpec(
+    return RunSpec(
         arena=arena,
         goal_index=args.goal,
         robots=args.robots,
         fail=args.fail,
         seed=args.seed,
         max_time_s=args.max_time_s,
-        config=cfg,
-        out_dir=args.out,
-        bus=BusConfig(selection=getattr(args, "neighbour_selection", "nearest")),
-        gui=getattr(args, "gui", False),
+        **extra,
     )
-    with _progress_bar(not quiet and sys.stderr.isatty()) as bar:
-        task = bar.add_task("run", total=1.0, t=0.0, d=arena.distance_to_goal(args.goal))
+
+
+def _with_progress(
+    show: bool, distance_m: float, run: Callable[[Callable[[float, float, float], None]], Any]
+) -> Any:
+    """``run(progress)`` under a progress bar on stderr; a ValueError is a user error."""
+    with _progress_bar(show and sys.stderr.isatty()) as bar:
+        task = bar.add_task("run", total=1.0, t=0.0, d=distance_m)
 
         def progress(t: float, t_max: float, d: float) -> None:
             bar.update(task, completed=t / t_max, t=t, d=d)
 
         try:
-            return run_team(spec, progress=progress)
+            return run(progress)
         except ValueError as exc:
             raise UserError(str(exc)) from exc
+
+
+def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
+    from coopnav.transport.bus import BusConfig
+    from sim_harness.run import run_team
+
+    cfg = load_config(args.config)
+    if args.negotiation is not None:
+        cfg = cfg.model_copy(
+            update={"negotiation": cfg.negotiation.model_copy(update={"scheme": args.negotiation})}
+        )
+    spec = _team_spec(
+        args,
+        config=cfg,
+        out_dir=args.out,
+        bus=BusConfig(selection=getattr(args, "neighbour_selection", "nearest")),
+        gui=getattr(args, "gui", False),
+    )
+    distance = spec.arena.distance_to_goal(args.goal)
+    return _with_progress(not quiet, distance, lambda p: run_team(spec, progress=p))
+
+
+def _print_result(args: argparse.Namespace, result: dict[str, Any]) -> int:
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(summary_paragraph(result, args.out))
+    return 0 if result["reached"] else 1
 
 
 def summary_paragraph(r: dict[str, Any], out: Path | None) -> str:
@@ -124,12 +150,7 @@ def summary_paragraph(r: dict[str, Any], out: Path | None) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    result = _run(args, quiet=args.json)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(summary_paragraph(result, args.out))
-    return 0 if result["reached"] else 1
+    return _print_result(args, _run(args, quiet=args.json))
 
 
 def cmd_arena(args: argparse.Namespace) -> int:
@@ -254,27 +275,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_world(args: argparse.Namespace) -> int:
     from coopnav.transport.auth import TeamKey, TeamKeyError
     from coopnav.transport.zenoh_session import ZenohConfigError, open_session
-    from sim_harness.run import RunSpec
     from sim_harness.world_server import WorldServer
 
-    arena = _load_arena(args)
-    arena.goal(args.goal)
-    if not 1 <= args.robots <= 64:
-        raise UserError(f"--robots must be between 1 and 64, got {args.robots}")
-    if args.max_time_s is not None and args.max_time_s <= 0:
-        raise UserError(f"--max-time-s must be positive, got {args.max_time_s}")
+    spec = _team_spec(args)
     try:
         key = TeamKey.from_file(args.team_key) if args.team_key else None
     except TeamKeyError as exc:
         raise UserError(str(exc)) from None
-    spec = RunSpec(
-        arena=arena,
-        goal_index=args.goal,
-        robots=args.robots,
-        fail=args.fail,
-        seed=args.seed,
-        max_time_s=args.max_time_s,
-    )
     try:
         session = open_session(args.zenoh_config, args.listen, args.connect)
     except ZenohConfigError as exc:
@@ -290,23 +297,11 @@ def cmd_world(args: argparse.Namespace) -> int:
             join_timeout_s=args.join_timeout_s,
             rate=args.rate,
         )
-        with _progress_bar(not args.json and sys.stderr.isatty()) as bar:
-            task = bar.add_task("run", total=1.0, t=0.0, d=arena.distance_to_goal(args.goal))
-
-            def progress(t: float, t_max: float, d: float) -> None:
-                bar.update(task, completed=t / t_max, t=t, d=d)
-
-            try:
-                result = server.run(args.out, progress)
-            except ValueError as exc:
-                raise UserError(str(exc)) from exc
+        distance = spec.arena.distance_to_goal(args.goal)
+        result = _with_progress(not args.json, distance, lambda p: server.run(args.out, p))
     finally:
         session.close()
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(summary_paragraph(result, args.out))
-    return 0 if result["reached"] else 1
+    return _print_result(args, result)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -33,6 +33,7 @@ from coopnav.transport.messages import MessageError
 from coopnav.transport.world_messages import (
     ActMessage,
     EndMessage,
+    M,
     ReportMessage,
     SenseMessage,
     TickReport,
@@ -86,20 +87,21 @@ class WorldLink:
         self.mounting: Mounting | None = None
 
     # -- Zenoh threads -----------------------------------------------------
-    def _verified(self, sample: zenoh.Sample) -> bytes | None:
+    def _decoded(self, sample: zenoh.Sample, model: type[M]) -> M | None:
+        """The checked message, or ``None`` with its drop counted."""
         data = unseal(self.key, str(sample.key_expr), sample.payload.to_bytes())
         if data is None:
             self.dropped["unauthenticated"] += 1
-        return data
-
-    def _on_sense(self, sample: zenoh.Sample) -> None:
-        data = self._verified(sample)
-        if data is None:
-            return
+            return None
         try:
-            msg = decode_world(data, SenseMessage)
+            return decode_world(data, model)
         except MessageError as exc:
             self.dropped[exc.reason] += 1
+            return None
+
+    def _on_sense(self, sample: zenoh.Sample) -> None:
+        msg = self._decoded(sample, SenseMessage)
+        if msg is None:
             return
         if msg.team != self.team or msg.robot_id != self.robot_id:
             self.dropped["key_mismatch"] += 1
@@ -112,13 +114,8 @@ class WorldLink:
                 self.dropped["out_of_order"] += 1
 
     def _on_end(self, sample: zenoh.Sample) -> None:
-        data = self._verified(sample)
-        if data is None:
-            return
-        try:
-            msg = decode_world(data, EndMessage)
-        except MessageError as exc:
-            self.dropped[exc.reason] += 1
+        msg = self._decoded(sample, EndMessage)
+        if msg is None:
             return
         with self._cv:
             self._ended = msg.reason
