@@ -80,16 +80,16 @@ def _robot_row(
 ) -> dict[str, Any]:
     x, y, yaw = world.io.poses[k]
     vx, vy = world.robot_velocity(k)
-    row: dict[str, Any] = {
-        "id": k,
-        "failed": failed,
-        "x_m": x,
-        "y_m": y,
-        "yaw_rad": yaw,
-        "vx_mps": vx,
-        "vy_mps": vy,
-    }
     if report is None or sent is None:
+        row: dict[str, Any] = {
+            "id": k,
+            "failed": failed,
+            "x_m": x,
+            "y_m": y,
+            "yaw_rad": yaw,
+            "vx_mps": vx,
+            "vy_mps": vy,
+        }
         row.update(dict.fromkeys(_CONTROL_FIELDS))
         return row
     if isinstance(report, TickRecord):  # an in-process tick: read it directly
@@ -97,30 +97,42 @@ def _robot_row(
         obs = out.obstacle
         light = report.frame.light
         err = out.heading_error_rad
-        row.update(
-            d_obs_m=None if obs is None else obs.d_obs_m,
-            theta_obs_rad=None if obs is None else obs.theta_obs_rad,
-            light_bearing_rad=None if light is None else light.bearing_rad,
-            theta_social_rad=out.theta_social_rad,
-            state=out.state.value,
-            backtrack_dir=out.message.backtrack_dir,
-            heading_error_rad=err if err is not None and math.isfinite(err) else None,
-            steering_rad=sent.steering_rad,
-            drive_force_n=sent.drive_force_n,
-        )
-        return row
-    row.update(
-        d_obs_m=report.d_obs_m,
-        theta_obs_rad=report.theta_obs_rad,
-        light_bearing_rad=report.light_bearing_rad,
-        theta_social_rad=report.theta_social_rad,
-        state=report.state.value,
-        backtrack_dir=report.backtrack_dir,
-        heading_error_rad=report.heading_error_rad,
-        steering_rad=sent.steering_rad,
-        drive_force_n=sent.drive_force_n,
-    )
-    return row
+        return {
+            "id": k,
+            "failed": failed,
+            "x_m": x,
+            "y_m": y,
+            "yaw_rad": yaw,
+            "vx_mps": vx,
+            "vy_mps": vy,
+            "d_obs_m": None if obs is None else obs.d_obs_m,
+            "theta_obs_rad": None if obs is None else obs.theta_obs_rad,
+            "light_bearing_rad": None if light is None else light.bearing_rad,
+            "theta_social_rad": out.theta_social_rad,
+            "state": out.state.value,
+            "backtrack_dir": out.message.backtrack_dir,
+            "heading_error_rad": err if err is not None and math.isfinite(err) else None,
+            "steering_rad": sent.steering_rad,
+            "drive_force_n": sent.drive_force_n,
+        }
+    return {
+        "id": k,
+        "failed": failed,
+        "x_m": x,
+        "y_m": y,
+        "yaw_rad": yaw,
+        "vx_mps": vx,
+        "vy_mps": vy,
+        "d_obs_m": report.d_obs_m,
+        "theta_obs_rad": report.theta_obs_rad,
+        "light_bearing_rad": report.light_bearing_rad,
+        "theta_social_rad": report.theta_social_rad,
+        "state": report.state.value,
+        "backtrack_dir": report.backtrack_dir,
+        "heading_error_rad": report.heading_error_rad,
+        "steering_rad": sent.steering_rad,
+        "drive_force_n": sent.drive_force_n,
+    }
 
 
 def _heard_rows(k: int, report: TickRecord | TickReport) -> list[dict[str, Any]]:

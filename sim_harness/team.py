@@ -39,6 +39,18 @@ class TeamLayout:
 
     def extent_m(self) -> float:
         """Largest distance across the team (payload plus protruding robots)."""
+        a = self._corners()
+        return float(max(np.hypot(*(a[i] - a[j])) for i in range(len(a)) for j in range(i)))
+
+    def radius_m(self) -> float:
+        """Largest distance of any part of the team from the payload centre (robots
+        at any mounting yaw: their half-diagonal added to their mounting distance)."""
+        hl, hw = self.payload_length_m / 2, self.payload_width_m / 2
+        robot = math.hypot(ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M)
+        reach = [math.hypot(p.mounting.x_m, p.mounting.y_m) + robot for p in self.places]
+        return max([math.hypot(hl, hw), *reach])
+
+    def _corners(self) -> np.ndarray:
         pts = []
         for p in self.places:
             m = p.mounting
@@ -47,8 +59,7 @@ class TeamLayout:
                     pts.append((m.x_m + dx, m.y_m + dy))
         hl, hw = self.payload_length_m / 2, self.payload_width_m / 2
         pts += [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)]
-        a = np.array(pts)
-        return float(max(np.hypot(*(a[i] - a[j])) for i in range(len(a)) for j in range(i)))
+        return np.array(pts)
 
 
 def _spread(n: int, half_span: float) -> list[float]:

@@ -30,6 +30,9 @@ from sim_harness.team import ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, TeamLayout
 
 STEER_L, WHEEL_L, STEER_R, WHEEL_R, CASTER = range(5)
 WHEEL_LINKS = (WHEEL_L, WHEEL_R, CASTER)
+# Beyond the chassis: wheels stick out about 0.05 m; plus pybullet's contact margin.
+CONTACT_REACH_MARGIN_M = 0.25
+CANDIDATE_SLACK_M = 2.0
 
 
 class PhysicsConfig(BaseModel):
@@ -344,7 +347,11 @@ class World:
             )
             self.robot_ids.append(body)
         self._team_link = {bid: k for k, bid in enumerate(self.robot_ids)}
-        self._contact_reach_m = lay.extent_m() + 1.0
+        # Only obstacles within reach of some part of the team can touch it (the margin
+        # covers the wheels below the chassis and pybullet's contact margin).
+        self._contact_reach_m = lay.radius_m() + CONTACT_REACH_MARGIN_M
+        self._candidates: list[int] = []
+        self._candidates_at = (math.inf, math.inf)
 
     # -- stepping ----------------------------------------------------------
     def step(self) -> None:
@@ -375,13 +382,19 @@ class World:
         c = self.client
         px, py, _ = self.payload_pose()
         touching: set[int] = set()
-        if self._obstacle_xyr.size:
-            d = np.hypot(self._obstacle_xyr[:, 0] - px, self._obstacle_xyr[:, 1] - py)
-            near = np.nonzero(d <= self._contact_reach_m + self._obstacle_xyr[:, 2])[0]
-        else:
-            near = ()
-        for k in near:
-            k = int(k)
+        xyr = self._obstacle_xyr
+        reach = self._contact_reach_m
+        # Candidates within reach plus a slack, refreshed when the team has moved half
+        # the slack (checked one by one in between: a handful instead of every obstacle).
+        ax, ay = self._candidates_at
+        if math.hypot(px - ax, py - ay) > CANDIDATE_SLACK_M / 2 and xyr.size:
+            d = np.hypot(xyr[:, 0] - px, xyr[:, 1] - py)
+            self._candidates = np.nonzero(d <= reach + CANDIDATE_SLACK_M + xyr[:, 2])[0].tolist()
+            self._candidates_at = (px, py)
+        for k in self._candidates:
+            ox, oy, r = xyr[k].tolist()
+            if math.hypot(ox - px, oy - py) > reach + r:
+                continue
             bid = self.obstacle_ids[k]
             contacts = pb.getContactPoints(bodyA=bid, physicsClientId=c)
             payload_hit = chassis_hit = False
@@ -419,6 +432,8 @@ class World:
 
     def _displaced(self, k: int) -> bool:
         pos, _ = pb.getBasePositionAndOrientation(self.obstacle_ids[k], physicsClientId=self.client)
+        # Follow an obstacle the team touches: one pushed along stays within reach.
+        self._obstacle_xyr[k, 0], self._obstacle_xyr[k, 1] = pos[0], pos[1]
         sx, sy = self.obstacle_start[k]
         return math.hypot(pos[0] - sx, pos[1] - sy) > self.physics.displaced_m
 

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 
 from coopnav.core import ControlOutput, Perception, RobotController
+from coopnav.core.types import RangeScan
 from coopnav.hal.base import (
     ActuatorCommand,
     EndOfRun,
@@ -79,6 +80,7 @@ class Agent:
         self.incarnation = incarnation if incarnation is not None else time.time_ns()
         self.seq = 0
         self.fault: AgentFault | None = None
+        self._checked_scan: RangeScan | None = None
 
     def start(self) -> None:
         self.hal.configure()
@@ -111,9 +113,10 @@ class Agent:
         if self.hal.state is not Lifecycle.ACTIVE:
             raise AgentFault(self.robot_id, "tick", HalError(f"HAL is {self.hal.state}"))
         try:
-            frame = _validate(self.hal.read())
+            frame = _validate(self.hal.read(), self._checked_scan)
         except HalError as exc:
             raise self._stop_safely("sensor read failed", exc) from exc
+        self._checked_scan = frame.scan
         heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, self._team_centre(frame)))
         try:
             out = self.controller.step(

@@ -17,10 +17,8 @@ def proximity_weight(d_obs_m: float | None, d_max_m: float) -> float:
     return min(1.0, max(0.0, 1.0 - d_obs_m / d_max_m))
 
 
-def nearest_obstacle(
-    scan: RangeScan, yaw_rad: float, d_max_m: float, d_safe_m: float
-) -> ObstacleEstimate | None:
-    """Avoid-obstacle perception: the nearest return within ``d_max_m``, in the world frame.
+def nearest_return(scan: RangeScan, d_max_m: float) -> tuple[float, float] | None:
+    """(bearing in the sensor frame, range) of the nearest return within ``d_max_m``.
 
     Non-finite or negative ranges are treated as no return.
     """
@@ -32,12 +30,32 @@ def nearest_obstacle(
     d = float(valid[i])
     if not math.isfinite(d):
         return None
+    return float(scan.angles_rad[i]), d
+
+
+def obstacle_estimate(
+    nearest: tuple[float, float] | None, yaw_rad: float, d_max_m: float, d_safe_m: float
+) -> ObstacleEstimate | None:
+    """The world-frame obstacle estimate from ``nearest_return``'s result."""
+    if nearest is None:
+        return None
+    angle, d = nearest
     return ObstacleEstimate(
-        theta_obs_rad=wrap(yaw_rad + float(scan.angles_rad[i])),
+        theta_obs_rad=wrap(yaw_rad + angle),
         d_obs_m=d,
         weight=proximity_weight(d, d_max_m),
         too_close=d < d_safe_m,
     )
+
+
+def nearest_obstacle(
+    scan: RangeScan, yaw_rad: float, d_max_m: float, d_safe_m: float
+) -> ObstacleEstimate | None:
+    """Avoid-obstacle perception: the nearest return within ``d_max_m``, in the world frame.
+
+    Non-finite or negative ranges are treated as no return.
+    """
+    return obstacle_estimate(nearest_return(scan, d_max_m), yaw_rad, d_max_m, d_safe_m)
 
 
 def goal_bearing(light: LightReading | None, yaw_rad: float) -> float | None:

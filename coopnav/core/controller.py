@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from coopnav.core.behaviours import goal_bearing, nearest_obstacle
+from coopnav.core.behaviours import goal_bearing, nearest_return, obstacle_estimate
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
 from coopnav.core.geometry import blend, wrap
@@ -24,6 +24,7 @@ from coopnav.core.types import (
     NeighbourState,
     ObstacleEstimate,
     Perception,
+    RangeScan,
 )
 
 GOAL_BEARING_SIGMA_DEG = 3.0  # light bearing noise allowed for in the goal fix
@@ -48,13 +49,14 @@ class RobotController:
         self.backtrack_dir = -1
         self._last_message: NeighbourState | None = None
         self._goal_seen: tuple[float, float] | None = None  # (world bearing, time)
-        self._side: float | None = None  # tangent side last turned to, and when
         # Light sightings (x, y, unit bearing) for locating the goal, and the fix.
         self._sights: deque[tuple[float, float, float, float]] = deque(maxlen=40)
         self._fix_cache: tuple[tuple[float, float] | None] | None = None
-        self._side_seen_s = -math.inf
         # (time, position) samples while driving forward, for stall detection.
         self._track: deque[tuple[float, tuple[float, float]]] = deque()
+        # The last scan seen and its nearest return (sensor frame).
+        self._scan_seen: RangeScan | None = None
+        self._nearest: tuple[float, float] | None = None
 
     def team_yaw(self, robot_yaw_rad: float) -> float:
         return wrap(robot_yaw_rad - self.mounting.yaw_rad)
@@ -137,8 +139,12 @@ class RobotController:
     ) -> ControlOutput:
         cfg = self.cfg
         team_yaw = self.team_yaw(perception.yaw_rad)
-        obstacle = nearest_obstacle(
-            perception.scan, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
+        scan = perception.scan
+        if scan is not self._scan_seen:  # a slower range sensor repeats its last scan
+            self._scan_seen = scan
+            self._nearest = nearest_return(scan, cfg.sensing.d_max_m)
+        obstacle = obstacle_estimate(
+            self._nearest, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
         )
         goal = goal_bearing(perception.light, perception.yaw_rad)
         pos = perception.position_m

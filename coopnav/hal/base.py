@@ -194,13 +194,17 @@ class RobotHAL(abc.ABC):
     def _write(self, cmd: ActuatorCommand) -> None: ...
 
 
-def validate_frame(frame: SensorFrame) -> SensorFrame:
+def validate_frame(frame: SensorFrame, checked_scan: RangeScan | None = None) -> SensorFrame:
     """Raise ReadError for readings a controller must not act on (non-finite heading
-    or clock). NaN ranges are left to the controller, which treats them as no return."""
+    or clock, a scan of nothing but NaN). Other NaN ranges are left to the
+    controller, which treats them as no return. ``checked_scan``: a scan object
+    already validated (a sensor slower than the control loop returns the same
+    scan again), whose check is skipped."""
     if not math.isfinite(frame.yaw_rad):
         raise ReadError(f"heading is not finite: {frame.yaw_rad}")
     if not math.isfinite(frame.stamp_s):
         raise ReadError(f"timestamp is not finite: {frame.stamp_s}")
-    if frame.scan.ranges_m.size and np.all(np.isnan(frame.scan.ranges_m)):
+    scan = frame.scan
+    if scan is not checked_scan and scan.ranges_m.size and np.all(np.isnan(scan.ranges_m)):
         raise ReadError("every range reading is NaN")
     return frame

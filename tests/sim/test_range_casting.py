@@ -52,3 +52,22 @@ def test_analytic_ranges_match_pybullet_rays_including_a_pushed_obstacle(make_ar
         assert disagree / seen < 0.02, (disagree, seen)
     finally:
         world.close()
+
+
+def test_a_sensor_inside_an_obstacle_reads_zero_and_others_are_unaffected(make_arena) -> None:
+    arena = make_arena(obstacles=[(5.0, 5.0, 0.5)], start=(2.0, 5.0, 0.0))
+    world = World(arena, 0, 3)
+    try:
+        io = world.io
+        angles = np.zeros((3, 1)) + io._body_angles
+        inside = [(5.1, 5.0, 0.1), (3.9, 5.0, 0.1), (1.0, 1.0, 0.1)]  # in, facing it, far
+        angles[1] = np.linspace(-0.2, 0.2, angles.shape[1])  # robot 1 looks along +x
+        ranges = io._cast_circles(inside, angles)
+        assert np.all(ranges[0] == 0.0)
+        # From 1.1 m in front of the centre of a 0.5 m circle: t = 1.1 cos a - sqrt(...)
+        cos_a = np.cos(angles[1])
+        expected = 1.1 * cos_a - np.sqrt(1.21 * cos_a**2 - (1.21 - 0.25))
+        np.testing.assert_allclose(ranges[1], expected, atol=1e-9)
+        assert np.all(np.isinf(ranges[2]))
+    finally:
+        world.close()

@@ -61,6 +61,7 @@ class PybulletTeamIO:
         self._obst_ids = [o[0] for o in obstacles]
         self._obst_xy = np.array([[o[1], o[2]] for o in obstacles], dtype=float).reshape(-1, 2)
         self._obst_r = np.array([o[3] for o in obstacles], dtype=float)
+        self._obst_r_max = float(self._obst_r.max()) if obstacles else 0.0
         self.robots = list(robots)
         self.light = light_position_m
         self.sensors = sensors
@@ -95,44 +96,36 @@ class PybulletTeamIO:
     # -- sensing -----------------------------------------------------------
     def _cast(self, step: int) -> None:
         c = self.client
-        poses = []
+        get_pose, euler = pb.getBasePositionAndOrientation, pb.getEulerFromQuaternion
+        poses: list[tuple[float, float, float]] = []
+        sensor: list[tuple[float, float, float]] = []
+        # Plain floats for the poses: a handful of robots is cheaper in Python than in numpy.
         for rb in self.robots:
-            pos, orn = pb.getBasePositionAndOrientation(rb.body_id, physicsClientId=c)
-            poses.append((pos[0], pos[1], pos[2], pb.getEulerFromQuaternion(orn)[2]))
-        p = np.array(poses)
-        yaw = p[:, 3]
-        cy, sy = np.cos(yaw), np.sin(yaw)
-        ox, oy, oz = self._offsets[:, 0], self._offsets[:, 1], self._offsets[:, 2]
-        sensor = np.stack(
-            [p[:, 0] + cy * ox - sy * oy, p[:, 1] + sy * ox + cy * oy, p[:, 2] + oz], axis=1
-        )
+            pos, orn = get_pose(rb.body_id, physicsClientId=c)
+            yaw = euler(orn)[2]
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            ox, oy, oz = rb.sensor_offset_m
+            poses.append((pos[0], pos[1], yaw))
+            sensor.append((pos[0] + cy * ox - sy * oy, pos[1] + sy * ox + cy * oy, pos[2] + oz))
         if step - self._range_step >= self._range_every:
             self._range_step = step
-            world = yaw[:, None] + self._body_angles
+            yaws = np.array([p[2] for p in poses])
+            world = yaws[:, None] + self._body_angles
             if self.sensors.range_casting == "analytic":
-                self._ranges = self._cast_circles(sensor[:, :2], world)
+                self._ranges = self._cast_circles(sensor, world)
             else:
-                self._ranges = self._cast_pybullet(sensor, world)
+                self._ranges = self._cast_pybullet(np.array(sensor), world)
             # One scan object per sensor update: readers can tell a new scan from the last.
             self._scans = [
                 RangeScan(self._body_angles[k], self._ranges[k]) for k in range(len(self.robots))
             ]
-        self._cast_light(step, sensor, yaw)
-        lights = self._lights
+        self._cast_light(step, sensor, poses)
+        lights, scans = self._lights, self._scans
         t = self.clock()
         self._frames = [
-            SensorFrame(
-                t,
-                self._scans[k],
-                lights[k],
-                float(yaw[k]),
-                (float(p[k, 0]), float(p[k, 1])),
-            )
-            for k in range(len(self.robots))
+            SensorFrame(t, scans[k], lights[k], p[2], (p[0], p[1])) for k, p in enumerate(poses)
         ]
-        self.poses = [
-            (float(p[k, 0]), float(p[k, 1]), float(yaw[k])) for k in range(len(self.robots))
-        ]
+        self.poses = poses
 
     def _cast_pybullet(self, sensor: np.ndarray, world: np.ndarray) -> np.ndarray:
         c = self.client
@@ -149,46 +142,68 @@ class PybulletTeamIO:
         frac = np.fromiter((h[2] if h[0] >= 0 else np.inf for h in hits), float, count=len(hits))
         return (frac * r).reshape(world.shape)
 
-    def _cast_circles(self, sensor_xy: np.ndarray, world: np.ndarray) -> np.ndarray:
+    def _cast_circles(
+        self, sensor: list[tuple[float, float, float]], world: np.ndarray
+    ) -> np.ndarray:
         """Ranges of horizontal rays to the nearest obstacle circle (inf: nothing in reach)."""
         r_max = self.sensors.range_m
         out = np.full(world.shape, np.inf)
         if not self._obst_ids:
             return out
-        centre = sensor_xy.mean(axis=0)
+        n = len(sensor)
+        mx = sum(p[0] for p in sensor) / n
+        my = sum(p[1] for p in sensor) / n
         reach = (
-            float(np.max(np.hypot(*(sensor_xy - centre).T)))
-            + r_max
-            + float(self._obst_r.max())
-            + 0.5
+            max(math.hypot(p[0] - mx, p[1] - my) for p in sensor) + r_max + self._obst_r_max + 0.5
         )
-        d = np.hypot(*(self._obst_xy - centre).T)
-        near = np.nonzero(d <= reach)[0]
-        if near.size == 0:
+        d = np.hypot(self._obst_xy[:, 0] - mx, self._obst_xy[:, 1] - my)
+        near = np.nonzero(d <= reach)[0].tolist()
+        if not near:
             return out
         c = self.client
         # Obstacles near the team may have been pushed: use their poses now. Far ones
         # cannot have moved (nothing touched them) since they were last near.
-        for i in near.tolist():
+        for i in near:
             pos, _ = pb.getBasePositionAndOrientation(self._obst_ids[i], physicsClientId=c)
             self._obst_xy[i, 0], self._obst_xy[i, 1] = pos[0], pos[1]
-        cx, cy = self._obst_xy[near, 0], self._obst_xy[near, 1]
-        rad = self._obst_r[near]
-        dx, dy = np.cos(world)[..., None], np.sin(world)[..., None]  # (robots, rays, 1)
-        fx = (sensor_xy[:, 0, None] - cx)[:, None, :]  # (robots, 1, obstacles)
-        fy = (sensor_xy[:, 1, None] - cy)[:, None, :]
-        b = fx * dx + fy * dy
-        cc = fx * fx + fy * fy - rad * rad
-        disc = b * b - cc
-        with np.errstate(invalid="ignore"):
-            t = -b - np.sqrt(disc)
-        t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
-        t = np.where(cc <= 0.0, 0.0, t)  # a sensor inside an obstacle reads zero
-        ranges = t.min(axis=2)
-        ranges[ranges > r_max] = np.inf
-        return ranges
+        # Few rays meet an obstacle (a sensor usually has none or one within range):
+        # plain floats beat numpy on arrays this small.
+        circles = [(self._obst_xy[i, 0], self._obst_xy[i, 1], self._obst_r[i]) for i in near]
+        sqrt = math.sqrt
+        for k, (sx, sy, _) in enumerate(sensor):
+            mine = []
+            for cx, cy, r in circles:
+                fx, fy = sx - cx, sy - cy
+                f2 = fx * fx + fy * fy
+                if f2 <= (r_max + r) ** 2:
+                    mine.append((fx, fy, f2 - r * r))
+            if not mine:
+                continue
+            if any(cc <= 0.0 for _, _, cc in mine):
+                out[k] = 0.0  # a sensor inside an obstacle reads zero
+                continue
+            row = [math.inf] * world.shape[1]
+            for j, a in enumerate(world[k].tolist()):
+                dx, dy = math.cos(a), math.sin(a)
+                best = math.inf
+                for fx, fy, cc in mine:
+                    b = fx * dx + fy * dy
+                    disc = b * b - cc
+                    if disc >= 0.0:
+                        t = -b - sqrt(disc)
+                        if 0.0 <= t < best:
+                            best = t
+                if best <= r_max:
+                    row[j] = best
+            out[k] = row
+        return out
 
-    def _cast_light(self, step: int, sensor: np.ndarray, yaw: np.ndarray) -> None:
+    def _cast_light(
+        self,
+        step: int,
+        sensor: list[tuple[float, float, float]],
+        poses: list[tuple[float, float, float]],
+    ) -> None:
         """Bearing and intensity for each robot whose sensor faces the light, within
         range, if nothing (an obstacle or the team itself) blocks the line of sight."""
         if self.light is None or step - self._light_step < self._light_every:
@@ -199,9 +214,9 @@ class PybulletTeamIO:
         lights: list[LightReading | None] = [None] * len(self.robots)
         candidates = []
         for k, rb in enumerate(self.robots):
-            dx, dy = lx - sensor[k, 0], ly - sensor[k, 1]
+            dx, dy = lx - sensor[k][0], ly - sensor[k][1]
             dist = math.hypot(dx, dy)
-            bearing = wrap(math.atan2(dy, dx) - yaw[k])
+            bearing = wrap(math.atan2(dy, dx) - poses[k][2])
             if (
                 abs(wrap(bearing - rb.sensor_yaw_rad)) <= half_fov
                 and dist <= self.sensors.light_range_m
@@ -210,7 +225,7 @@ class PybulletTeamIO:
         if candidates:
             # Only the robots that could see it cast a line-of-sight ray.
             hits = pb.rayTestBatch(
-                [sensor[k].tolist() for k, _, _ in candidates],
+                [sensor[k] for k, _, _ in candidates],
                 [self.light] * len(candidates),
                 collisionFilterMask=GROUP_OBSTACLE | GROUP_TEAM,
                 physicsClientId=self.client,
