@@ -61,3 +61,21 @@ def test_no_contact_no_event(make_arena):
         assert w.events == []
     finally:
         w.close()
+
+
+def test_an_obstacle_pushed_far_along_stays_one_collision(make_arena):
+    # The contact is followed as the obstacle moves with the team, beyond where it started.
+    w = drive_straight(
+        make_arena(obstacles=[(3.2, 5.0, 0.2)], size=(30.0, 10.0), goal=(28.0, 5.0)), steps=1500
+    )
+    try:
+        pos, _ = pb.getBasePositionAndOrientation(w.obstacle_ids[0], physicsClientId=w.client)
+        moved = math.hypot(pos[0] - 3.2, pos[1] - 5.0)
+        px, py, _ = w.payload_pose()
+        touching = math.hypot(pos[0] - px, pos[1] - py) < w.layout.radius_m() + 0.2
+        assert moved > 3.0
+        assert touching, "the obstacle fell off the team; this test needs it pushed"
+        assert len(w.events) == 1
+        assert w.events[0].t_end_s is None and w.events[0].displaced
+    finally:
+        w.close()
