@@ -101,12 +101,12 @@ def team_layout(n: int) -> TeamLayout:
     places: list[RobotPlace] = []
     edge_span = hw - ROBOT_HALF_WIDTH_M - 0.02
     for y in _spread(n_front, edge_span):
-        places.append(RobotPlace(Mounting(hl, float(y), hl), 0.0))
+        places.append(RobotPlace(Mounting(hl, float(y), hl, half_width_m=hw), 0.0))
     for x in _side_positions(n_left, hl, reverse=True):
-        places.append(RobotPlace(Mounting(x, hw, hl), math.pi / 2))
+        places.append(RobotPlace(Mounting(x, hw, hl, half_width_m=hw), math.pi / 2))
     for y in reversed(_spread(n_rear, edge_span)):
-        places.append(RobotPlace(Mounting(-hl, float(y), hl), math.pi))
+        places.append(RobotPlace(Mounting(-hl, float(y), hl, half_width_m=hw), math.pi))
     n_right = n_side - n_left
     for x in _side_positions(n_right, hl, reverse=False):
-        places.append(RobotPlace(Mounting(x, -hw, hl), -math.pi / 2))
+        places.append(RobotPlace(Mounting(x, -hw, hl, half_width_m=hw), -math.pi / 2))
     return TeamLayout(length, width, tuple(places))

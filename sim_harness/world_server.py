@@ -308,7 +308,11 @@ class WorldServer:
             self.served[k] = Served(
                 hal,
                 MountingWire(
-                    x_m=m.x_m, y_m=m.y_m, half_length_m=m.half_length_m, yaw_rad=m.yaw_rad
+                    x_m=m.x_m,
+                    y_m=m.y_m,
+                    half_length_m=m.half_length_m,
+                    yaw_rad=m.yaw_rad,
+                    half_width_m=m.half_width_m,
                 ),
             )
         team = self.team

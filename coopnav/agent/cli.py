@@ -82,8 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--mounting",
         default="0,0,0.5",
-        help="x_m,y_m,half_length_m[,yaw_deg] on the payload (--hal fake; "
-        "with --hal sim the world server says)",
+        help="x_m,y_m,half_length_m[,yaw_deg[,half_width_m]] on the payload (--hal fake; "
+        "with --hal sim the world server says); half_width_m is the payload's, needed by "
+        "sensing.footprint_clearance",
     )
     ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap
@@ -92,9 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _mounting(text: str) -> Mounting:
     try:
         v = [float(x) for x in text.split(",")]
-        if len(v) not in (3, 4):
-            raise ValueError("need 3 or 4 numbers")
-        return Mounting(v[0], v[1], v[2], math.radians(v[3]) if len(v) == 4 else 0.0)
+        if len(v) not in (3, 4, 5):
+            raise ValueError("need 3, 4 or 5 numbers")
+        yaw = math.radians(v[3]) if len(v) >= 4 else 0.0
+        return Mounting(v[0], v[1], v[2], yaw, v[4] if len(v) == 5 else None)
     except ValueError as exc:
         raise ConfigError(f"--mounting {text!r}: {exc}") from None
 
@@ -173,7 +175,10 @@ def run(args: argparse.Namespace) -> int:
             hal = fake
             heading = math.radians(fake.cfg.start_yaw_deg) - mounting.yaw_rad
         bus = ZenohBus(session, args.team, args.robot, incarnation, bus_cfg, key)
-        ctrl = RobotController(args.robot, mounting, cfg, initial_heading_rad=heading)
+        try:
+            ctrl = RobotController(args.robot, mounting, cfg, initial_heading_rad=heading)
+        except ValueError as exc:  # the configuration does not fit this robot
+            raise ConfigError(f"--config: {exc}") from None
         agent = Agent(args.robot, args.team, hal, bus, ctrl, incarnation=incarnation)
         agent.start()
         log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
@@ -189,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             status["stopped"] = str(exc)
             code = 1
-    except ZenohConfigError:
+    except (ZenohConfigError, ConfigError):
         raise  # a user error: exit status 2
     except Exception as exc:  # a lost link before the agent ran, or a bug: stop, say why
         from coopnav.hal.base import HalError

@@ -161,7 +161,7 @@ class WorldLink:
         msg = self._next(timeout_s)
         self._consumed_tick = msg.tick - 1  # hand the same frame to the first sense()
         m = msg.mounting
-        self.mounting = Mounting(m.x_m, m.y_m, m.half_length_m, m.yaw_rad)
+        self.mounting = Mounting(m.x_m, m.y_m, m.half_length_m, m.yaw_rad, m.half_width_m)
         self.limits = ActuatorLimits(msg.steering_limit_rad, msg.max_drive_force_n)
         self._t_s = msg.t_s
         return msg

@@ -34,6 +34,16 @@ class SensingConfig(_Model):
         1.5, gt=0.0, description="range sensor reach; obstacles beyond are unseen"
     )
     d_safe_m: float = Field(0.3, gt=0.0, description="closer than this: too close, backtrack")
+    footprint_clearance: bool = Field(
+        False,
+        description="too close is judged by the obstacle's distance from the whole team "
+        "(the payload rectangle plus footprint_margin_m) instead of from the sensor, so a "
+        "robot that sees an obstacle beside another part of the team (a failed robot's blind "
+        "side) backs off; needs the payload's half width in the mounting",
+    )
+    footprint_margin_m: float = Field(
+        0.15, ge=0.0, le=2.0, description="how far the robots stick out of the payload"
+    )
 
     @model_validator(mode="after")
     def _safe_inside_max(self) -> SensingConfig:
@@ -158,6 +168,18 @@ class BacktrackConfig(_Model):
         "stuck and backtracks (0 disables; needs a position estimate)",
     )
     stall_distance_m: float = Field(0.05, gt=0.0, le=5.0)
+    turn_stall_window_s: float = Field(
+        0.0,
+        ge=0.0,
+        le=60.0,
+        description="a robot driving forward whose heading error stays above "
+        "turn_stall_error_deg and shrinks by less than turn_stall_progress_deg in this long "
+        "reverses for turn_reverse_s (a team that cannot turn forward, e.g. with failed "
+        "robots dragging on one side, turns by reversing); 0 disables (the paper's scheme)",
+    )
+    turn_stall_error_deg: float = Field(60.0, gt=0.0, le=180.0)
+    turn_stall_progress_deg: float = Field(10.0, ge=0.0, le=180.0)
+    turn_reverse_s: float = Field(2.0, gt=0.0, le=30.0)
 
 
 class MembershipFunction(_Model):

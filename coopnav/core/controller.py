@@ -5,13 +5,19 @@ Deterministic given its inputs: no clock (the caller passes ``now_s``), no I/O.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
 
-from coopnav.core.behaviours import goal_bearing, nearest_return, obstacle_estimate
+from coopnav.core.behaviours import (
+    goal_bearing,
+    nearest_return,
+    obstacle_estimate,
+    proximity_weight,
+)
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
 from coopnav.core.geometry import blend, wrap
@@ -43,6 +49,11 @@ class RobotController:
         self.robot_id = robot_id
         self.mounting = mounting
         self.cfg = cfg or ControllerConfig()
+        if self.cfg.sensing.footprint_clearance and mounting.half_width_m is None:
+            raise ValueError(
+                "sensing.footprint_clearance needs the payload's half width in the robot's "
+                "mounting (half_width_m)"
+            )
         self.motion = MotionController(self.cfg.motion, self.cfg.backtrack.force_fraction)
         self.theta_social_rad: float | None = initial_heading_rad
         self.backtrack_until_s = -math.inf
@@ -54,6 +65,8 @@ class RobotController:
         self._fix_cache: tuple[tuple[float, float] | None] | None = None
         # (time, position) samples while driving forward, for stall detection.
         self._track: deque[tuple[float, tuple[float, float]]] = deque()
+        # (time, |heading error| in degrees) while turning forward, for turn-stall detection.
+        self._turn_track: deque[tuple[float, float]] = deque()
         # The last scan seen and its nearest return (sensor frame).
         self._scan_seen: RangeScan | None = None
         self._nearest: tuple[float, float] | None = None
@@ -67,10 +80,33 @@ class RobotController:
         ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
         return -1 if self.mounting.x_m + ahead_of_robot > 0.0 else 1
 
-    def _start_backtrack(self, now_s: float, direction: int) -> None:
-        self.backtrack_until_s = now_s + self.cfg.backtrack.duration_s
+    def _start_backtrack(
+        self, now_s: float, direction: int, duration_s: float | None = None
+    ) -> None:
+        self.backtrack_until_s = now_s + (
+            self.cfg.backtrack.duration_s if duration_s is None else duration_s
+        )
         self.backtrack_dir = direction
         self._track.clear()
+        self._turn_track.clear()
+
+    def _turn_stalled(self, error_rad: float, now_s: float) -> bool:
+        """Driving forward with a large heading error that is not shrinking: this team
+        does not turn forward (failed robots dragging on one side turn it the other way)."""
+        cfg = self.cfg.backtrack
+        window = cfg.turn_stall_window_s
+        err = abs(math.degrees(error_rad))
+        track = self._turn_track
+        if window <= 0.0 or err < cfg.turn_stall_error_deg:
+            track.clear()
+            return False
+        if track and now_s - track[-1][0] > 0.25:
+            track.clear()  # not watched meanwhile (backtracking): start over
+        track.append((now_s, err))
+        while now_s - track[0][0] > window:
+            track.popleft()
+        t0, e0 = track[0]
+        return now_s - t0 >= 0.9 * window and e0 - err < cfg.turn_stall_progress_deg
 
     def _stalled(self, position_m: tuple[float, float] | None, now_s: float) -> bool:
         window = self.cfg.backtrack.stall_window_s
@@ -146,6 +182,20 @@ class RobotController:
         obstacle = obstacle_estimate(
             self._nearest, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
         )
+        seen = obstacle  # where the sensor saw it (the backtrack direction needs that)
+        if obstacle is not None and cfg.sensing.footprint_clearance:
+            gap = self.mounting.clearance_m(
+                obstacle.theta_obs_rad - team_yaw, obstacle.d_obs_m, cfg.sensing.footprint_margin_m
+            )
+            if gap is not None:
+                # How near the team is to it, whichever part is nearest, is what counts.
+                gap = max(0.0, min(gap, obstacle.d_obs_m))
+                obstacle = dataclasses.replace(
+                    obstacle,
+                    d_obs_m=gap,
+                    weight=proximity_weight(gap, cfg.sensing.d_max_m),
+                    too_close=gap < cfg.sensing.d_safe_m,
+                )
         goal = goal_bearing(perception.light, perception.yaw_rad)
         pos = perception.position_m
         if goal is not None:
@@ -179,11 +229,14 @@ class RobotController:
         # of a neighbour; mediation adopts neighbours' episodes).
         if now_s >= self.backtrack_until_s:
             if obstacle is not None and obstacle.too_close:
-                self._start_backtrack(now_s, self._backtrack_direction(obstacle, team_yaw))
+                assert seen is not None
+                self._start_backtrack(now_s, self._backtrack_direction(seen, team_yaw))
             elif self._stalled(perception.position_m, now_s):
                 # Driving but not moving: pressed against something no working
                 # sensor sees (a failed robot's side is blind). Back off.
                 self._start_backtrack(now_s, -1)
+            elif self._turn_stalled(wrap(self.theta_social_rad - team_yaw), now_s):
+                self._start_backtrack(now_s, -1, cfg.backtrack.turn_reverse_s)
 
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)

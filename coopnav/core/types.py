@@ -58,10 +58,25 @@ class Mounting:
     y_m: float
     half_length_m: float
     yaw_rad: float = 0.0
+    half_width_m: float | None = None  # the payload's, when known (footprint clearance)
 
     def __post_init__(self) -> None:
         if not self.half_length_m > 0.0:
             raise ValueError(f"half_length_m must be positive, got {self.half_length_m}")
+        if self.half_width_m is not None and not self.half_width_m > 0.0:
+            raise ValueError(f"half_width_m must be positive, got {self.half_width_m}")
+
+    def clearance_m(self, bearing_rad: float, distance_m: float, margin_m: float) -> float | None:
+        """Distance from a point seen at ``distance_m`` along ``bearing_rad`` (payload
+        frame, from this robot) to the team's footprint: the payload rectangle grown by
+        ``margin_m``. None when the payload's width is not known."""
+        if self.half_width_m is None:
+            return None
+        px = self.x_m + distance_m * math.cos(bearing_rad)
+        py = self.y_m + distance_m * math.sin(bearing_rad)
+        dx = max(abs(px) - self.half_length_m, 0.0)
+        dy = max(abs(py) - self.half_width_m, 0.0)
+        return math.hypot(dx, dy) - margin_m
 
     @property
     def placement(self) -> float:

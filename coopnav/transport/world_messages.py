@@ -31,6 +31,7 @@ class MountingWire(_Strict):
     y_m: Finite
     half_length_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     yaw_rad: Finite = 0.0
+    half_width_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] | None = None
 
 
 class SenseMessage(_Strict):

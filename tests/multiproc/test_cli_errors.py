@@ -45,3 +45,17 @@ def test_world_option_errors(tmp_path: Path, capsys) -> None:
     assert "zenoh.json5: invalid Zenoh configuration" in capsys.readouterr().err
     assert sim_main(["world", "--robots", "0", "--team", "t"]) == 2
     assert "--robots" in capsys.readouterr().err
+
+
+def test_agent_footprint_clearance_without_payload_width_is_a_user_error(
+    tmp_path: Path, capsys
+) -> None:
+    cfg = tmp_path / "fp.toml"
+    cfg.write_text("[sensing]\nfootprint_clearance = true\n")
+    zenoh = tmp_path / "z.json5"
+    zenoh.write_text('{mode: "peer", scouting: {multicast: {enabled: false}}}')
+    base = ["--hal", "fake", "--team", "t", "--robot", "0", "--config", str(cfg)]
+    base += ["--zenoh-config", str(zenoh)]
+    assert agent_main(base) == 2
+    err = capsys.readouterr().err
+    assert "footprint_clearance" in err and "half width" in err and "Traceback" not in err
