@@ -321,6 +321,10 @@ def _group_stats(res: list[dict[str, Any]]) -> dict[str, Any]:
         "convergence_error_mean_deg": mean_or_none(r["convergence_error_deg"] for r in res),
         "collisions_major": sum(r["collisions"]["major"] for r in res),
         "collisions_minor": sum(r["collisions"]["minor"] for r in res),
+        # How near the runs that did not arrive got (runs recorded before this field: none).
+        "missed_closest_mean_m": mean_or_none(
+            r.get("closest_to_goal_m") for r in res if not r["reached"]
+        ),
     }
 
 

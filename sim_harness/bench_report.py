@@ -87,14 +87,16 @@ def markdown(summaries: dict[str, dict[str, Any]], wall_s: float) -> str:
             out += [
                 f"Robustness ({s}): 6 robots, by number failed",
                 "",
-                "| failed | completed | completion time (s) | collisions major/minor |",
-                "| --- | --- | --- | --- |",
+                "| failed | completed | completion time (s) | collisions major/minor "
+                "| not arrived: closest to goal (m) |",
+                "| --- | --- | --- | --- | --- |",
             ]
             for f, g in rb.items():
                 out.append(
                     f"| {f} | {fmt(g['completed_rate'], True)} | "
                     f"{fmt(g['completion_time_mean_s'])} ± {fmt(g['completion_time_std_s'])}"
-                    f" | {g['collisions_major']}/{g['collisions_minor']} |"
+                    f" | {g['collisions_major']}/{g['collisions_minor']}"
+                    f" | {fmt(g.get('missed_closest_mean_m'))} |"
                 )
             out.append("")
     out.append(f"Wall time of this bench: {wall_s:.0f} s.")

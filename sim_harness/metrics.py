@@ -91,10 +91,12 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
             total += 1
             good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
     last_t = record["/payload"][-1]["t_s"] if record["/payload"] else 0.0
+    closest = min((p["goal_distance_m"] for p in record["/payload"]), default=None)
     return {
         "reached": completion is not None,
         "completion_time_s": completion,
         "sim_time_s": last_t,
+        "closest_to_goal_m": closest,
         "collisions": {"major": kinds.count("major"), "minor": kinds.count("minor")},
         "heading_error_deg": mean_or_none(series["heading_error_deg"]),
         "convergence_error_deg": mean_or_none(series["convergence_error_deg"]),

@@ -22,6 +22,7 @@ def test_team_drives_straight_to_a_visible_goal(tmp_path, make_arena):
     ys = np.array([p["y_m"] for p in rec["/payload"]])
     assert np.max(np.abs(ys - 5.0)) < 0.3  # it went straight
     assert r["completion_time_s"] < 10.0 / 0.2  # at least 0.2 m/s on average
+    assert r["closest_to_goal_m"] <= 1.0  # the goal radius
     assert r["heading_error_deg"] < 5.0
     assert r["cooperation"] > 0.95
 
