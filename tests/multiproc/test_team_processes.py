@@ -12,7 +12,7 @@ import pytest
 
 from sim_harness.record import load_record
 from tests.multiproc import intruder
-from tests.multiproc.team import Team, last_json, short_arena
+from tests.multiproc.team import ROOT, Team, last_json, short_arena
 
 RUN_TIMEOUT_S = 120
 
@@ -60,7 +60,9 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
 def test_realtime_team_of_processes_reaches_the_goal(team: Team) -> None:
     arena = short_arena(team.dir / "arena.json")
     world = team.world("--arena", str(arena), "--realtime", "--rate", "3")
-    agents = [team.agent(k) for k in range(3)]
+    # The failure-tolerant options need the payload's width: the world server sends it.
+    options = ("--config", str(ROOT / "configs" / "failure_tolerant.toml"))
+    agents = [team.agent(k, *options) for k in range(3)]
     code, result = last_json(world, RUN_TIMEOUT_S)
     assert code == 0 and result["reached"], result
     assert result["mode"] == "realtime"
