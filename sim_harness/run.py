@@ -7,6 +7,7 @@ neighbour messages over a range-limited in-memory bus.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 import time
@@ -320,6 +321,15 @@ def run_limits(spec: RunSpec) -> tuple[float, list[int]]:
     return max_time, choose_failed(spec.robots, spec.fail, spec.seed)
 
 
+def with_team_size(spec: RunSpec) -> RunSpec:
+    """The spec with its controller configuration told the team's size (if it was not)."""
+    if spec.config.team_size is not None:
+        return spec
+    return dataclasses.replace(
+        spec, config=spec.config.model_copy(update={"team_size": spec.robots})
+    )
+
+
 def make_world(spec: RunSpec) -> World:
     return World(
         spec.arena,
@@ -347,6 +357,7 @@ def run_team(
     ``progress(t_s, max_time_s, distance_to_goal_m)`` is called about once per
     simulated second.
     """
+    spec = with_team_size(spec)
     arena = spec.arena
     max_time, failed = run_limits(spec)
     tmp = None

@@ -225,6 +225,7 @@ class WorldServer:
                 light_bearing_rad=None if frame.light is None else frame.light.bearing_rad,
                 light_intensity=None if frame.light is None else frame.light.intensity,
                 mounting=s.mounting,
+                team_size=self.spec.robots,
                 steering_limit_rad=s.hal.limits.steering_limit_rad,
                 max_drive_force_n=s.hal.limits.max_drive_force_n,
             )

@@ -170,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
             mounting = link.mounting
             hal: RobotHAL = SimHAL(SimHALConfig(robot_id=args.robot), link)
             heading = first.yaw_rad - mounting.yaw_rad
+            if cfg.team_size is None and link.team_size is not None:
+                cfg = cfg.model_copy(update={"team_size": link.team_size})
         else:
             assert fake is not None
             hal = fake

@@ -123,6 +123,7 @@ class Agent:
                 Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),
                 [m.state for m in heard],
                 frame.stamp_s,
+                self.bus.teammates_heard(),
             )
         except Exception as exc:  # a controller bug must not leave the robot driving
             raise self._stop_safely("controller failed", exc) from exc

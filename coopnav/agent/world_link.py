@@ -85,6 +85,7 @@ class WorldLink:
         ]
         self.limits = ActuatorLimits(math.radians(35.0), 20.0)  # replaced by the first frame
         self.mounting: Mounting | None = None
+        self.team_size: int | None = None  # as the world server says
 
     # -- Zenoh threads -----------------------------------------------------
     def _decoded(self, sample: zenoh.Sample, model: type[M]) -> M | None:
@@ -162,6 +163,7 @@ class WorldLink:
         self._consumed_tick = msg.tick - 1  # hand the same frame to the first sense()
         m = msg.mounting
         self.mounting = Mounting(m.x_m, m.y_m, m.half_length_m, m.yaw_rad, m.half_width_m)
+        self.team_size = msg.team_size
         self.limits = ActuatorLimits(msg.steering_limit_rad, msg.max_drive_force_n)
         self._t_s = msg.t_s
         return msg

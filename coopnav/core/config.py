@@ -364,6 +364,19 @@ class ControllerConfig(_Model):
     """Everything one robot's controller needs."""
 
     control_rate_hz: float = Field(60.0, gt=0.0, le=1000.0)
+    team_size: int | None = Field(
+        None,
+        ge=1,
+        le=1024,
+        description="robots carrying the payload, this one included (the simulation and "
+        "the world server fill it in); lets a robot notice teammates that do not talk",
+    )
+    failure_tolerant_when: Literal["always", "teammate_silent"] = Field(
+        "always",
+        description="when sensing.footprint_clearance and the turn-stall reverse act: "
+        "always, or only while this robot hears fewer than team_size - 1 teammates (a "
+        "failed robot does not talk), so a healthy team runs the paper's scheme unchanged",
+    )
     sensing: SensingConfig = SensingConfig()
     negotiation: NegotiationConfig = NegotiationConfig()
     transport: TransportConfig = TransportConfig()

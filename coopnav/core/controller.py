@@ -54,6 +54,8 @@ class RobotController:
                 "sensing.footprint_clearance needs the payload's half width in the robot's "
                 "mounting (half_width_m)"
             )
+        if self.cfg.failure_tolerant_when == "teammate_silent" and self.cfg.team_size is None:
+            raise ValueError("failure_tolerant_when = 'teammate_silent' needs team_size")
         self.motion = MotionController(self.cfg.motion, self.cfg.backtrack.force_fraction)
         self.theta_social_rad: float | None = initial_heading_rad
         self.backtrack_until_s = -math.inf
@@ -170,10 +172,26 @@ class RobotController:
         """The state last published to neighbours (None before the first step)."""
         return self._last_message
 
-    def step(
-        self, perception: Perception, neighbours: Sequence[NeighbourState], now_s: float
-    ) -> ControlOutput:
+    def _tolerant(self, teammates_heard: int | None) -> bool:
+        """Whether the failure-tolerant options act now (they may wait for a silent
+        teammate: fewer heard than the team has)."""
         cfg = self.cfg
+        if cfg.failure_tolerant_when == "always":
+            return True
+        assert cfg.team_size is not None
+        return teammates_heard is not None and teammates_heard < cfg.team_size - 1
+
+    def step(
+        self,
+        perception: Perception,
+        neighbours: Sequence[NeighbourState],
+        now_s: float,
+        teammates_heard: int | None = None,
+    ) -> ControlOutput:
+        """One control step. ``teammates_heard``: how many other robots of the team this
+        robot hears at all (its bus knows; used by ``failure_tolerant_when``)."""
+        cfg = self.cfg
+        tolerant = self._tolerant(teammates_heard)
         team_yaw = self.team_yaw(perception.yaw_rad)
         scan = perception.scan
         if scan is not self._scan_seen:  # a slower range sensor repeats its last scan
@@ -183,7 +201,7 @@ class RobotController:
             self._nearest, perception.yaw_rad, cfg.sensing.d_max_m, cfg.sensing.d_safe_m
         )
         seen = obstacle  # where the sensor saw it (the backtrack direction needs that)
-        if obstacle is not None and cfg.sensing.footprint_clearance:
+        if obstacle is not None and cfg.sensing.footprint_clearance and tolerant:
             gap = self.mounting.clearance_m(
                 obstacle.theta_obs_rad - team_yaw, obstacle.d_obs_m, cfg.sensing.footprint_margin_m
             )
@@ -235,7 +253,7 @@ class RobotController:
                 # Driving but not moving: pressed against something no working
                 # sensor sees (a failed robot's side is blind). Back off.
                 self._start_backtrack(now_s, -1)
-            elif self._turn_stalled(wrap(self.theta_social_rad - team_yaw), now_s):
+            elif tolerant and self._turn_stalled(wrap(self.theta_social_rad - team_yaw), now_s):
                 self._start_backtrack(now_s, -1, cfg.backtrack.turn_reverse_s)
 
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)

@@ -160,6 +160,11 @@ class NeighbourBus(abc.ABC):
         ``centre_m`` is the team's centre as this robot estimates it (used by
         ring selection)."""
 
+    def teammates_heard(self) -> int | None:
+        """How many other robots of the team this robot has a current message from
+        (in range or not), as of the last ``heard()``; None if this bus cannot tell."""
+        return None
+
     def neighbours(
         self,
         position_m: tuple[float, float] | None,

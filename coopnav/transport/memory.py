@@ -88,6 +88,9 @@ class InMemoryEndpoint(NeighbourBus):
         self._selector = NeighbourSelector(robot_id, network.team, network.cfg, self.stats)
         self._seen: dict[int, tuple[int, int]] = {}
 
+    def teammates_heard(self) -> int | None:
+        return len(self._selector.latest)
+
     def publish(self, msg: Envelope) -> None:
         self.network._publish(msg)
         self.stats.sent += 1

@@ -49,6 +49,7 @@ class SenseMessage(_Strict):
     light_bearing_rad: Finite | None = None
     light_intensity: NonNegative | None = None
     mounting: MountingWire
+    team_size: int | None = Field(None, ge=1, le=1024)
     steering_limit_rad: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     max_drive_force_n: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
 

@@ -135,6 +135,10 @@ class ZenohBus(NeighbourBus):
                 else:
                     sel.depart(*item)
 
+    def teammates_heard(self) -> int | None:
+        with self._lock:
+            return len(self._selector.latest)
+
     def publish(self, msg: Envelope) -> None:
         if self._closed:
             return

@@ -85,3 +85,29 @@ def test_the_shipped_failure_tolerant_configuration_turns_both_on() -> None:
     cfg = load_config("configs/failure_tolerant.toml")
     assert cfg.sensing.footprint_clearance
     assert cfg.backtrack.turn_stall_window_s > 0.0
+
+
+def test_when_teammate_silent_the_options_wait_for_a_missing_teammate() -> None:
+    bearing = math.atan2(0.75, -0.2)
+    p = perception(obstacle_rel=bearing, d_obs=0.78)
+    cfg = ControllerConfig.model_validate(
+        {
+            "team_size": 6,
+            "failure_tolerant_when": "teammate_silent",
+            "sensing": {"footprint_clearance": True},
+        }
+    )
+    healthy = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0)
+    out = healthy.step(p, [], 0.0, teammates_heard=5)  # everyone talks: the paper's scheme
+    assert out.state is MotionState.FORWARD and out.obstacle is not None
+    assert out.obstacle.d_obs_m == pytest.approx(0.78)
+    degraded = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0)
+    out = degraded.step(p, [], 0.0, teammates_heard=4)  # one robot silent
+    assert out.state is MotionState.BACKTRACK and out.obstacle.d_obs_m < 0.3
+    with pytest.raises(ValueError, match="team_size"):
+        RobotController(
+            0, FRONT_RIGHT, cfg.model_copy(update={"team_size": None}), initial_heading_rad=0.0
+        )
+    shipped = load_config("configs/failure_tolerant_when_silent.toml")
+    assert shipped.failure_tolerant_when == "teammate_silent"
+    assert shipped.sensing.footprint_clearance and shipped.backtrack.turn_stall_window_s > 0.0

@@ -60,8 +60,9 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
 def test_realtime_team_of_processes_reaches_the_goal(team: Team) -> None:
     arena = short_arena(team.dir / "arena.json")
     world = team.world("--arena", str(arena), "--realtime", "--rate", "3")
-    # The failure-tolerant options need the payload's width: the world server sends it.
-    options = ("--config", str(ROOT / "configs" / "failure_tolerant.toml"))
+    # The failure-tolerant options need the payload's width and the team's size: the
+    # world server sends both.
+    options = ("--config", str(ROOT / "configs" / "failure_tolerant_when_silent.toml"))
     agents = [team.agent(k, *options) for k in range(3)]
     code, result = last_json(world, RUN_TIMEOUT_S)
     assert code == 0 and result["reached"], result

@@ -21,6 +21,12 @@ def test_range_limit_and_nearest_first():
     assert [m.robot_id for m in heard] == [2, 3]  # nearest two within 2 m
     heard4 = eps[4].heard(positions[4], 0.0)
     assert [m.robot_id for m in heard4] == [1, 3]  # robot 0 and 2 are beyond 2 m
+    # Every teammate that talks is counted, used or not; a silent one is not.
+    assert eps[0].teammates_heard() == 4
+    eps[3].publish(env(3, 2, 1.0, positions[3]))
+    net.step()
+    eps[0].heard(positions[0], 1.0)  # the others' messages are now stale
+    assert eps[0].teammates_heard() == 1
 
 
 def test_latency_in_ticks():

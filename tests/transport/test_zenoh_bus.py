@@ -56,11 +56,13 @@ def test_two_sessions_negotiate_and_presence_is_tracked(sessions) -> None:
     got = wait_heard(b, 1)
     assert [(m.robot_id, m.seq, m.state.theta_social_rad) for m in got] == [(0, 1, 0.25)]
     assert a.stats.sent == 1 and b.stats.received == 1
+    assert b.teammates_heard() == 1 and a.teammates_heard() == 0
     a.close()  # undeclares its presence token: b forgets robot 0 at once
     end = time.monotonic() + 5.0
     while b.heard((0.0, 0.0), 0.0) and time.monotonic() < end:
         time.sleep(0.02)
     assert b.heard((0.0, 0.0), 0.0) == []
+    assert b.teammates_heard() == 0  # a departed teammate no longer counts
     assert b.stats.dropped["departed"] == 1
     b.close()
 
