@@ -81,31 +81,30 @@ def _robot_row(
 ) -> dict[str, Any]:
     x, y, yaw = world.io.poses[k]
     vx, vy = world.robot_velocity(k)
+    return {
+        "id": k,
+        "failed": failed,
+        "x_m": x,
+        "y_m": y,
+        "yaw_rad": yaw,
+        "vx_mps": vx,
+        "vy_mps": vy,
+        **_control_row(report, sent),
+    }
+
+
+def _control_row(
+    report: TickRecord | TickReport | None, sent: ActuatorCommand | None
+) -> dict[str, Any]:
+    """What the robot's controller saw and did this tick (all None without a report)."""
     if report is None or sent is None:
-        row: dict[str, Any] = {
-            "id": k,
-            "failed": failed,
-            "x_m": x,
-            "y_m": y,
-            "yaw_rad": yaw,
-            "vx_mps": vx,
-            "vy_mps": vy,
-        }
-        row.update(dict.fromkeys(_CONTROL_FIELDS))
-        return row
+        return dict.fromkeys(_CONTROL_FIELDS)
     if isinstance(report, TickRecord):  # an in-process tick: read it directly
         out = report.output
         obs = out.obstacle
         light = report.frame.light
         err = out.heading_error_rad
         return {
-            "id": k,
-            "failed": failed,
-            "x_m": x,
-            "y_m": y,
-            "yaw_rad": yaw,
-            "vx_mps": vx,
-            "vy_mps": vy,
             "d_obs_m": None if obs is None else obs.d_obs_m,
             "theta_obs_rad": None if obs is None else obs.theta_obs_rad,
             "light_bearing_rad": None if light is None else light.bearing_rad,
@@ -117,13 +116,6 @@ def _robot_row(
             "drive_force_n": sent.drive_force_n,
         }
     return {
-        "id": k,
-        "failed": failed,
-        "x_m": x,
-        "y_m": y,
-        "yaw_rad": yaw,
-        "vx_mps": vx,
-        "vy_mps": vy,
         "d_obs_m": report.d_obs_m,
         "theta_obs_rad": report.theta_obs_rad,
         "light_bearing_rad": report.light_bearing_rad,

@@ -39,7 +39,15 @@ class TeamLayout:
 
     def extent_m(self) -> float:
         """Largest distance across the team (payload plus protruding robots)."""
-        a = self._corners()
+        pts = []
+        for p in self.places:
+            m = p.mounting
+            for dx in (-ROBOT_HALF_LENGTH_M, ROBOT_HALF_LENGTH_M):
+                for dy in (-ROBOT_HALF_WIDTH_M, ROBOT_HALF_WIDTH_M):
+                    pts.append((m.x_m + dx, m.y_m + dy))
+        hl, hw = self.payload_length_m / 2, self.payload_width_m / 2
+        pts += [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)]
+        a = np.array(pts)
         return float(max(np.hypot(*(a[i] - a[j])) for i in range(len(a)) for j in range(i)))
 
     def radius_m(self) -> float:
@@ -49,17 +57,6 @@ class TeamLayout:
         robot = math.hypot(ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M)
         reach = [math.hypot(p.mounting.x_m, p.mounting.y_m) + robot for p in self.places]
         return max([math.hypot(hl, hw), *reach])
-
-    def _corners(self) -> np.ndarray:
-        pts = []
-        for p in self.places:
-            m = p.mounting
-            for dx in (-ROBOT_HALF_LENGTH_M, ROBOT_HALF_LENGTH_M):
-                for dy in (-ROBOT_HALF_WIDTH_M, ROBOT_HALF_WIDTH_M):
-                    pts.append((m.x_m + dx, m.y_m + dy))
-        hl, hw = self.payload_length_m / 2, self.payload_width_m / 2
-        pts += [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)]
-        return np.array(pts)
 
 
 def _spread(n: int, half_span: float) -> list[float]:

@@ -76,7 +76,6 @@ class PybulletTeamIO:
         self.ray_angles = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
         # Ray directions in each robot's body frame, (robots, rays).
         self._body_angles = np.array([self.ray_angles + rb.sensor_yaw_rad for rb in self.robots])
-        self._offsets = np.array([rb.sensor_offset_m for rb in self.robots])
         self._range_every = max(1, round(control_hz / sensors.range_rate_hz))
         self._light_every = max(1, round(control_hz / sensors.light_rate_hz))
         self._light_step = -(10**9)
