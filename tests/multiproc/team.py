@@ -12,11 +12,15 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from coopnav.transport.zenoh_session import loopback_config_text
+from coopnav.transport import keys
+from coopnav.transport.auth import TeamKey, unseal
+from coopnav.transport.world_messages import SenseMessage, decode_world
+from coopnav.transport.zenoh_session import loopback_config_text, open_session
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[2]
@@ -108,6 +112,55 @@ class Team:
             ],
             f"agent{robot}-{len(self.procs)}.err",
         )
+
+    def wait_sim_time(self, t_s: float, timeout_s: float, team_key: bool = False) -> float:
+        """Block until the world server has simulated ``t_s`` seconds (as the sensor
+        frames it serves robot 0 tell); the simulated time seen. Tests time their
+        faults on the simulated clock, which does not depend on how fast the machine is."""
+        seen = threading.Event()
+        now = [0.0]
+        key = TeamKey.from_file(self.key) if team_key else None
+
+        def on_sense(sample: Any) -> None:
+            data = unseal(key, str(sample.key_expr), sample.payload.to_bytes())
+            if data is None:
+                return
+            now[0] = decode_world(data, SenseMessage).t_s
+            if now[0] >= t_s:
+                seen.set()
+
+        session = open_session(str(self.peer_conf))
+        try:
+            sub = session.declare_subscriber(keys.sense_key(self.name, 0), on_sense)
+            if not seen.wait(timeout_s):
+                raise AssertionError(
+                    f"the world reached only t={now[0]:.2f} s of {t_s} s in {timeout_s} s"
+                )
+            sub.undeclare()
+        finally:
+            session.close()
+        return now[0]
+
+    def wait_publishing(self, robots: int, timeout_s: float) -> None:
+        """Block until robots 0..robots-1 have each published a negotiation message."""
+        heard: set[int] = set()
+        every = threading.Event()
+
+        def on_state(sample: Any) -> None:
+            rid = keys.robot_id_of(str(sample.key_expr))
+            if rid is not None:
+                heard.add(rid)
+            if heard >= set(range(robots)):
+                every.set()
+
+        session = open_session(str(self.peer_conf))
+        try:
+            sub = session.declare_subscriber(keys.state_wildcard(self.name), on_state)
+            if not every.wait(timeout_s):
+                raise AssertionError(f"only robots {sorted(heard)} published in {timeout_s} s")
+            sub.undeclare()
+        finally:
+            session.close()
 
     def stop_all(self) -> None:
         for p in self.procs:

@@ -77,11 +77,12 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
     world = team.world("--arena", str(arena), "--lockstep")
     agents = [team.agent(k) for k in range(3)]
-    time.sleep(3.0)  # the team is under way
+    team.wait_sim_time(4.0, RUN_TIMEOUT_S)  # the team is under way
     assert world.poll() is None
     agents[1].send_signal(signal.SIGKILL)
     agents[1].wait(timeout=10)
-    time.sleep(1.5)
+    t_killed = team.wait_sim_time(0.0, 30)
+    team.wait_sim_time(t_killed + 1.5, 60)  # the world and the others have dropped it
     again = team.agent(1)
     code, result = last_json(world, RUN_TIMEOUT_S)
     assert code == 0 and result["reached"], result
@@ -196,7 +197,8 @@ def test_each_robot_hears_only_its_neighbours_within_range(team: Team) -> None:
         conf = team.world_conf if k == 0 else team.peer_conf
         args = ["--fake-config", str(cfg), "--comm-range-m", "3", "--zenoh-config", str(conf)]
         agents.append(team.agent(k, *args, hal="fake"))
-    time.sleep(4.0)
+    team.wait_publishing(5, 60)
+    time.sleep(2.0)  # every robot hears its neighbours for a while
     for a in agents:
         assert a.poll() is None, "an agent exited early"
         a.send_signal(signal.SIGTERM)
@@ -223,7 +225,7 @@ def test_agents_stop_when_the_world_server_is_lost(team: Team) -> None:
     arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
     world = team.world("--arena", str(arena), "--lockstep")
     agents = [team.agent(k) for k in range(3)]
-    time.sleep(3.0)
+    team.wait_sim_time(2.0, RUN_TIMEOUT_S)  # the team is under way
     assert world.poll() is None
     world.send_signal(signal.SIGKILL)
     for a in agents:
@@ -236,7 +238,7 @@ def test_a_terminated_world_server_finishes_its_record(team: Team) -> None:
     arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
     world = team.world("--arena", str(arena), "--lockstep")
     agents = [team.agent(k) for k in range(3)]
-    time.sleep(3.0)
+    team.wait_sim_time(2.0, RUN_TIMEOUT_S)  # the team is under way
     world.send_signal(signal.SIGTERM)
     world.wait(timeout=30)
     assert world.returncode == 130
