@@ -42,8 +42,12 @@ from coopnav.transport.zenoh_session import ZenohConfigError
 log = logging.getLogger("coopnav.agent")
 
 
-class Shutdown(Exception):
-    """SIGINT or SIGTERM arrived."""
+class Shutdown(BaseException):
+    """SIGINT or SIGTERM arrived.
+
+    A BaseException, like KeyboardInterrupt: the signal can land anywhere in a
+    tick, and the runtime's "controller failed" handling (``except Exception``)
+    must not take it for a fault."""
 
 
 def _on_signal(signum: int, _frame: FrameType | None) -> None:

@@ -1,4 +1,5 @@
 import math
+import signal
 
 import pytest
 
@@ -61,6 +62,20 @@ def test_controller_exception_stops_safely(monkeypatch):
     monkeypatch.setattr(agent.controller, "step", boom)
     with pytest.raises(AgentFault, match="controller failed"):
         agent.tick()
+    assert hal.applied[-1] == ActuatorCommand.stop()
+
+
+def test_a_signal_during_the_controller_step_is_a_shutdown_not_a_fault(monkeypatch):
+    # SIGTERM can land anywhere in a tick: it must reach coopnav-agent as a shutdown
+    # (exit 0), not be reported as a controller failure (exit 1).
+    from coopnav.agent.cli import Shutdown, _on_signal
+
+    agent, hal, _ = make_agent()
+    agent.tick()
+    monkeypatch.setattr(agent.controller, "step", lambda *a, **k: _on_signal(signal.SIGTERM, None))
+    with pytest.raises(Shutdown):
+        agent.tick()
+    agent.close()
     assert hal.applied[-1] == ActuatorCommand.stop()
 
 
