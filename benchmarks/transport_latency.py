@@ -10,14 +10,18 @@ In one run, with the same payload (an encoded negotiation message):
 - round_15: 15 agent processes (``ZenohBus`` each, a row with ring
   neighbours k-1 and k+1): from a coordinator's "go" until every agent has
   published its message and heard both its neighbours' messages of that
-  round and said so — the time for one full negotiation round.
+  round and said so — the time for one full negotiation round;
+- round_15_zenoh: the same round with the same traffic (every agent's
+  payload reaches every other agent) through bare zenoh-python, no coopnav
+  code: the baseline for the round.
 
 One-way latency is half the round trip. Zenoh processes use explicit
 loopback endpoints with multicast scouting off.
 
 Last line: JSON with udp_p50_us, udp_p99_us, zenoh_p50_us, zenoh_p99_us,
 bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), round_15_ms
-(median over rounds) and round_15_p99_ms.
+(median over rounds), round_15_p99_ms, round_15_zenoh_ms and
+round_15_overhead (bus round / zenoh round).
 """
 
 from __future__ import annotations
@@ -31,10 +35,13 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import zenoh
 
 from coopnav.core import NeighbourState
+from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import Envelope
@@ -44,11 +51,11 @@ KEY = TeamKey(b"benchmark team key, 32 bytes ok!")
 TEAM = "bench"
 
 
-def envelope(rid: int, seq: int, x_m: float = 0.0) -> Envelope:
-    return Envelope(TEAM, 1, seq, 0.05 * seq, NeighbourState(rid, 0.4, 1.2), (x_m, 0.0))
+def envelope(rid: int, seq: int) -> Envelope:
+    return Envelope(TEAM, 1, seq, 0.05 * seq, NeighbourState(rid, 0.4, 1.2), (0.0, 0.0))
 
 
-PAYLOAD = envelope(0, 1).to_wire().encode()
+PAYLOAD = envelope(0, 1).encode()
 
 
 def free_port() -> int:
@@ -85,22 +92,27 @@ def udp_echo(port: int) -> None:
         s.sendto(data, addr)
 
 
-def udp_ping(n: int, warm: int) -> list[int]:
-    port = free_port()
-    p = spawn("--role", "udp", "--port", str(port))
-    ready(p)
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(2.0)
-    out = []
-    for i in range(n + warm):
-        t0 = time.perf_counter_ns()
-        s.sendto(PAYLOAD, ("127.0.0.1", port))
-        s.recvfrom(4096)
-        if i >= warm:
+class UdpPing:
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.proc = spawn("--role", "udp", "--port", str(self.port))
+        ready(self.proc)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.settimeout(2.0)
+
+    def block(self, n: int) -> list[int]:
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter_ns()
+            self.sock.sendto(PAYLOAD, ("127.0.0.1", self.port))
+            self.sock.recvfrom(4096)
             out.append(time.perf_counter_ns() - t0)
-    s.sendto(b"quit", ("127.0.0.1", port))
-    p.wait(timeout=10)
-    return out
+        return out
+
+    def close(self) -> None:
+        self.sock.sendto(b"quit", ("127.0.0.1", self.port))
+        self.proc.wait(timeout=10)
+        self.sock.close()
 
 
 # -- bare zenoh ------------------------------------------------------------------
@@ -123,28 +135,32 @@ def zenoh_echo(conf: str) -> None:
     s.close()
 
 
-def zenoh_ping(confs: tuple[str, str], n: int, warm: int) -> list[int]:
-    s = open_session(confs[0])
-    p = spawn("--role", "zenoh", "--conf", confs[1])
-    ready(p)
-    got = threading.Event()
-    sub = s.declare_subscriber("bench/pong", lambda _s: got.set())
-    pub = s.declare_publisher("bench/ping", express=True)
-    time.sleep(0.5)  # routes settle
-    out = []
-    for i in range(n + warm):
-        got.clear()
-        t0 = time.perf_counter_ns()
-        pub.put(PAYLOAD)
-        if not got.wait(2.0):
-            raise RuntimeError("zenoh pong lost")
-        if i >= warm:
+class ZenohPing:
+    def __init__(self, confs: tuple[str, str]) -> None:
+        self.session = open_session(confs[0])
+        self.proc = spawn("--role", "zenoh", "--conf", confs[1])
+        ready(self.proc)
+        self.got = threading.Event()
+        self.sub = self.session.declare_subscriber("bench/pong", lambda _s: self.got.set())
+        self.pub = self.session.declare_publisher("bench/ping", express=True)
+        time.sleep(0.5)  # routes settle
+
+    def block(self, n: int) -> list[int]:
+        out = []
+        for _ in range(n):
+            self.got.clear()
+            t0 = time.perf_counter_ns()
+            self.pub.put(PAYLOAD)
+            if not self.got.wait(2.0):
+                raise RuntimeError("zenoh pong lost")
             out.append(time.perf_counter_ns() - t0)
-    pub.put(b"quit")
-    p.wait(timeout=10)
-    sub.undeclare()
-    s.close()
-    return out
+        return out
+
+    def close(self) -> None:
+        self.pub.put(b"quit")
+        self.proc.wait(timeout=10)
+        self.sub.undeclare()
+        self.session.close()
 
 
 # -- coopnav bus -------------------------------------------------------------------
@@ -169,44 +185,65 @@ def bus_echo(conf: str) -> None:
     s.close()
 
 
-def bus_ping(confs: tuple[str, str], n: int, warm: int) -> list[int]:
-    from coopnav.transport.zenoh_bus import ZenohBus
+class BusPing:
+    def __init__(self, confs: tuple[str, str]) -> None:
+        from coopnav.transport.zenoh_bus import ZenohBus
 
-    s = open_session(confs[0])
-    p = spawn("--role", "bus", "--conf", confs[1])
-    ready(p)
-    got = threading.Event()
-    bus = ZenohBus(s, TEAM, 0, 1, BusConfig(), KEY, listener=lambda _e: got.set())
-    time.sleep(0.5)
-    out = []
-    for i in range(n + warm):
-        got.clear()
-        t0 = time.perf_counter_ns()
-        bus.publish(envelope(0, i + 1))
-        if not got.wait(2.0):
-            raise RuntimeError("bus pong lost")
-        if i >= warm:
+        self.session = open_session(confs[0])
+        self.proc = spawn("--role", "bus", "--conf", confs[1])
+        ready(self.proc)
+        self.got = threading.Event()
+        self.bus = ZenohBus(
+            self.session, TEAM, 0, 1, BusConfig(), KEY, listener=lambda _e: self.got.set()
+        )
+        self.seq = 0
+        time.sleep(0.5)
+
+    def block(self, n: int) -> list[int]:
+        out = []
+        for _ in range(n):
+            self.seq += 1
+            self.got.clear()
+            t0 = time.perf_counter_ns()
+            self.bus.publish(envelope(0, self.seq))
+            if not self.got.wait(2.0):
+                raise RuntimeError("bus pong lost")
             out.append(time.perf_counter_ns() - t0)
-        if i % 100 == 0:
-            bus.poll()
-    # seq 0 is never a real message here: it tells the echo to stop.
-    bus.publish(Envelope(TEAM, 2, 0, 0.0, NeighbourState(0, 0.0, None), (0.0, 0.0)))
-    p.wait(timeout=10)
-    bus.close()
-    s.close()
+        self.bus.poll()
+        return out
+
+    def close(self) -> None:
+        # seq 0 is never a real message here: it tells the echo to stop.
+        self.bus.publish(Envelope(TEAM, 2, 0, 0.0, NeighbourState(0, 0.0, None), (0.0, 0.0)))
+        self.proc.wait(timeout=10)
+        self.bus.close()
+        self.session.close()
+
+
+def interleaved(pingers: dict[str, Any], n: int, warm: int, blocks: int) -> dict[str, list[int]]:
+    """n round trips per transport, in blocks taken in turn, so that a machine whose
+    speed drifts during the run weighs on every transport alike."""
+    for p in pingers.values():
+        p.block(warm)
+    out: dict[str, list[int]] = {name: [] for name in pingers}
+    for _ in range(blocks):
+        for name, p in pingers.items():
+            out[name] += p.block(max(1, n // blocks))
     return out
 
 
 # -- one negotiation round of 15 agents ---------------------------------------------
-def round_agent(conf: str, k: int, n_agents: int) -> None:
+def round_agent(conf: str, k: int, n_agents: int, bare: bool) -> None:
     from coopnav.transport.zenoh_bus import ZenohBus
 
+    group = "zenoh" if bare else "bus"
+    team = f"{TEAM}-{group}"
     s = open_session(conf)
     want = {j for j in (k - 1, k + 1) if 0 <= j < n_agents}
     heard: dict[int, int] = {}
     lock = threading.Lock()
     current = [0]
-    done_pub = s.declare_publisher(f"bench/done/{k}", express=True)
+    done_pub = s.declare_publisher(f"bench/{group}/done/{k}", express=True)
     stop = threading.Event()
     bus: ZenohBus
 
@@ -228,12 +265,43 @@ def round_agent(conf: str, k: int, n_agents: int) -> None:
             return
         with lock:
             current[0] = r
-        bus.publish(envelope(k, r, x_m=float(k)))
+        bus.publish(Envelope(team, 1, r, 0.05 * r, NeighbourState(k, 0.4, 1.2), (float(k), 0.0)))
         with lock:
             check()
 
-    bus = ZenohBus(s, TEAM, k, 1, BusConfig(), KEY, listener=on_msg)
-    go = s.declare_subscriber("bench/go", on_go)
+    if bare:
+        # The same traffic with no coopnav code: raw payloads on the bus's keys, the
+        # sender read from the key, the round number from the payload's first bytes.
+        pub = s.declare_publisher(
+            keys.state_key(team, k), express=True, allowed_destination=zenoh.Locality.REMOTE
+        )
+
+        def on_raw(sample) -> None:  # type: ignore[no-untyped-def]
+            rid = int(str(sample.key_expr).split("/")[4])
+            r = int.from_bytes(sample.payload.to_bytes()[:4], "little")
+            with lock:
+                heard[rid] = max(heard.get(rid, 0), r)
+                check()
+
+        raw = s.declare_subscriber(
+            keys.state_wildcard(team), on_raw, allowed_origin=zenoh.Locality.REMOTE
+        )
+
+        class _Raw:
+            def publish(self, env: Envelope) -> None:
+                pub.put(env.seq.to_bytes(4, "little") + PAYLOAD)
+
+            def poll(self) -> None:
+                pass
+
+            def close(self) -> None:
+                raw.undeclare()
+                pub.undeclare()
+
+        bus = _Raw()  # type: ignore[assignment]
+    else:
+        bus = ZenohBus(s, team, k, 1, BusConfig(), KEY, listener=on_msg)
+    go = s.declare_subscriber(f"bench/{group}/go", on_go)
     print("ready", flush=True)
     while not stop.wait(0.5):
         bus.poll()
@@ -242,48 +310,75 @@ def round_agent(conf: str, k: int, n_agents: int) -> None:
     s.close()
 
 
-def round_coordinator(confs: tuple[str, str], n_agents: int, rounds: int) -> list[float]:
-    s = open_session(confs[0])
-    procs = [
-        spawn("--role", "round", "--conf", confs[1], "--k", str(k), "--n", str(n_agents))
-        for k in range(n_agents)
-    ]
-    for p in procs:
-        ready(p)
-    lock = threading.Lock()
-    done: set[int] = set()
-    all_done = threading.Event()
-    r_now = [0]
+class RoundGroup:
+    """15 agent processes and the coordinator's end of their rounds."""
 
-    def on_done(sample) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, session: Any, conf: str, n_agents: int, bare: bool) -> None:
+        group = "zenoh" if bare else "bus"
+        role = "round-zenoh" if bare else "round"
+        self.n_agents = n_agents
+        self.procs = [
+            spawn("--role", role, "--conf", conf, "--k", str(k), "--n", str(n_agents))
+            for k in range(n_agents)
+        ]
+        for p in self.procs:
+            ready(p)
+        self.lock = threading.Lock()
+        self.done: set[int] = set()
+        self.all_done = threading.Event()
+        self.r_now = 0
+        self.sub = session.declare_subscriber(f"bench/{group}/done/*", self._on_done)
+        self.go = session.declare_publisher(f"bench/{group}/go", express=True)
+
+    def _on_done(self, sample) -> None:  # type: ignore[no-untyped-def]
         k = int(str(sample.key_expr).rsplit("/", 1)[1])
-        if int(sample.payload.to_bytes()) != r_now[0]:
+        if int(sample.payload.to_bytes()) != self.r_now:
             return
-        with lock:
-            done.add(k)
-            if len(done) == n_agents:
-                all_done.set()
+        with self.lock:
+            self.done.add(k)
+            if len(self.done) == self.n_agents:
+                self.all_done.set()
 
-    sub = s.declare_subscriber("bench/done/*", on_done)
-    go = s.declare_publisher("bench/go", express=True)
-    time.sleep(2.0)  # 15 processes discover each other
-    out = []
-    for r in range(1, rounds + 1):
-        with lock:
-            done.clear()
-            all_done.clear()
-            r_now[0] = r
+    def round(self) -> float:
+        """One round: ms from "go" until every agent has heard both its neighbours."""
+        with self.lock:
+            self.done.clear()
+            self.all_done.clear()
+            self.r_now += 1
         t0 = time.perf_counter_ns()
-        go.put(str(r).encode())
-        if not all_done.wait(5.0):
-            raise RuntimeError(f"round {r}: only {len(done)} of {n_agents} agents finished")
-        if r > 5:
-            out.append((time.perf_counter_ns() - t0) / 1e6)
-        time.sleep(0.01)
-    go.put(b"0")
-    for p in procs:
-        p.wait(timeout=20)
-    sub.undeclare()
+        self.go.put(str(self.r_now).encode())
+        if not self.all_done.wait(5.0):
+            raise RuntimeError(
+                f"round {self.r_now}: only {len(self.done)} of {self.n_agents} agents finished"
+            )
+        return (time.perf_counter_ns() - t0) / 1e6
+
+    def close(self) -> None:
+        self.go.put(b"0")
+        for p in self.procs:
+            p.wait(timeout=20)
+        self.sub.undeclare()
+
+
+def rounds_interleaved(
+    confs: tuple[str, str], n_agents: int, rounds: int
+) -> dict[str, list[float]]:
+    """Rounds of bare Zenoh agents and of bus agents, taken in turn."""
+    s = open_session(confs[0])
+    groups = {
+        "zenoh": RoundGroup(s, confs[1], n_agents, bare=True),
+        "bus": RoundGroup(s, confs[1], n_agents, bare=False),
+    }
+    time.sleep(3.0)  # the processes discover each other
+    out: dict[str, list[float]] = {name: [] for name in groups}
+    for r in range(rounds + 5):
+        for name, g in groups.items():
+            t = g.round()
+            if r >= 5:
+                out[name].append(t)
+            time.sleep(0.01)
+    for g in groups.values():
+        g.close()
     s.close()
     return out
 
@@ -291,7 +386,10 @@ def round_coordinator(confs: tuple[str, str], n_agents: int, rounds: int) -> lis
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=2000, help="ping-pongs per transport")
-    ap.add_argument("--rounds", type=int, default=105, help="negotiation rounds (15 agents)")
+    ap.add_argument("--rounds", type=int, default=100, help="negotiation rounds (15 agents)")
+    ap.add_argument(
+        "--blocks", type=int, default=20, help="ping-pong blocks per transport, taken in turn"
+    )
     ap.add_argument("--role", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--conf", help=argparse.SUPPRESS)
@@ -303,8 +401,8 @@ def main() -> None:
         return zenoh_echo(args.conf)
     if args.role == "bus":
         return bus_echo(args.conf)
-    if args.role == "round":
-        return round_agent(args.conf, args.k, args.n)
+    if args.role in ("round", "round-zenoh"):
+        return round_agent(args.conf, args.k, args.n, bare=args.role == "round-zenoh")
 
     tmp = Path(tempfile.mkdtemp(prefix="coopnav-latency-"))
 
@@ -316,19 +414,25 @@ def main() -> None:
         return str(a), str(b)
 
     warm = max(50, args.n // 10)
-    udp = stats_us(udp_ping(args.n, warm))
-    zen = stats_us(zenoh_ping(confs(), args.n, warm))
-    bus = stats_us(bus_ping(confs(), args.n, warm))
-    rounds = round_coordinator(confs(), 15, args.rounds)
+    pingers = {"udp": UdpPing(), "zenoh": ZenohPing(confs()), "bus": BusPing(confs())}
+    try:
+        rtt = interleaved(pingers, args.n, warm, args.blocks)
+    finally:
+        for p in pingers.values():
+            p.close()
+    udp, zen, bus = (stats_us(rtt[name]) for name in ("udp", "zenoh", "bus"))
+    by_group = rounds_interleaved(confs(), 15, args.rounds)
+    rounds, rounds_zenoh = by_group["bus"], by_group["zenoh"]
     print(f"payload: {len(PAYLOAD)} bytes (+16-byte tag on the bus); one-way latency, µs")
     print(f"{'':10}{'p50':>10}{'p99':>10}{'p50 / zenoh':>14}")
     for name, (p50, p99) in (("udp", udp), ("zenoh", zen), ("bus", bus)):
         print(f"{name:10}{p50:10.1f}{p99:10.1f}{p50 / zen[0]:14.2f}")
     r50, r99 = float(np.median(rounds)), float(np.percentile(rounds, 99))
-    print(
-        f"negotiation round, 15 agent processes: median {r50:.2f} ms, p99 {r99:.2f} ms "
-        f"({len(rounds)} rounds)"
-    )
+    z50, z99 = float(np.median(rounds_zenoh)), float(np.percentile(rounds_zenoh, 99))
+    print(f"negotiation round, 15 agent processes ({len(rounds)} rounds), ms")
+    print(f"{'':10}{'median':>10}{'p99':>10}{'/ zenoh':>14}")
+    print(f"{'zenoh':10}{z50:10.2f}{z99:10.2f}{1.0:14.2f}")
+    print(f"{'bus':10}{r50:10.2f}{r99:10.2f}{r50 / z50:14.2f}")
     print(
         json.dumps(
             {
@@ -341,6 +445,8 @@ def main() -> None:
                 "bus_overhead_p50": round(bus[0] / zen[0], 3),
                 "round_15_ms": round(r50, 3),
                 "round_15_p99_ms": round(r99, 3),
+                "round_15_zenoh_ms": round(z50, 3),
+                "round_15_overhead": round(r50 / z50, 3),
             }
         )
     )
