@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
+from pydantic import ConfigDict, Field
 
 
 class MotionState(StrEnum):
@@ -111,16 +113,24 @@ class NeighbourState:
     ``d_obs_m`` is ``None`` when no obstacle is in range. A backtrack episode
     is described by when it ends and which way it drives (+1 forward, -1
     reverse), so that it can spread through the team and still end.
+
+    The bounds in the annotations are the negotiation message's: a message
+    from the network is validated against them as it is decoded
+    (``coopnav.transport.messages``, docs/zenoh.md); code building a state
+    in-process is not checked.
     """
 
-    robot_id: int
-    theta_social_rad: float
-    d_obs_m: float | None
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
+
+    robot_id: Annotated[int, Field(ge=0, le=1023)]
+    theta_social_rad: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)]
+    d_obs_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] | None = None
     state: MotionState = MotionState.FORWARD
-    backtrack_until_s: float = -math.inf
-    backtrack_dir: int = -1
+    # -inf: no episode (absent on the wire); a received value must be finite.
+    backtrack_until_s: Annotated[float, Field(allow_inf_nan=False)] = -math.inf
+    backtrack_dir: Literal[-1, 1] = -1
     informed: bool = False
-    avoid_hops: int | None = None
+    avoid_hops: Annotated[int, Field(ge=0, le=64)] | None = None
 
 
 @dataclass(frozen=True, slots=True)

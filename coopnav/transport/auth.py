@@ -16,6 +16,7 @@ from pathlib import Path
 
 TAG_BYTES = 16
 MIN_KEY_BYTES = 16
+_MAX_PREFIXES = 4096
 
 
 class TeamKeyError(ValueError):
@@ -30,6 +31,9 @@ class TeamKey:
             )
         # BLAKE2b takes keys of up to 64 bytes; a longer secret is hashed down to one.
         self._secret = secret if len(secret) <= 64 else hashlib.blake2b(secret).digest()
+        # The MAC state after the key and a key expression, per key expression: a
+        # tag then costs one copy and the message (the key block is hashed once).
+        self._prefixes: dict[str, hashlib.blake2b] = {}
 
     @classmethod
     def from_file(cls, path: str | Path) -> TeamKey:
@@ -48,8 +52,13 @@ class TeamKey:
             raise TeamKeyError(f"{p}: {exc}") from None
 
     def sign(self, key_expr: str, payload: bytes) -> bytes:
-        mac = hashlib.blake2b(key_expr.encode(), key=self._secret, digest_size=TAG_BYTES)
-        mac.update(b"\0")
+        prefix = self._prefixes.get(key_expr)
+        if prefix is None:
+            prefix = hashlib.blake2b(key_expr.encode(), key=self._secret, digest_size=TAG_BYTES)
+            prefix.update(b"\0")
+            if len(self._prefixes) < _MAX_PREFIXES:
+                self._prefixes[key_expr] = prefix
+        mac = prefix.copy()
         mac.update(payload)
         return mac.digest()
 

@@ -2,19 +2,19 @@
 
 Versioned and bounded: finite angles and times, non-negative distances, known
 states, a size limit on the encoded form. One encoding on the wire: compact
-UTF-8 JSON of this model (see docs/zenoh.md).
+UTF-8 JSON of ``WireMessage`` (see docs/zenoh.md).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
+from typing_extensions import TypedDict
 
-from coopnav.core.geometry import wrap
-from coopnav.core.types import MotionState, NeighbourState
+from coopnav.core.types import NeighbourState
 
 PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 1024
@@ -33,43 +33,37 @@ class MessageError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class Envelope:
-    """A negotiation message inside a process: a robot's state with who sent it, when, where.
+    """A negotiation message: a robot's state with who sent it, when and where.
 
-    Buses exchange envelopes; ``to_wire``/``from_wire`` convert to and from the
-    validated wire schema ``NegotiationMessage`` at a network boundary.
+    Buses exchange envelopes. On the network an envelope travels inside the
+    versioned wire message ``{"v": 1, "msg": <envelope>}`` (``encode``,
+    ``decode``); the bounds in the annotations, and those of
+    ``NeighbourState``, are checked when a message is decoded.
     """
 
-    team: str
-    incarnation: int
-    seq: int
-    t_s: float
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
+
+    team: TeamName
+    incarnation: Annotated[int, Field(ge=0, lt=2**63, description="fresh per process start")]
+    seq: Annotated[int, Field(ge=0, lt=2**63)]
+    t_s: Finite
     state: NeighbourState
-    position_m: tuple[float, float] | None
+    position_m: tuple[Finite, Finite] | None = None
 
     @property
     def robot_id(self) -> int:
         return self.state.robot_id
 
-    def to_wire(self) -> NegotiationMessage:
-        return NegotiationMessage.from_state(
-            self.state,
-            team=self.team,
-            incarnation=self.incarnation,
-            seq=self.seq,
-            t_s=self.t_s,
-            position_m=self.position_m,
-        )
-
     def encode(self) -> bytes:
-        """The wire encoding of ``to_wire().encode()``, formatted directly (the hot path).
+        """The wire message: compact JSON, optional fields left out when unset.
 
-        The values are this process's own; receivers validate them against the
-        schema as for any message (a non-finite number makes it malformed)."""
+        The values are this process's own; receivers validate them as for any
+        message (a non-finite number makes it ``non_finite``)."""
         st = self.state
         parts = [
-            f'{{"v":{PROTOCOL_VERSION},"team":"{self.team}","robot_id":{st.robot_id},'
+            f'{{"v":{PROTOCOL_VERSION},"msg":{{"team":"{self.team}",'
             f'"incarnation":{self.incarnation},"seq":{self.seq},"t_s":{self.t_s!r},'
-            f'"theta_social_rad":{st.theta_social_rad!r}'
+            f'"state":{{"robot_id":{st.robot_id},"theta_social_rad":{st.theta_social_rad!r}'
         ]
         if st.d_obs_m is not None:
             parts.append(f',"d_obs_m":{st.d_obs_m!r}')
@@ -81,108 +75,40 @@ class Envelope:
         )
         if st.avoid_hops is not None:
             parts.append(f',"avoid_hops":{st.avoid_hops}')
-        if self.position_m is not None:
-            parts.append(f',"position_m":[{self.position_m[0]!r},{self.position_m[1]!r}]')
-        parts.append("}")
+        if self.position_m is None:
+            parts.append("}}}")
+        else:
+            parts.append(f'}},"position_m":[{self.position_m[0]!r},{self.position_m[1]!r}]}}}}')
         data = "".join(parts).encode()
         if len(data) > MAX_MESSAGE_BYTES:
             raise MessageError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
         return data
 
-    @staticmethod
-    def from_wire(msg: NegotiationMessage) -> Envelope:
-        return Envelope(
-            msg.team, msg.incarnation, msg.seq, msg.t_s, msg.to_neighbour_state(), msg.position_m
-        )
+
+class WireMessage(TypedDict):
+    """The negotiation message on the wire (version 1): the version, then the envelope."""
+
+    __pydantic_config__ = ConfigDict(extra="forbid")  # type: ignore[misc]
+
+    v: Literal[1]
+    msg: Envelope
 
 
-class NegotiationMessage(BaseModel):
-    """The wire schema (version 1)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    v: Literal[1] = PROTOCOL_VERSION
-    team: TeamName
-    robot_id: int = Field(ge=0, le=1023)
-    incarnation: int = Field(ge=0, lt=2**63, description="fresh per process start")
-    seq: int = Field(ge=0, lt=2**63)
-    t_s: Finite
-    theta_social_rad: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)]
-    d_obs_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] | None = None
-    state: MotionState = MotionState.FORWARD
-    backtrack_until_s: Finite | None = None
-    backtrack_dir: Literal[-1, 1] = -1
-    informed: bool = False
-    avoid_hops: int | None = Field(None, ge=0, le=64)
-    position_m: tuple[Finite, Finite] | None = None
-
-    def to_neighbour_state(self) -> NeighbourState:
-        return NeighbourState(
-            robot_id=self.robot_id,
-            # Wrap only when needed: wrapping an angle already in range can move
-            # its last bit, and a decoded message must equal what was sent.
-            theta_social_rad=(
-                self.theta_social_rad
-                if -math.pi <= self.theta_social_rad < math.pi
-                else wrap(self.theta_social_rad)
-            ),
-            d_obs_m=self.d_obs_m,
-            state=self.state,
-            backtrack_until_s=(
-                self.backtrack_until_s if self.backtrack_until_s is not None else -math.inf
-            ),
-            backtrack_dir=self.backtrack_dir,
-            informed=self.informed,
-            avoid_hops=self.avoid_hops,
-        )
-
-    @classmethod
-    def from_state(
-        cls,
-        state: NeighbourState,
-        *,
-        team: str,
-        incarnation: int,
-        seq: int,
-        t_s: float,
-        position_m: tuple[float, float] | None,
-    ) -> NegotiationMessage:
-        until = state.backtrack_until_s
-        return cls.model_construct(
-            v=PROTOCOL_VERSION,
-            team=team,
-            robot_id=state.robot_id,
-            incarnation=incarnation,
-            seq=seq,
-            t_s=t_s,
-            theta_social_rad=state.theta_social_rad,
-            d_obs_m=state.d_obs_m,
-            state=state.state,
-            backtrack_until_s=until if math.isfinite(until) else None,
-            backtrack_dir=state.backtrack_dir,
-            informed=state.informed,
-            avoid_hops=state.avoid_hops,
-            position_m=position_m,
-        )
-
-    def encode(self) -> bytes:
-        data = self.model_dump_json(exclude_none=True).encode()
-        if len(data) > MAX_MESSAGE_BYTES:
-            raise MessageError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
-        return data
+# Validates the JSON straight into the envelope and its NeighbourState (no
+# intermediate model): this runs for every message a robot receives.
+WIRE = TypeAdapter(WireMessage)
 
 
-def decode(data: bytes) -> NegotiationMessage:
+def decode(data: bytes) -> Envelope:
     """Decode and validate; raises MessageError with a counter name as ``reason``."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise MessageError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     try:
-        return NegotiationMessage.model_validate_json(data)
+        return WIRE.validate_json(data)["msg"]
     except ValidationError as exc:
-        locs = {str(e["loc"][0]) for e in exc.errors() if e["loc"]}
-        if "v" in locs:
-            raise MessageError("wrong_version", str(exc.errors()[0]["msg"])) from None
-        kinds = {e["type"] for e in exc.errors()}
-        if "finite_number" in kinds:
+        errors = exc.errors()
+        if any(e["loc"] and e["loc"][0] == "v" for e in errors):
+            raise MessageError("wrong_version", str(errors[0]["msg"])) from None
+        if any(e["type"] == "finite_number" for e in errors):
             raise MessageError("non_finite", "a number is not finite") from None
-        raise MessageError("malformed", exc.errors()[0]["msg"]) from None
+        raise MessageError("malformed", errors[0]["msg"]) from None

@@ -33,6 +33,10 @@ from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError
 
 log = logging.getLogger(__name__)
 
+# Key expressions whose robot number is remembered; beyond that (a peer
+# publishing on ever new keys under the team's wildcard) each is parsed anew.
+_MAX_SENDER_KEYS = 4096
+
 
 class ZenohBus(NeighbourBus):
     def __init__(
@@ -59,6 +63,8 @@ class ZenohBus(NeighbourBus):
         self._lock = threading.Lock()
         self._closed = False
         self._key_expr = keys.state_key(team, robot_id)
+        # The robot number of each key expression heard (a key is parsed once).
+        self._senders: dict[str, int | None] = {}
         # One session per robot: its own messages are not delivered back to it (a
         # local delivery would run our callback inside every publish).
         self._pub = session.declare_publisher(
@@ -77,7 +83,11 @@ class ZenohBus(NeighbourBus):
     # -- receive (Zenoh threads) ------------------------------------------
     def accept(self, key_expr: str, payload: bytes) -> Envelope | None:
         """Check and decode one received payload; queue it or its drop reason."""
-        sender = keys.robot_id_of(key_expr)
+        sender = self._senders.get(key_expr, -1)
+        if sender == -1:
+            sender = keys.robot_id_of(key_expr)
+            if len(self._senders) < _MAX_SENDER_KEYS:
+                self._senders[key_expr] = sender
         if sender == self.robot_id:
             return None  # our own message
         reason = None
@@ -91,14 +101,13 @@ class ZenohBus(NeighbourBus):
                 reason = "unauthenticated"
         if data is not None:
             try:
-                msg = decode(data)
+                env = decode(data)
             except MessageError as exc:
                 reason = exc.reason
             else:
-                if msg.robot_id != sender:
+                if env.robot_id != sender:
                     reason = "key_mismatch"
-                else:
-                    env = Envelope.from_wire(msg)
+                    env = None
         if env is None:
             self._inbox.append(("drop", reason))
             return None

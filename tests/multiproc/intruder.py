@@ -24,20 +24,19 @@ FORGED_THETA = 3.0
 FORGED_SEQ = 2**40
 
 
-def message(team: str, robot: int, **over: object) -> bytes:
+def message(team: str, robot: int, v: int = 1, **over: object) -> bytes:
+    """A well-formed negotiation message (docs/zenoh.md), with fields of the envelope
+    replaced by ``over``."""
     m = {
-        "v": 1,
         "team": team,
-        "robot_id": robot,
         "incarnation": 2**62,
         "seq": FORGED_SEQ,
         "t_s": 0.0,
-        "theta_social_rad": FORGED_THETA,
-        "state": "forward",
+        "state": {"robot_id": robot, "theta_social_rad": FORGED_THETA, "state": "forward"},
         "position_m": [4.0, 4.0],
     }
     m.update(over)
-    return json.dumps(m).encode()
+    return json.dumps({"v": v, "msg": m}).encode()
 
 
 def main() -> None:

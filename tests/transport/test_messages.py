@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import math
 
@@ -6,13 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from coopnav.core import MotionState, NeighbourState
-from coopnav.transport.messages import (
-    MAX_MESSAGE_BYTES,
-    Envelope,
-    MessageError,
-    NegotiationMessage,
-    decode,
-)
+from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
@@ -31,37 +26,38 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
         3, theta, d, state, 12.5 if state is MotionState.BACKTRACK else -math.inf, 1, True, hops
     )
     e = Envelope("team-a", 77, seq, t, ns, pos)
-    back = Envelope.from_wire(decode(e.to_wire().encode()))
-    assert back == e
-    # The direct encoding is the same message (numbers may be spelled differently).
-    assert json.loads(e.encode()) == json.loads(e.to_wire().encode())
-    assert Envelope.from_wire(decode(e.encode())) == e
+    assert decode(e.encode()) == e
+    # The wire message: the version, then the envelope; unset options left out.
+    wire = json.loads(e.encode())
+    assert set(wire) == {"v", "msg"} and wire["v"] == 1
+    state_fields = dataclasses.asdict(ns) | {"state": state.value}
+    expect = {k: v for k, v in state_fields.items() if v is not None and v != -math.inf}
+    assert wire["msg"]["state"] == expect
+    assert wire["msg"].get("position_m") == (list(pos) if pos is not None else None)
+
+
+def _wire(**state: object) -> bytes:
+    st = {"robot_id": 0, "theta_social_rad": 0.0} | state
+    msg = {"team": "t", "incarnation": 1, "seq": 1, "t_s": 0.0, "state": st}
+    return json.dumps({"v": 1, "msg": msg}).encode()
 
 
 @pytest.mark.parametrize(
     ("payload", "reason"),
     [
         (b"not json", "malformed"),
-        (
-            b'{"v": 2, "team": "t", "robot_id": 0, "incarnation": 1, "seq": 1, "t_s": 0,'
-            b' "theta_social_rad": 0}',
-            "wrong_version",
-        ),
-        (
-            b'{"v": 1, "team": "t", "robot_id": 0, "incarnation": 1, "seq": 1, "t_s": 0,'
-            b' "theta_social_rad": NaN}',
-            "non_finite",
-        ),
-        (
-            b'{"v": 1, "team": "t", "robot_id": 0, "incarnation": 1, "seq": 1, "t_s": 0,'
-            b' "theta_social_rad": 0, "d_obs_m": -1}',
-            "malformed",
-        ),
-        (
-            b'{"v": 1, "team": "t", "robot_id": 0, "incarnation": 1, "seq": 1, "t_s": 0,'
-            b' "theta_social_rad": 0, "state": "dance"}',
-            "malformed",
-        ),
+        (_wire().replace(b'"v": 1', b'"v": 2'), "wrong_version"),
+        (_wire().replace(b'{"v": 1, ', b"{"), "wrong_version"),  # no version at all
+        (_wire(theta_social_rad=float("nan")), "non_finite"),
+        (_wire(backtrack_until_s=float("-inf")), "non_finite"),
+        (_wire(d_obs_m=-1), "malformed"),
+        (_wire(state="dance"), "malformed"),
+        (_wire(backtrack_dir=0), "malformed"),
+        (_wire(robot_id=1024), "malformed"),
+        (_wire(extra=1), "malformed"),  # unknown fields are rejected
+        (_wire().replace(b'"team": "t"', b'"team": "a b"'), "malformed"),
+        (_wire().replace(b'"seq": 1', b'"seq": -1'), "malformed"),
+        (b'{"v": 1, "msg": [1, 2]}', "malformed"),
         (b"x" * (MAX_MESSAGE_BYTES + 1), "oversized"),
     ],
 )
@@ -72,9 +68,23 @@ def test_bad_messages_have_a_reason(payload, reason):
 
 
 def test_encoding_is_compact_json():
-    m = NegotiationMessage(
-        team="t", robot_id=1, incarnation=2, seq=3, t_s=0.5, theta_social_rad=0.25
-    )
-    data = m.encode()
-    assert json.loads(data)["theta_social_rad"] == 0.25
+    data = Envelope("t", 2, 3, 0.5, NeighbourState(1, 0.25), (1.0, 2.0)).encode()
+    assert json.loads(data)["msg"]["state"]["theta_social_rad"] == 0.25
     assert b" " not in data
+
+
+def test_an_oversized_envelope_is_not_encoded():
+    long = Envelope("t" * 2000, 2, 3, 0.5, NeighbourState(1, 0.25))
+    with pytest.raises(MessageError) as exc:
+        long.encode()
+    assert exc.value.reason == "oversized"
+
+
+def test_the_intruders_forged_message_is_well_formed():
+    # The multi-process tests' intruder must send messages a robot would take but
+    # for the team key; a malformed one would prove nothing.
+    from tests.multiproc import intruder
+
+    env = decode(intruder.message("t", 1))
+    assert env.robot_id == 1 and env.seq == intruder.FORGED_SEQ
+    assert env.state.theta_social_rad == intruder.FORGED_THETA

@@ -72,7 +72,7 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions) -> None:
     b = ZenohBus(sb, "t", 1, 22, key=KEY)
     time.sleep(0.3)
     k0 = keys.state_key("t", 0)
-    good = env(0, 5).to_wire().encode()
+    good = env(0, 5).encode()
     cases = {
         "unauthenticated": (k0, good + b"\0" * 16, False),
         "malformed": (k0, b"{not json", None),
@@ -95,7 +95,7 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions) -> None:
 def test_accept_checks_without_a_network(sessions) -> None:
     _, sb = sessions
     b = ZenohBus(sb, "t", 1, 22)  # no team key: unsigned messages are accepted
-    good = env(0, 5).to_wire().encode()
+    good = env(0, 5).encode()
     assert b.accept(keys.state_key("t", 0), good) is not None
     assert b.accept(keys.state_key("t", 1), good) is None  # our own key: ignored
     b.close()
