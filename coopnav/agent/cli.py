@@ -25,6 +25,7 @@ import math
 import signal
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -160,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     incarnation = time.time_ns()
     status: dict[str, Any] = {"robot": args.robot, "team": args.team, "incarnation": incarnation}
     code = 0
-    heard_from: set[int] = set()
+    seen = _Seen()
     session = link = bus = agent = None
     try:
         session = open_session(args.zenoh_config, args.listen, args.connect)
@@ -188,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
         agent = Agent(args.robot, args.team, hal, bus, ctrl, incarnation=incarnation)
         agent.start()
         log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
-        _loop(agent, link, fake, heard_from)
+        _loop(agent, link, fake, seen)
     except Shutdown as exc:
         status["stopped"] = f"signal {exc}"
     except AgentFault as exc:
@@ -213,6 +214,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if bus is not None:
+            status["subscribed"] = bus.subscribed()
         if agent is not None:
             agent.close()  # safe stop, release the HAL, undeclare the bus
         elif bus is not None:
@@ -222,28 +225,41 @@ def run(args: argparse.Namespace) -> int:
             status["link_dropped"] = dict(link.dropped)
         if bus is not None:
             status["bus"] = bus.stats.as_dict()
-        status["heard_from"] = sorted(heard_from)
+        status["heard_from"] = sorted(seen.heard_from)
+        status["teammates_heard"] = seen.teammates
         if session is not None:
             session.close()
     print(json.dumps(status), flush=True)
     return code
 
 
-def _loop(agent: Agent, link: Any, fake: Any, heard_from: set[int]) -> None:
+@dataclass
+class _Seen:
+    """What the run's status reports of the neighbours."""
+
+    heard_from: set[int] = field(default_factory=set)  # every neighbour used
+    teammates: int = 0  # the most teammates heard at once (in range or not)
+
+    def add(self, agent: Agent, rec: Any) -> None:
+        self.heard_from.update(m.robot_id for m in rec.heard)
+        self.teammates = max(self.teammates, agent.bus.teammates_heard() or 0)
+
+
+def _loop(agent: Agent, link: Any, fake: Any, seen: _Seen) -> None:
     """Tick until stopped. With a world link each tick waits for the world's next frame;
-    the fake robot is ticked at wall-clock pace. ``heard_from``: every neighbour used."""
+    the fake robot is ticked at wall-clock pace."""
     if link is not None:
         from coopnav.agent.report import tick_report
 
         while True:
             rec = agent.tick()
-            heard_from.update(m.robot_id for m in rec.heard)
+            seen.add(agent, rec)
             link.report(tick_report(rec), agent.bus.stats.as_dict())
     period = fake.cfg.period_s
     next_t = time.monotonic()
     while True:
         rec = agent.tick()
-        heard_from.update(m.robot_id for m in rec.heard)
+        seen.add(agent, rec)
         next_t += period
         delay = next_t - time.monotonic()
         if delay > 0:

@@ -15,7 +15,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from coopnav.core.types import NeighbourState
 from coopnav.transport.messages import Envelope
@@ -29,6 +29,14 @@ class BusConfig(BaseModel):
     comm_range_m: float = Field(3.0, gt=0.0, description="neighbours farther away are not heard")
     max_neighbours: int = Field(2, ge=0, le=16)
     stale_after_s: float = Field(0.5, gt=0.0, description="a neighbour silent this long is dropped")
+    beacon_period_s: float = Field(
+        0.1,
+        ge=0.0,
+        description="Zenoh: each robot also publishes its message on its beacon key at most "
+        "this often; every robot hears the beacons and subscribes to the full-rate messages of "
+        "only the robots it may use (its neighbours and the next nearest). 0: every robot "
+        "receives every robot's full-rate messages",
+    )
     selection: Literal["nearest", "ring"] = Field(
         "nearest",
         description="nearest: the nearest robots first; ring: the nearest robot on each side "
@@ -36,15 +44,31 @@ class BusConfig(BaseModel):
         "with two neighbours), then the nearest others",
     )
 
+    @model_validator(mode="after")
+    def _beacons_keep_neighbours_current(self) -> BusConfig:
+        if self.beacon_period_s >= self.stale_after_s:
+            raise ValueError(
+                f"beacon_period_s ({self.beacon_period_s:g}) must be shorter than "
+                f"stale_after_s ({self.stale_after_s:g}): a robot heard only by its beacon "
+                "would go stale between beacons"
+            )
+        return self
+
 
 @dataclass
 class BusStats:
     sent: int = 0
     received: int = 0
+    beacons: int = 0  # of the received, those taken from a beacon (not at full rate)
     dropped: Counter[str] = field(default_factory=Counter)
 
     def as_dict(self) -> dict[str, object]:
-        return {"sent": self.sent, "received": self.received, "dropped": dict(self.dropped)}
+        return {
+            "sent": self.sent,
+            "received": self.received,
+            "beacons": self.beacons,
+            "dropped": dict(self.dropped),
+        }
 
 
 class NeighbourSelector:
@@ -56,9 +80,15 @@ class NeighbourSelector:
         self.cfg = cfg
         self.stats = stats
         self.latest: dict[int, Envelope] = {}
+        # True where each message may arrive twice (on its state key and as a
+        # beacon): the second copy is ignored, not counted as out of order.
+        self.copies = False
 
-    def offer(self, msg: Envelope) -> bool:
-        """Keep ``msg`` if it is for this team, from another robot, and newer."""
+    def offer(self, msg: Envelope, copy: bool = False) -> bool:
+        """Keep ``msg`` if it is for this team, from another robot, and newer.
+
+        ``copy``: the message may be a second copy of one already taken (a
+        beacon); one not newer is then ignored rather than counted as a drop."""
         if msg.team != self.team:
             self.stats.dropped["foreign_team"] += 1
             return False
@@ -71,10 +101,13 @@ class NeighbourSelector:
                 self.stats.dropped["replayed"] += 1
                 return False
             if msg.incarnation == prev.incarnation and msg.seq <= prev.seq:
-                self.stats.dropped["out_of_order"] += 1
+                if not (copy or (self.copies and msg.seq == prev.seq)):
+                    self.stats.dropped["out_of_order"] += 1
                 return False
         self.latest[msg.robot_id] = msg
         self.stats.received += 1
+        if copy:
+            self.stats.beacons += 1
         return True
 
     def depart(self, robot_id: int, incarnation: int) -> None:

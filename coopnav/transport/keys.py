@@ -22,6 +22,15 @@ def state_wildcard(team: str) -> str:
     return f"{PREFIX}/{team}/robot/*/state"
 
 
+def beacon_key(team: str, robot_id: int) -> str:
+    """A robot's negotiation messages again, at a low rate, for every robot to hear."""
+    return f"{PREFIX}/{team}/robot/{robot_id}/beacon"
+
+
+def beacon_wildcard(team: str) -> str:
+    return f"{PREFIX}/{team}/robot/*/beacon"
+
+
 def sense_key(team: str, robot_id: int) -> str:
     """World server → agent: the robot's sensor frame for one tick."""
     return f"{PREFIX}/{team}/robot/{robot_id}/sense"

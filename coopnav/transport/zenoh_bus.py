@@ -19,6 +19,7 @@ message's robot is not the key's), ``foreign_team``, ``replayed``,
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -70,9 +71,24 @@ class ZenohBus(NeighbourBus):
         self._pub = session.declare_publisher(
             self._key_expr, express=True, allowed_destination=zenoh.Locality.REMOTE
         )
-        self._sub = session.declare_subscriber(
-            keys.state_wildcard(team), self._on_sample, allowed_origin=zenoh.Locality.REMOTE
-        )
+        # Full-rate subscriptions: to the whole team, or with beacons to the robots
+        # this one may use (robot id -> subscriber, changed by heard()).
+        self._state_subs: dict[int, Any] = {}
+        self._beacon_pub = None
+        self._beacon_t_s = -math.inf
+        if self.cfg.beacon_period_s > 0.0:
+            self._selector.copies = True
+            self._beacon_key = keys.beacon_key(team, robot_id)
+            self._beacon_pub = session.declare_publisher(
+                self._beacon_key, express=True, allowed_destination=zenoh.Locality.REMOTE
+            )
+            self._sub = session.declare_subscriber(
+                keys.beacon_wildcard(team), self._on_beacon, allowed_origin=zenoh.Locality.REMOTE
+            )
+        else:
+            self._sub = session.declare_subscriber(
+                keys.state_wildcard(team), self._on_sample, allowed_origin=zenoh.Locality.REMOTE
+            )
         self._token = session.liveliness().declare_token(
             keys.agent_presence_key(team, robot_id, incarnation)
         )
@@ -81,8 +97,9 @@ class ZenohBus(NeighbourBus):
         )
 
     # -- receive (Zenoh threads) ------------------------------------------
-    def accept(self, key_expr: str, payload: bytes) -> Envelope | None:
-        """Check and decode one received payload; queue it or its drop reason."""
+    def accept(self, key_expr: str, payload: bytes, kind: str = "msg") -> Envelope | None:
+        """Check and decode one received payload; queue it (as ``kind``: "msg", or
+        "copy" for a beacon) or its drop reason."""
         sender = self._senders.get(key_expr, -1)
         if sender == -1:
             sender = keys.robot_id_of(key_expr)
@@ -111,7 +128,7 @@ class ZenohBus(NeighbourBus):
         if env is None:
             self._inbox.append(("drop", reason))
             return None
-        self._inbox.append(("msg", env))
+        self._inbox.append((kind, env))
         return env
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -121,6 +138,15 @@ class ZenohBus(NeighbourBus):
                 self._listener(env)
         except Exception:  # never let a bad sample take down Zenoh's thread
             log.exception("dropping a sample that could not be handled")
+            self._inbox.append(("drop", "malformed"))
+
+    def _on_beacon(self, sample: zenoh.Sample) -> None:
+        try:
+            env = self.accept(str(sample.key_expr), sample.payload.to_bytes(), "copy")
+            if env is not None and self._listener is not None:
+                self._listener(env)
+        except Exception:
+            log.exception("dropping a beacon that could not be handled")
             self._inbox.append(("drop", "malformed"))
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
@@ -139,6 +165,8 @@ class ZenohBus(NeighbourBus):
                 kind, item = inbox.popleft()
                 if kind == "msg":
                     sel.offer(item)
+                elif kind == "copy":
+                    sel.offer(item, copy=True)
                 elif kind == "drop":
                     dropped[item] += 1
                 else:
@@ -151,8 +179,14 @@ class ZenohBus(NeighbourBus):
     def publish(self, msg: Envelope) -> None:
         if self._closed:
             return
-        self._pub.put(seal(self.key, self._key_expr, msg.encode()))
+        data = msg.encode()
+        self._pub.put(seal(self.key, self._key_expr, data))
         self.stats.sent += 1
+        if self._beacon_pub is not None and not (
+            0.0 <= msg.t_s - self._beacon_t_s < self.cfg.beacon_period_s
+        ):
+            self._beacon_pub.put(seal(self.key, self._beacon_key, data))
+            self._beacon_t_s = msg.t_s
 
     def heard(
         self,
@@ -162,14 +196,58 @@ class ZenohBus(NeighbourBus):
     ) -> list[Envelope]:
         self.poll()
         with self._lock:
-            return [m for _, m in self._selector.select(position_m, now_s, centre_m)]
+            chosen = [m for _, m in self._selector.select(position_m, now_s, centre_m)]
+            if self._beacon_pub is not None and not self._closed:
+                self._subscribe_to(self._wanted(chosen, position_m))
+            return chosen
+
+    def subscribed(self) -> list[int] | None:
+        """The robots whose full-rate messages this bus receives (None: all of them)."""
+        if self._beacon_pub is None:
+            return None
+        with self._lock:
+            return sorted(self._state_subs)
+
+    def _wanted(self, chosen: list[Envelope], position_m: tuple[float, float] | None) -> set[int]:
+        """The chosen neighbours and the nearest other robot in range: the one most
+        likely to be chosen next, already at full rate when it is."""
+        wanted = {m.robot_id for m in chosen}
+        spare = None
+        best = self.cfg.comm_range_m
+        for rid, m in self._selector.latest.items():
+            if rid in wanted or m.position_m is None or position_m is None:
+                continue
+            d = math.hypot(m.position_m[0] - position_m[0], m.position_m[1] - position_m[1])
+            if d <= best:
+                best, spare = d, rid
+        if spare is not None:
+            wanted.add(spare)
+        return wanted
+
+    def _subscribe_to(self, wanted: set[int]) -> None:
+        subs = self._state_subs
+        for rid in [r for r in subs if r not in wanted]:
+            subs.pop(rid).undeclare()
+        for rid in wanted:
+            if rid not in subs:
+                subs[rid] = self.session.declare_subscriber(
+                    keys.state_key(self.team, rid),
+                    self._on_sample,
+                    allowed_origin=zenoh.Locality.REMOTE,
+                )
 
     def close(self) -> None:
         """Undeclare the token, subscribers and publisher (the session stays open)."""
         if self._closed:
             return
         self._closed = True
-        for entity in (self._token, self._presence, self._sub, self._pub):
+        with self._lock:
+            subs = list(self._state_subs.values())
+            self._state_subs.clear()
+        entities = [self._token, self._presence, self._sub, *subs, self._pub]
+        if self._beacon_pub is not None:
+            entities.append(self._beacon_pub)
+        for entity in entities:
             try:
                 entity.undeclare()
             except Exception as exc:  # the session may already be closed

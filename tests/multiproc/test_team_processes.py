@@ -210,8 +210,10 @@ def test_each_robot_hears_only_its_neighbours_within_range(team: Team) -> None:
     for k, status in enumerate(statuses):
         near = [j for j in (k - 1, k + 1) if 0 <= j < 5]
         assert status["heard_from"] == near, status
-        # The farther robots' messages did arrive (more than the neighbours sent), unused.
-        assert status["bus"]["received"] > sum(statuses[j]["bus"]["sent"] for j in near)
+        # Full-rate messages come from the neighbours only (the next robots are 4 m away);
+        # the farther robots were heard too, by their beacons, and not used.
+        assert status["subscribed"] == near, status
+        assert status["teammates_heard"] == 4, status
 
 
 def test_agent_without_a_world_stops_with_a_clear_message(team: Team) -> None:

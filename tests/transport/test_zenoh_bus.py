@@ -67,11 +67,14 @@ def test_two_sessions_negotiate_and_presence_is_tracked(sessions) -> None:
     b.close()
 
 
-def test_each_bad_sample_is_dropped_under_its_reason(sessions) -> None:
+@pytest.mark.parametrize("beacon_period_s", [0.0, 0.1])
+def test_each_bad_sample_is_dropped_under_its_reason(sessions, beacon_period_s) -> None:
+    # Without beacons a robot hears every state key; with them, every beacon key.
     sa, sb = sessions
-    b = ZenohBus(sb, "t", 1, 22, key=KEY)
+    b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=beacon_period_s), key=KEY)
     time.sleep(0.3)
-    k0 = keys.state_key("t", 0)
+    key_of = keys.beacon_key if beacon_period_s else keys.state_key
+    k0 = key_of("t", 0)
     good = env(0, 5).encode()
     cases = {
         "unauthenticated": (k0, good + b"\0" * 16, False),
@@ -79,7 +82,7 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions) -> None:
         "wrong_version": (k0, good.replace(b'"v":1', b'"v":2'), None),
         "non_finite": (k0, good.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
         "oversized": (k0, b" " * 5000, False),
-        "key_mismatch": (keys.state_key("t", 3), good, None),
+        "key_mismatch": (key_of("t", 3), good, None),
     }
     for reason, (key_expr, data, sign) in cases.items():
         sa.put(key_expr, seal(KEY, key_expr, data) if sign is None else data)
@@ -163,3 +166,61 @@ def test_shipped_zenoh_configurations_load(path: Path) -> None:
     conf = make_config(path)
     assert json.loads(conf.get_json("mode")) == "peer"
     assert json.loads(conf.get_json("transport/link/tx/lease")) == 2000
+
+
+def test_full_rate_messages_come_only_from_the_robots_a_bus_may_use(tmp_path: Path) -> None:
+    # Robots at x = 0, 1, 2 and 6 m; range 3 m, one neighbour. Robot 0 uses robot 1,
+    # keeps robot 2 (the next nearest in range) at full rate too, and hears robot 3
+    # only by its beacons.
+    port = free_port()
+    confs = []
+    for k in range(4):
+        c = tmp_path / f"s{k}.json5"
+        c.write_text(loopback_config_text(port if k == 0 else 0, [] if k == 0 else [port]))
+        confs.append(c)
+    sessions = [open_session(c) for c in confs]
+    cfg = BusConfig(comm_range_m=3.0, max_neighbours=1, beacon_period_s=0.1)
+    got: dict[int, int] = {}
+
+    def count(e: Envelope) -> None:
+        got[e.robot_id] = got.get(e.robot_id, 0) + 1
+
+    buses = [
+        ZenohBus(s, "t", k, 1, cfg, KEY, listener=count if k == 0 else None)
+        for k, s in enumerate(sessions)
+    ]
+    x_m = [0.0, 1.0, 2.0, 6.0]
+    try:
+        time.sleep(0.5)  # discovery
+        used = []
+
+        def tick(seq: int) -> None:
+            t = seq / 60.0
+            for k, bus in enumerate(buses):
+                bus.publish(Envelope("t", 1, seq, t, NeighbourState(k, 0.1, None), (x_m[k], 0.0)))
+            used.append([m.robot_id for m in buses[0].heard((0.0, 0.0), t)])
+            time.sleep(1.0 / 60.0)
+
+        for seq in range(1, 121):
+            tick(seq)
+        assert buses[0].subscribed() == [1, 2]
+        assert used[-1] == [1]
+        beacons_of_3 = 2.0 / 0.1 + 1  # 2 s of ticks, one beacon per 0.1 s at most
+        assert 0 < got.get(3, 0) <= beacons_of_3, got
+        assert got[1] > 90, got  # nearly every one of robot 1's 120 messages (+ beacons)
+        # Robot 1 moves out of range: robot 0 uses robot 2 and lets robot 1's messages go.
+        x_m[1] = 10.0
+        for seq in range(121, 181):
+            tick(seq)
+        assert buses[0].subscribed() == [2]
+        assert used[-1] == [2]
+    finally:
+        for bus in buses:
+            bus.close()
+        for s in sessions:
+            s.close()
+
+
+def test_beacons_must_come_more_often_than_neighbours_go_stale() -> None:
+    with pytest.raises(ValueError, match="beacon_period_s"):
+        BusConfig(beacon_period_s=0.5, stale_after_s=0.5)
