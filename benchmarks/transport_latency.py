@@ -7,33 +7,44 @@ In one run, with the same payload (an encoded negotiation message):
 - bus: coopnav's ``ZenohBus`` end to end (encode, sign with a team key,
   publish, receive, verify, validate, decode) — the pong is published by the
   other process's bus from its receive callback;
-- round_15: 15 agent processes (``ZenohBus`` each, a row with ring
-  neighbours k-1 and k+1): from a coordinator's "go" until every agent has
-  published its message and heard both its neighbours' messages of that
-  round and said so — the time for one full negotiation round;
-- round_15_zenoh: the same round with the same traffic (every agent's
-  payload reaches every other agent) through bare zenoh-python, no coopnav
-  code: the baseline for the round.
+- round_15: 15 agent processes (``ZenohBus`` each with the default
+  configuration, a row 1 m apart, the neighbours k-1 and k+1): from a
+  coordinator's "go" until every agent has published its message and heard
+  both its neighbours' messages of that round and said so — the time for one
+  full negotiation round. Each agent ticks on its own thread at 60 Hz of the
+  sender's clock: its bus receives everyone's beacons (10 Hz) and the
+  full-rate messages of its neighbours and one spare;
+- round_15_all: the same agents with beacons off (``beacon_period_s = 0``):
+  every message reaches every agent at full rate;
+- round_15_zenoh: the same rounds through bare zenoh-python, no coopnav code,
+  every agent's payload reaching every other agent (the traffic of
+  round_15_all): the baseline.
+
+The ping-pong buses have beacons off (two robots, each the other's
+neighbour). Each measurement is taken in blocks, the transports or groups in
+turn, so that a machine whose speed drifts weighs on all alike.
 
 One-way latency is half the round trip. Zenoh processes use explicit
 loopback endpoints with multicast scouting off.
 
 Last line: JSON with udp_p50_us, udp_p99_us, zenoh_p50_us, zenoh_p99_us,
 bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), round_15_ms
-(median over rounds), round_15_p99_ms, round_15_zenoh_ms and
-round_15_overhead (bus round / zenoh round).
+(median over rounds), round_15_p99_ms, round_15_all_ms, round_15_zenoh_ms
+and round_15_overhead (round_15 / round_15_zenoh).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import queue
 import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +67,9 @@ def envelope(rid: int, seq: int) -> Envelope:
 
 
 PAYLOAD = envelope(0, 1).encode()
+# Two robots, each the other's neighbour: every message at full rate, no beacon copies
+# (which would wake the pinger twice per pong).
+PING_BUS = BusConfig(beacon_period_s=0.0)
 
 
 def free_port() -> int:
@@ -177,7 +191,7 @@ def bus_echo(conf: str) -> None:
             return
         bus.publish(envelope(1, env.seq))
 
-    bus = ZenohBus(s, TEAM, 1, 1, BusConfig(), KEY, listener=on_msg)
+    bus = ZenohBus(s, TEAM, 1, 1, PING_BUS, KEY, listener=on_msg)
     print("ready", flush=True)
     while not done.wait(0.5):
         bus.poll()
@@ -194,7 +208,7 @@ class BusPing:
         ready(self.proc)
         self.got = threading.Event()
         self.bus = ZenohBus(
-            self.session, TEAM, 0, 1, BusConfig(), KEY, listener=lambda _e: self.got.set()
+            self.session, TEAM, 0, 1, PING_BUS, KEY, listener=lambda _e: self.got.set()
         )
         self.seq = 0
         time.sleep(0.5)
@@ -233,10 +247,13 @@ def interleaved(pingers: dict[str, Any], n: int, warm: int, blocks: int) -> dict
 
 
 # -- one negotiation round of 15 agents ---------------------------------------------
-def round_agent(conf: str, k: int, n_agents: int, bare: bool) -> None:
+ROUND_GROUPS = ("zenoh", "bus_all", "bus")
+
+
+def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
     from coopnav.transport.zenoh_bus import ZenohBus
 
-    group = "zenoh" if bare else "bus"
+    bare = group == "zenoh"
     team = f"{TEAM}-{group}"
     s = open_session(conf)
     want = {j for j in (k - 1, k + 1) if 0 <= j < n_agents}
@@ -244,7 +261,6 @@ def round_agent(conf: str, k: int, n_agents: int, bare: bool) -> None:
     lock = threading.Lock()
     current = [0]
     done_pub = s.declare_publisher(f"bench/{group}/done/{k}", express=True)
-    stop = threading.Event()
     bus: ZenohBus
 
     def check() -> None:
@@ -258,14 +274,21 @@ def round_agent(conf: str, k: int, n_agents: int, bare: bool) -> None:
             heard[env.robot_id] = max(heard.get(env.robot_id, 0), env.seq)
             check()
 
+    ticks: queue.SimpleQueue[int] = queue.SimpleQueue()
+
     def on_go(sample) -> None:  # type: ignore[no-untyped-def]
-        r = int(sample.payload.to_bytes())
-        if r == 0:
-            stop.set()
-            return
+        ticks.put(int(sample.payload.to_bytes()))
+
+    def tick(r: int) -> None:
+        # As an agent's tick on its own thread (at 60 Hz of the sender's clock): publish
+        # this round's message, then take the neighbours (which keeps the bus's
+        # subscriptions on the robots it may use).
         with lock:
             current[0] = r
-        bus.publish(Envelope(team, 1, r, 0.05 * r, NeighbourState(k, 0.4, 1.2), (float(k), 0.0)))
+        t_s = r / 60.0
+        pos = (float(k), 0.0)
+        bus.publish(Envelope(team, 1, r, t_s, NeighbourState(k, 0.4, 1.2), pos))
+        bus.heard(pos, t_s)
         with lock:
             check()
 
@@ -294,17 +317,30 @@ def round_agent(conf: str, k: int, n_agents: int, bare: bool) -> None:
             def poll(self) -> None:
                 pass
 
+            def heard(self, _pos: tuple[float, float], _t_s: float) -> list[Envelope]:
+                return []
+
             def close(self) -> None:
                 raw.undeclare()
                 pub.undeclare()
 
         bus = _Raw()  # type: ignore[assignment]
     else:
-        bus = ZenohBus(s, team, k, 1, BusConfig(), KEY, listener=on_msg)
+        cfg = BusConfig(beacon_period_s=0.0) if group == "bus_all" else BusConfig()
+        bus = ZenohBus(s, team, k, 1, cfg, KEY, listener=on_msg)
     go = s.declare_subscriber(f"bench/{group}/go", on_go)
     print("ready", flush=True)
-    while not stop.wait(0.5):
-        bus.poll()
+    last = 0
+    while True:
+        try:
+            r = ticks.get(timeout=0.05)
+        except queue.Empty:
+            bus.heard((float(k), 0.0), last / 60.0)  # between rounds, as an idle tick
+            continue
+        if r == 0:
+            break
+        last = r
+        tick(r)
     go.undeclare()
     bus.close()
     s.close()
@@ -313,12 +349,21 @@ def round_agent(conf: str, k: int, n_agents: int, bare: bool) -> None:
 class RoundGroup:
     """15 agent processes and the coordinator's end of their rounds."""
 
-    def __init__(self, session: Any, conf: str, n_agents: int, bare: bool) -> None:
-        group = "zenoh" if bare else "bus"
-        role = "round-zenoh" if bare else "round"
+    def __init__(self, session: Any, conf: str, n_agents: int, group: str) -> None:
         self.n_agents = n_agents
         self.procs = [
-            spawn("--role", role, "--conf", conf, "--k", str(k), "--n", str(n_agents))
+            spawn(
+                "--role",
+                "round",
+                "--group",
+                group,
+                "--conf",
+                conf,
+                "--k",
+                str(k),
+                "--n",
+                str(n_agents),
+            )
             for k in range(n_agents)
         ]
         for p in self.procs:
@@ -339,15 +384,18 @@ class RoundGroup:
             if len(self.done) == self.n_agents:
                 self.all_done.set()
 
-    def round(self) -> float:
-        """One round: ms from "go" until every agent has heard both its neighbours."""
+    def round(self, timeout_s: float = 5.0) -> float | None:
+        """One round: ms from "go" until every agent has heard both its neighbours
+        (None: not all of them within ``timeout_s``)."""
         with self.lock:
             self.done.clear()
             self.all_done.clear()
             self.r_now += 1
         t0 = time.perf_counter_ns()
         self.go.put(str(self.r_now).encode())
-        if not self.all_done.wait(5.0):
+        if not self.all_done.wait(timeout_s):
+            if timeout_s < 5.0:
+                return None
             raise RuntimeError(
                 f"round {self.r_now}: only {len(self.done)} of {self.n_agents} agents finished"
             )
@@ -361,25 +409,32 @@ class RoundGroup:
 
 
 def rounds_interleaved(
-    confs: tuple[str, str], n_agents: int, rounds: int
+    confs: Callable[[], tuple[str, str]], n_agents: int, rounds: int
 ) -> dict[str, list[float]]:
-    """Rounds of bare Zenoh agents and of bus agents, taken in turn."""
-    s = open_session(confs[0])
-    groups = {
-        "zenoh": RoundGroup(s, confs[1], n_agents, bare=True),
-        "bus": RoundGroup(s, confs[1], n_agents, bare=False),
-    }
+    """Rounds of each group of agents, taken in turn; each group on a Zenoh network
+    of its own (its agents and one coordinator session)."""
+    sessions = []
+    groups = {}
+    for name in ROUND_GROUPS:
+        listen, peer = confs()
+        sessions.append(open_session(listen))
+        groups[name] = RoundGroup(sessions[-1], peer, n_agents, name)
     time.sleep(3.0)  # the processes discover each other
     out: dict[str, list[float]] = {name: [] for name in groups}
-    for r in range(rounds + 5):
+    warm = 20  # beacons announce every agent, the buses subscribe to their neighbours
+    for r in range(rounds + warm):
         for name, g in groups.items():
-            t = g.round()
-            if r >= 5:
+            if r < warm:
+                g.round(timeout_s=0.2)  # a round may miss a message while buses subscribe
+            else:
+                t = g.round()
+                assert t is not None
                 out[name].append(t)
             time.sleep(0.01)
     for g in groups.values():
         g.close()
-    s.close()
+    for s in sessions:
+        s.close()
     return out
 
 
@@ -394,6 +449,7 @@ def main() -> None:
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--conf", help=argparse.SUPPRESS)
     ap.add_argument("--k", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--group", choices=ROUND_GROUPS, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role == "udp":
         return udp_echo(args.port)
@@ -401,8 +457,8 @@ def main() -> None:
         return zenoh_echo(args.conf)
     if args.role == "bus":
         return bus_echo(args.conf)
-    if args.role in ("round", "round-zenoh"):
-        return round_agent(args.conf, args.k, args.n, bare=args.role == "round-zenoh")
+    if args.role == "round":
+        return round_agent(args.conf, args.k, args.n, args.group)
 
     tmp = Path(tempfile.mkdtemp(prefix="coopnav-latency-"))
 
@@ -421,18 +477,17 @@ def main() -> None:
         for p in pingers.values():
             p.close()
     udp, zen, bus = (stats_us(rtt[name]) for name in ("udp", "zenoh", "bus"))
-    by_group = rounds_interleaved(confs(), 15, args.rounds)
-    rounds, rounds_zenoh = by_group["bus"], by_group["zenoh"]
+    by_group = rounds_interleaved(confs, 15, args.rounds)
+    med = {g: float(np.median(v)) for g, v in by_group.items()}
+    p99 = {g: float(np.percentile(v, 99)) for g, v in by_group.items()}
     print(f"payload: {len(PAYLOAD)} bytes (+16-byte tag on the bus); one-way latency, µs")
     print(f"{'':10}{'p50':>10}{'p99':>10}{'p50 / zenoh':>14}")
-    for name, (p50, p99) in (("udp", udp), ("zenoh", zen), ("bus", bus)):
-        print(f"{name:10}{p50:10.1f}{p99:10.1f}{p50 / zen[0]:14.2f}")
-    r50, r99 = float(np.median(rounds)), float(np.percentile(rounds, 99))
-    z50, z99 = float(np.median(rounds_zenoh)), float(np.percentile(rounds_zenoh, 99))
-    print(f"negotiation round, 15 agent processes ({len(rounds)} rounds), ms")
+    for name, (p50, p99_us) in (("udp", udp), ("zenoh", zen), ("bus", bus)):
+        print(f"{name:10}{p50:10.1f}{p99_us:10.1f}{p50 / zen[0]:14.2f}")
+    print(f"negotiation round, 15 agent processes ({len(by_group['bus'])} rounds each), ms")
     print(f"{'':10}{'median':>10}{'p99':>10}{'/ zenoh':>14}")
-    print(f"{'zenoh':10}{z50:10.2f}{z99:10.2f}{1.0:14.2f}")
-    print(f"{'bus':10}{r50:10.2f}{r99:10.2f}{r50 / z50:14.2f}")
+    for g in ROUND_GROUPS:
+        print(f"{g:10}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med['zenoh']:14.2f}")
     print(
         json.dumps(
             {
@@ -443,10 +498,11 @@ def main() -> None:
                 "bus_p50_us": round(bus[0], 1),
                 "bus_p99_us": round(bus[1], 1),
                 "bus_overhead_p50": round(bus[0] / zen[0], 3),
-                "round_15_ms": round(r50, 3),
-                "round_15_p99_ms": round(r99, 3),
-                "round_15_zenoh_ms": round(z50, 3),
-                "round_15_overhead": round(r50 / z50, 3),
+                "round_15_ms": round(med["bus"], 3),
+                "round_15_p99_ms": round(p99["bus"], 3),
+                "round_15_all_ms": round(med["bus_all"], 3),
+                "round_15_zenoh_ms": round(med["zenoh"], 3),
+                "round_15_overhead": round(med["bus"] / med["zenoh"], 3),
             }
         )
     )
