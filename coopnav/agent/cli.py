@@ -69,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-neighbours", type=int, default=BusConfig().max_neighbours)
     ap.add_argument("--stale-after-s", type=float, default=BusConfig().stale_after_s)
     ap.add_argument(
+        "--beacon-period-s",
+        type=float,
+        default=BusConfig().beacon_period_s,
+        help="how often the robot's message also goes to the whole team (0: every message "
+        "to everyone, no beacons)",
+    )
+    ap.add_argument(
         "--neighbour-selection", choices=["nearest", "ring"], default=BusConfig().selection
     )
     ap.add_argument(
@@ -144,10 +151,13 @@ def run(args: argparse.Namespace) -> int:
             comm_range_m=args.comm_range_m,
             max_neighbours=args.max_neighbours,
             stale_after_s=args.stale_after_s,
+            beacon_period_s=args.beacon_period_s,
             selection=args.neighbour_selection,
         )
     except ValidationError as exc:
         e = exc.errors()[0]
+        if not e["loc"]:  # a rule across options
+            raise ConfigError(str(e["msg"]).removeprefix("Value error, ")) from None
         raise ConfigError(f"--{str(e['loc'][0]).replace('_', '-')}: {e['msg']}") from None
     key = TeamKey.from_file(args.team_key) if args.team_key else None
     mounting = _mounting(args.mounting)

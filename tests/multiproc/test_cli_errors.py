@@ -17,6 +17,14 @@ from sim_harness.cli import main as sim_main
         (["--hal", "sim", "--team", "t", "--robot", "-1"], "--robot must be >= 0"),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--comm-range-m", "0"], "--comm-range-m"),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--mounting", "1,2"], "--mounting"),
+        (
+            ["--hal", "fake", "--team", "t", "--robot", "0", "--beacon-period-s", "1"],
+            "beacon_period_s (1) must be shorter than stale_after_s (0.5)",
+        ),
+        (
+            ["--hal", "fake", "--team", "t", "--robot", "0", "--beacon-period-s", "-1"],
+            "--beacon-period-s",
+        ),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--team-key", "/nope"], "/nope"),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--zenoh-config", "/nope"], "/nope"),
     ],
