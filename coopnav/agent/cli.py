@@ -224,8 +224,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if bus is not None:
-            status["subscribed"] = bus.subscribed()
         if agent is not None:
             agent.close()  # safe stop, release the HAL, undeclare the bus
         elif bus is not None:
@@ -237,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
             status["bus"] = bus.stats.as_dict()
         status["heard_from"] = sorted(seen.heard_from)
         status["teammates_heard"] = seen.teammates
+        status["subscribed"] = None if seen.subscribed is None else sorted(seen.subscribed)
         if session is not None:
             session.close()
     print(json.dumps(status), flush=True)
@@ -249,10 +248,15 @@ class _Seen:
 
     heard_from: set[int] = field(default_factory=set)  # every neighbour used
     teammates: int = 0  # the most teammates heard at once (in range or not)
+    # Every robot received at full rate (None: the bus receives everyone's messages).
+    subscribed: set[int] | None = None
 
     def add(self, agent: Agent, rec: Any) -> None:
         self.heard_from.update(m.robot_id for m in rec.heard)
         self.teammates = max(self.teammates, agent.bus.teammates_heard() or 0)
+        now = agent.bus.subscribed()
+        if now is not None:
+            self.subscribed = (self.subscribed or set()) | set(now)
 
 
 def _loop(agent: Agent, link: Any, fake: Any, seen: _Seen) -> None:

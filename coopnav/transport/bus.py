@@ -198,6 +198,10 @@ class NeighbourBus(abc.ABC):
         (in range or not), as of the last ``heard()``; None if this bus cannot tell."""
         return None
 
+    def subscribed(self) -> list[int] | None:
+        """The robots whose full-rate messages this bus receives now (None: everyone's)."""
+        return None
+
     def neighbours(
         self,
         position_m: tuple[float, float] | None,
