@@ -117,7 +117,10 @@ class Agent:
         except HalError as exc:
             raise self._stop_safely("sensor read failed", exc) from exc
         self._checked_scan = frame.scan
-        heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, self._team_centre(frame)))
+        try:
+            heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, self._team_centre(frame)))
+        except Exception as exc:  # a broken link must not leave the robot driving
+            raise self._stop_safely("neighbour bus failed", exc) from exc
         try:
             out = self.controller.step(
                 Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),
@@ -137,7 +140,10 @@ class Agent:
         msg = Envelope(
             self.team, self.incarnation, self.seq, frame.stamp_s, out.message, frame.position_m
         )
-        self.bus.publish(msg)
+        try:
+            self.bus.publish(msg)
+        except Exception as exc:
+            raise self._stop_safely("neighbour bus failed", exc) from exc
         return TickRecord(frame, out, sent, heard, msg)
 
     def close(self) -> None:

@@ -1,9 +1,12 @@
 """The neighbour bus over Zenoh, peer to peer.
 
 Each robot publishes its negotiation messages on
-``coopnav/v1/<team>/robot/<id>/state`` and subscribes to every robot of its
-team; its presence is a liveliness token
-``@coopnav/v1/<team>/agent/<id>/<incarnation>``. Zenoh delivers on its own
+``coopnav/v1/<team>/robot/<id>/state`` every tick and, at most every
+``beacon_period_s``, again on ``.../robot/<id>/beacon``. It hears every
+teammate's beacon and subscribes to the state keys of only the robots it may
+use (the neighbours it chose and the next nearest in range), or, with
+beacons off, to every state key of its team. Its presence is a liveliness
+token ``@coopnav/v1/<team>/agent/<id>/<incarnation>``. Zenoh delivers on its own
 threads; the callbacks only decode and queue, and the agent's thread takes
 the queue at ``heard()``, so the selection rule (team, order, staleness,
 range, ``max_neighbours`` nearest first) is the same ``NeighbourSelector`` the
@@ -131,9 +134,9 @@ class ZenohBus(NeighbourBus):
         self._inbox.append((kind, env))
         return env
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _on_sample(self, sample: zenoh.Sample, kind: str = "msg") -> None:
         try:
-            env = self.accept(str(sample.key_expr), sample.payload.to_bytes())
+            env = self.accept(str(sample.key_expr), sample.payload.to_bytes(), kind)
             if env is not None and self._listener is not None:
                 self._listener(env)
         except Exception:  # never let a bad sample take down Zenoh's thread
@@ -141,13 +144,7 @@ class ZenohBus(NeighbourBus):
             self._inbox.append(("drop", "malformed"))
 
     def _on_beacon(self, sample: zenoh.Sample) -> None:
-        try:
-            env = self.accept(str(sample.key_expr), sample.payload.to_bytes(), "copy")
-            if env is not None and self._listener is not None:
-                self._listener(env)
-        except Exception:
-            log.exception("dropping a beacon that could not be handled")
-            self._inbox.append(("drop", "malformed"))
+        self._on_sample(sample, "copy")
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.DELETE:

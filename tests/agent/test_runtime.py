@@ -79,6 +79,23 @@ def test_a_signal_during_the_controller_step_is_a_shutdown_not_a_fault(monkeypat
     assert hal.applied[-1] == ActuatorCommand.stop()
 
 
+@pytest.mark.parametrize("method", ["heard", "publish"])
+def test_a_failing_bus_stops_the_robot_safely(monkeypatch, method):
+    agent, hal, _ = make_agent()
+    for _ in range(30):
+        agent.tick()
+    assert hal.applied[-1].drive_force_n > 0.0
+
+    def broken(*a, **k):
+        raise ConnectionError("session closed")
+
+    monkeypatch.setattr(agent.bus, method, broken)
+    with pytest.raises(AgentFault, match="neighbour bus failed"):
+        agent.tick()
+    assert hal.applied[-1] == ActuatorCommand.stop()
+    assert hal.state is Lifecycle.INACTIVE
+
+
 def test_ids_must_agree():
     hal = FakeHAL()
     net = InMemoryNetwork("t", 2)
