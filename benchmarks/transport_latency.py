@@ -94,6 +94,19 @@ def stats_us(rtt_ns: list[int]) -> tuple[float, float]:
     return float(np.percentile(one_way, 50)), float(np.percentile(one_way, 99))
 
 
+def round_trips(n: int, ping: Callable[[], None], pong: threading.Event, what: str) -> list[int]:
+    """n round trips in ns: ``ping`` sends, the echo's answer sets ``pong``."""
+    out = []
+    for _ in range(n):
+        pong.clear()
+        t0 = time.perf_counter_ns()
+        ping()
+        if not pong.wait(2.0):
+            raise RuntimeError(f"{what} pong lost")
+        out.append(time.perf_counter_ns() - t0)
+    return out
+
+
 # -- udp -----------------------------------------------------------------------
 def udp_echo(port: int) -> None:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -160,15 +173,7 @@ class ZenohPing:
         time.sleep(0.5)  # routes settle
 
     def block(self, n: int) -> list[int]:
-        out = []
-        for _ in range(n):
-            self.got.clear()
-            t0 = time.perf_counter_ns()
-            self.pub.put(PAYLOAD)
-            if not self.got.wait(2.0):
-                raise RuntimeError("zenoh pong lost")
-            out.append(time.perf_counter_ns() - t0)
-        return out
+        return round_trips(n, lambda: self.pub.put(PAYLOAD), self.got, "zenoh")
 
     def close(self) -> None:
         self.pub.put(b"quit")
@@ -213,16 +218,12 @@ class BusPing:
         self.seq = 0
         time.sleep(0.5)
 
+    def _ping(self) -> None:
+        self.seq += 1
+        self.bus.publish(envelope(0, self.seq))
+
     def block(self, n: int) -> list[int]:
-        out = []
-        for _ in range(n):
-            self.seq += 1
-            self.got.clear()
-            t0 = time.perf_counter_ns()
-            self.bus.publish(envelope(0, self.seq))
-            if not self.got.wait(2.0):
-                raise RuntimeError("bus pong lost")
-            out.append(time.perf_counter_ns() - t0)
+        out = round_trips(n, self._ping, self.got, "bus")
         self.bus.poll()
         return out
 

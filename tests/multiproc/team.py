@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey, unseal
 from coopnav.transport.world_messages import SenseMessage, decode_world
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
 
@@ -113,32 +112,36 @@ class Team:
             f"agent{robot}-{len(self.procs)}.err",
         )
 
-    def wait_sim_time(self, t_s: float, timeout_s: float, team_key: bool = False) -> float:
+    def _wait_for(
+        self, key_expr: str, on_sample: Any, done: threading.Event, timeout_s: float
+    ) -> bool:
+        """Subscribe to ``key_expr`` from a session of our own until ``on_sample`` sets
+        ``done`` or ``timeout_s`` passes; whether it was set."""
+        session = open_session(str(self.peer_conf))
+        try:
+            sub = session.declare_subscriber(key_expr, on_sample)
+            ok = done.wait(timeout_s)
+            sub.undeclare()
+        finally:
+            session.close()
+        return ok
+
+    def wait_sim_time(self, t_s: float, timeout_s: float) -> float:
         """Block until the world server has simulated ``t_s`` seconds (as the sensor
         frames it serves robot 0 tell); the simulated time seen. Tests time their
         faults on the simulated clock, which does not depend on how fast the machine is."""
         seen = threading.Event()
         now = [0.0]
-        key = TeamKey.from_file(self.key) if team_key else None
 
         def on_sense(sample: Any) -> None:
-            data = unseal(key, str(sample.key_expr), sample.payload.to_bytes())
-            if data is None:
-                return
-            now[0] = decode_world(data, SenseMessage).t_s
+            now[0] = decode_world(sample.payload.to_bytes(), SenseMessage).t_s
             if now[0] >= t_s:
                 seen.set()
 
-        session = open_session(str(self.peer_conf))
-        try:
-            sub = session.declare_subscriber(keys.sense_key(self.name, 0), on_sense)
-            if not seen.wait(timeout_s):
-                raise AssertionError(
-                    f"the world reached only t={now[0]:.2f} s of {t_s} s in {timeout_s} s"
-                )
-            sub.undeclare()
-        finally:
-            session.close()
+        if not self._wait_for(keys.sense_key(self.name, 0), on_sense, seen, timeout_s):
+            raise AssertionError(
+                f"the world reached only t={now[0]:.2f} s of {t_s} s in {timeout_s} s"
+            )
         return now[0]
 
     def wait_publishing(self, robots: int, timeout_s: float) -> None:
@@ -153,14 +156,8 @@ class Team:
             if heard >= set(range(robots)):
                 every.set()
 
-        session = open_session(str(self.peer_conf))
-        try:
-            sub = session.declare_subscriber(keys.state_wildcard(self.name), on_state)
-            if not every.wait(timeout_s):
-                raise AssertionError(f"only robots {sorted(heard)} published in {timeout_s} s")
-            sub.undeclare()
-        finally:
-            session.close()
+        if not self._wait_for(keys.state_wildcard(self.name), on_state, every, timeout_s):
+            raise AssertionError(f"only robots {sorted(heard)} published in {timeout_s} s")
 
     def stop_all(self) -> None:
         for p in self.procs:
