@@ -6,7 +6,14 @@ For teams of 3 and 15 robots in one arena, in the same run:
   in-memory bus, fuzzy control, collision classification, MCAP record and
   metrics;
 - bare: the same world (same bodies, obstacles, solver settings) stepped with
-  constant drive commands and no controllers and no sensors — the limit.
+  constant drive commands and no controllers and no sensors;
+- replay: the full run's own physics — its record's commands replayed open
+  loop into a fresh copy of the world (``sim_harness.replay``), timing
+  pybullet's stepping alone. The payload follows the recorded path exactly
+  (checked), so this is what pybullet itself spent on that run: the limit of
+  a full run. It is slower than bare stepping because a team that drives at
+  full speed, steers and passes obstacles costs pybullet more than the bare
+  run's constant slow arc does.
 
 Then a fidelity check: the same course run with the default (fast) settings
 and with a high-fidelity reference (50 solver iterations, range and light
@@ -15,8 +22,10 @@ collision shapes). The team's paths must stay within
 ``PATH_TOLERANCE_M`` of each other on average and the completion times within
 ``TIME_TOLERANCE``.
 
-Last line: JSON with rtf_3, rtf_15, bare_rtf_3, bare_rtf_15, overhead_3,
-overhead_15, fidelity_path_mean_dev_m, fidelity_time_rel_diff.
+Last line: JSON with rtf_3, rtf_15, bare_rtf_3, bare_rtf_15, overhead_3 =
+bare_rtf_3 / rtf_3, overhead_15, replay_rtf_3, replay_rtf_15,
+replay_overhead_3 = replay_rtf_3 / rtf_3, replay_overhead_15,
+fidelity_path_mean_dev_m, fidelity_time_rel_diff.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.sim import SimSensorConfig
 from sim_harness.arena import Arena, Goal, Obstacle, Pose, random_arena
 from sim_harness.record import load_record
+from sim_harness.replay import replay
 from sim_harness.run import RunSpec, run_team
 from sim_harness.world import PhysicsConfig, World
 
@@ -62,9 +72,20 @@ def bare_rtf(arena: Arena, n: int, sim_s: float) -> float:
         world.close()
 
 
-def full_rtf(arena: Arena, n: int, sim_s: float) -> float:
-    r = run_team(RunSpec(arena=arena, robots=n, max_time_s=sim_s, plot=False))
-    return r["sim_time_s"] / r["wall_time_s"]
+def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, float]:
+    """The full run's real-time factor, and that of pybullet's stepping alone when the
+    run's record is replayed (which must follow the recorded path)."""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        r = run_team(RunSpec(arena=arena, robots=n, max_time_s=sim_s, plot=False, out_dir=Path(d)))
+        rep = replay(load_record(Path(d) / "record.mcap"))
+    if not rep.reproduced:
+        raise RuntimeError(
+            f"the replay of the {n}-robot run left its path at step {rep.first_deviation_step}"
+        )
+    return r["sim_time_s"] / r["wall_time_s"], rep.physics_rtf
 
 
 def path_of(spec: RunSpec) -> tuple[dict, np.ndarray]:
@@ -131,20 +152,32 @@ def main() -> None:
     )
     args = ap.parse_args()
     out = {}
-    print(f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}")
+    print(
+        f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}"
+        f"{'replay RTF':>12s}{'overhead':>10s}"
+    )
     for n in (3, 15):
         arena = bench_arena(n)
         # Interleaved repeats, best of each (as timeit does): this machine's speed drifts
-        # by 10-20 % over seconds, and both sides get the same treatment.
-        bare = full = 0.0
+        # by 10-20 % over seconds, and every side gets the same treatment.
+        bare = full = physics = 0.0
         for _ in range(args.repeat):
             bare = max(bare, bare_rtf(arena, n, args.sim_s))
-            full = max(full, full_rtf(arena, n, args.sim_s))
+            f, p = full_and_replay_rtf(arena, n, args.sim_s)
+            full, physics = max(full, f), max(physics, p)
         out[f"rtf_{n}"] = round(full, 2)
         out[f"bare_rtf_{n}"] = round(bare, 2)
         out[f"overhead_{n}"] = round(bare / full, 2)
-        print(f"{n:5d}{full:10.2f}{bare:10.2f}{bare / full:9.2f}x")
-    print("targets: rtf_3 >= 20, rtf_15 >= 4, overhead <= 1.5")
+        out[f"replay_rtf_{n}"] = round(physics, 2)
+        out[f"replay_overhead_{n}"] = round(physics / full, 2)
+        print(
+            f"{n:5d}{full:10.2f}{bare:10.2f}{bare / full:9.2f}x"
+            f"{physics:12.2f}{physics / full:9.2f}x"
+        )
+    print(
+        "targets: rtf_3 >= 20, rtf_15 >= 4, overhead <= 1.5 "
+        "(replay: the same run's own physics, its record replayed open loop)"
+    )
     fid = fidelity()
     print(
         f"fidelity vs reference (50 iterations, 60 Hz sensors, pybullet rays): mean path "

@@ -6,6 +6,7 @@
     coopnav-sim demo [--out DIR]
     coopnav-sim world --robots N --team T [--arena FILE | --arena-seed N] [--goal K]
                       [--lockstep | --realtime] [--zenoh-config FILE] [--out DIR] [--json]
+    coopnav-sim replay RECORD [--tolerance-m X] [--json]
     coopnav-sim bench {success,scalability,robustness,convergence,all} [--jobs N] [--seed S]
                       [--quick] [--negotiation LIST] [--resume] [--out DIR] [--json]
 
@@ -188,6 +189,39 @@ def cmd_demo(args: argparse.Namespace) -> int:
     result = _run(ns, quiet=False)
     print(summary_paragraph(result, args.out))
     return 0 if result["reached"] else 1
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from sim_harness.record import load_record
+    from sim_harness.replay import ReplayError, replay
+
+    if args.tolerance_m <= 0:
+        raise UserError(f"--tolerance-m must be positive, got {args.tolerance_m}")
+    try:
+        record = load_record(args.record)
+    except OSError as exc:
+        raise UserError(f"{args.record}: {exc.strerror or exc}") from exc
+    except Exception as exc:  # the mcap reader's errors for a file that is not MCAP
+        raise UserError(f"{args.record}: not a readable MCAP record: {exc}") from exc
+    try:
+        res = replay(record, args.tolerance_m)
+    except ReplayError as exc:
+        raise UserError(f"{args.record}: {exc}") from exc
+    if args.json:
+        print(json.dumps(res.as_dict()))
+    elif res.reproduced:
+        print(
+            f"{args.record}: the physics reproduced the recorded path over {res.steps} steps "
+            f"({res.sim_time_s:.1f} s simulated; largest deviation {res.max_deviation_m:.2e} m); "
+            f"pybullet stepping alone ran at {res.physics_rtf:.1f}x real time"
+        )
+    else:
+        print(
+            f"{args.record}: the replay left the recorded path at step "
+            f"{res.first_deviation_step} (t = {res.first_deviation_t_s:.2f} s); largest "
+            f"deviation {res.max_deviation_m:.3g} m (tolerance {res.tolerance_m:g} m)"
+        )
+    return 0 if res.reproduced else 1
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -383,6 +417,19 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--out", type=Path, help="write result.json, record.mcap, trajectory.png")
     world.add_argument("--json", action="store_true", help="print the result as one JSON line")
     world.set_defaults(func=cmd_world)
+    rp = sub.add_parser(
+        "replay",
+        help="re-simulate a record's physics from its commands and check it follows the path",
+    )
+    rp.add_argument("record", type=Path, help="record.mcap written by run, demo or world")
+    rp.add_argument(
+        "--tolerance-m",
+        type=float,
+        default=1e-6,
+        help="largest payload deviation from the recorded path that still counts as the same",
+    )
+    rp.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    rp.set_defaults(func=cmd_replay)
     bench = sub.add_parser("bench", help="the paper's experiments")
     bench.add_argument(
         "bench", choices=["success", "scalability", "robustness", "convergence", "all"]

@@ -39,6 +39,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "config": {"type": "object"},
             "layout": {"type": "object"},
             "control_hz": _NUM,
+            "physics": {"type": "object"},
+            "sensors": {"type": "object"},
+            "drive": {"type": "object"},
         },
     },
     "/payload": {

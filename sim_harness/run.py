@@ -202,6 +202,10 @@ class RunLog:
                     "mounts": [[p.mounting.x_m, p.mounting.y_m] for p in world.layout.places],
                 },
                 "control_hz": spec.physics.control_hz,
+                # The world's own settings: enough to rebuild it (sim_harness.replay).
+                "physics": spec.physics.model_dump(mode="json"),
+                "sensors": spec.sensors.model_dump(mode="json"),
+                "drive": spec.drive.model_dump(mode="json"),
                 "max_time_s": max_time_s,
             },
         )

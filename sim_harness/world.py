@@ -355,12 +355,17 @@ class World:
 
     # -- stepping ----------------------------------------------------------
     def step(self) -> None:
+        """One control period of physics, then the collision bookkeeping."""
+        self.step_physics()
+        self._check_collisions()
+
+    def step_physics(self) -> None:
+        """One control period of pybullet stepping alone (no collision bookkeeping)."""
         c = self.client
         for _ in range(self.physics.substeps):
             pb.stepSimulation(physicsClientId=c)
         self.steps += 1
         self.t_s = self.steps / self.physics.control_hz
-        self._check_collisions()
 
     def payload_pose(self) -> tuple[float, float, float]:
         pos, orn = pb.getBasePositionAndOrientation(self.payload, physicsClientId=self.client)

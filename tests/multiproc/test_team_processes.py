@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from sim_harness.record import load_record
+from sim_harness.replay import replay
 from tests.multiproc import intruder
 from tests.multiproc.team import ROOT, Team, last_json, short_arena
 
@@ -54,6 +55,9 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
     rec = load_record(team.dir / "out" / "record.mcap")
     assert len(rec["/payload"]) == result["ticks"]
     assert {r["sender"] for r in rec["/neighbours"][-1]["heard"]} == {0, 1, 2}
+    # It holds every command the world applied: replayed open loop, the physics
+    # follows the recorded path exactly.
+    assert replay(rec).max_deviation_m == 0.0
     assert (team.dir / "out" / "trajectory.png").stat().st_size > 10_000
 
 
@@ -93,6 +97,8 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     t_back = float(back[1].split("s ")[0][2:])
     assert t_back > t_left
     rec = load_record(team.dir / "out" / "record.mcap")
+    # The robot failed and revived in the record as in the world: the replay follows.
+    assert replay(rec).max_deviation_m == 0.0
     stale_s = 0.5
     used = [
         (n["t_s"], h)
