@@ -18,7 +18,11 @@ In one run, with the same payload (an encoded negotiation message):
   every message reaches every agent at full rate;
 - round_15_zenoh: the same rounds through bare zenoh-python, no coopnav code,
   every agent's payload reaching every other agent (the traffic of
-  round_15_all): the baseline.
+  round_15_all): the baseline;
+- round_15_zenoh_scoped: bare zenoh-python carrying the traffic of round_15
+  (each agent publishes a beacon at most every 0.1 s, hears every beacon and
+  subscribes to the full-rate messages of its three nearest): the baseline
+  of the bus as configured.
 
 The ping-pong buses have beacons off (two robots, each the other's
 neighbour). Each measurement is taken in blocks, the transports or groups in
@@ -30,13 +34,15 @@ loopback endpoints with multicast scouting off.
 Last line: JSON with udp_p50_us, udp_p99_us, zenoh_p50_us, zenoh_p99_us,
 bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), round_15_ms
 (median over rounds), round_15_p99_ms, round_15_all_ms, round_15_zenoh_ms
-and round_15_overhead (round_15 / round_15_zenoh).
+round_15_overhead (round_15 / round_15_zenoh), round_15_zenoh_scoped_ms and
+round_15_scoped_overhead (round_15 / round_15_zenoh_scoped).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import queue
 import socket
 import subprocess
@@ -248,13 +254,13 @@ def interleaved(pingers: dict[str, Any], n: int, warm: int, blocks: int) -> dict
 
 
 # -- one negotiation round of 15 agents ---------------------------------------------
-ROUND_GROUPS = ("zenoh", "bus_all", "bus")
+ROUND_GROUPS = ("zenoh", "bus_all", "zenoh_scoped", "bus")
 
 
 def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
     from coopnav.transport.zenoh_bus import ZenohBus
 
-    bare = group == "zenoh"
+    bare = group.startswith("zenoh")
     team = f"{TEAM}-{group}"
     s = open_session(conf)
     want = {j for j in (k - 1, k + 1) if 0 <= j < n_agents}
@@ -296,8 +302,19 @@ def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
     if bare:
         # The same traffic with no coopnav code: raw payloads on the bus's keys, the
         # sender read from the key, the round number from the payload's first bytes.
+        # zenoh_scoped carries what the bus with beacons carries: beacons from all,
+        # full-rate messages from the three nearest (the two neighbours and a spare).
+        scoped = group == "zenoh_scoped"
+        beacon_s = BusConfig().beacon_period_s
         pub = s.declare_publisher(
             keys.state_key(team, k), express=True, allowed_destination=zenoh.Locality.REMOTE
+        )
+        beacon_pub = (
+            s.declare_publisher(
+                keys.beacon_key(team, k), express=True, allowed_destination=zenoh.Locality.REMOTE
+            )
+            if scoped
+            else None
         )
 
         def on_raw(sample) -> None:  # type: ignore[no-untyped-def]
@@ -307,13 +324,28 @@ def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
                 heard[rid] = max(heard.get(rid, 0), r)
                 check()
 
-        raw = s.declare_subscriber(
-            keys.state_wildcard(team), on_raw, allowed_origin=zenoh.Locality.REMOTE
-        )
+        remote = zenoh.Locality.REMOTE
+        if scoped:
+            nearest = sorted((j for j in range(n_agents) if j != k), key=lambda j: abs(j - k))
+            raws = [
+                s.declare_subscriber(keys.state_key(team, j), on_raw, allowed_origin=remote)
+                for j in nearest[:3]
+            ]
+            raws.append(
+                s.declare_subscriber(keys.beacon_wildcard(team), on_raw, allowed_origin=remote)
+            )
+        else:
+            raws = [s.declare_subscriber(keys.state_wildcard(team), on_raw, allowed_origin=remote)]
 
         class _Raw:
+            beacon_t_s = -math.inf
+
             def publish(self, env: Envelope) -> None:
-                pub.put(env.seq.to_bytes(4, "little") + PAYLOAD)
+                data = env.seq.to_bytes(4, "little") + PAYLOAD
+                pub.put(data)
+                if beacon_pub is not None and not (0.0 <= env.t_s - self.beacon_t_s < beacon_s):
+                    beacon_pub.put(data)
+                    self.beacon_t_s = env.t_s
 
             def poll(self) -> None:
                 pass
@@ -322,8 +354,11 @@ def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
                 return []
 
             def close(self) -> None:
-                raw.undeclare()
+                for sub in raws:
+                    sub.undeclare()
                 pub.undeclare()
+                if beacon_pub is not None:
+                    beacon_pub.undeclare()
 
         bus = _Raw()  # type: ignore[assignment]
     else:
@@ -486,9 +521,16 @@ def main() -> None:
     for name, (p50, p99_us) in (("udp", udp), ("zenoh", zen), ("bus", bus)):
         print(f"{name:10}{p50:10.1f}{p99_us:10.1f}{p50 / zen[0]:14.2f}")
     print(f"negotiation round, 15 agent processes ({len(by_group['bus'])} rounds each), ms")
-    print(f"{'':10}{'median':>10}{'p99':>10}{'/ zenoh':>14}")
+    # Each bus group against bare Zenoh carrying the same traffic.
+    base = {
+        "zenoh": "zenoh",
+        "bus_all": "zenoh",
+        "zenoh_scoped": "zenoh_scoped",
+        "bus": "zenoh_scoped",
+    }
+    print(f"{'':14}{'median':>10}{'p99':>10}{'/ same traffic in zenoh':>26}")
     for g in ROUND_GROUPS:
-        print(f"{g:10}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med['zenoh']:14.2f}")
+        print(f"{g:14}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med[base[g]]:26.2f}")
     print(
         json.dumps(
             {
@@ -504,6 +546,8 @@ def main() -> None:
                 "round_15_all_ms": round(med["bus_all"], 3),
                 "round_15_zenoh_ms": round(med["zenoh"], 3),
                 "round_15_overhead": round(med["bus"] / med["zenoh"], 3),
+                "round_15_zenoh_scoped_ms": round(med["zenoh_scoped"], 3),
+                "round_15_scoped_overhead": round(med["bus"] / med["zenoh_scoped"], 3),
             }
         )
     )
