@@ -11,9 +11,9 @@ For teams of 3 and 15 robots in one arena, in the same run:
   loop into a fresh copy of the world (``sim_harness.replay``), timing
   pybullet's stepping alone. The payload follows the recorded path exactly
   (checked), so this is what pybullet itself spent on that run: the limit of
-  a full run. It is slower than bare stepping because a team that drives at
-  full speed, steers and passes obstacles costs pybullet more than the bare
-  run's constant slow arc does.
+  a full run. It differs from bare stepping because pybullet's cost per step
+  depends on the motion: a team that drives at full speed, steers and passes
+  obstacles is not the bare run's constant slow arc.
 
 Then a fidelity check: the same course run with the default (fast) settings
 and with a high-fidelity reference (50 solver iterations, range and light
@@ -72,15 +72,23 @@ def bare_rtf(arena: Arena, n: int, sim_s: float) -> float:
         world.close()
 
 
-def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, float]:
-    """The full run's real-time factor, and that of pybullet's stepping alone when the
-    run's record is replayed (which must follow the recorded path)."""
+def recorded_run(spec: RunSpec) -> tuple[dict, dict[str, list]]:
+    """Run ``spec`` (no plot) and return its result and its record."""
     import tempfile
     from pathlib import Path
 
     with tempfile.TemporaryDirectory() as d:
-        r = run_team(RunSpec(arena=arena, robots=n, max_time_s=sim_s, plot=False, out_dir=Path(d)))
-        rep = replay(load_record(Path(d) / "record.mcap"))
+        spec.out_dir = Path(d)
+        spec.plot = False
+        result = run_team(spec)
+        return result, load_record(Path(d) / "record.mcap")
+
+
+def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, float]:
+    """The full run's real-time factor, and that of pybullet's stepping alone when the
+    run's record is replayed (which must follow the recorded path)."""
+    r, rec = recorded_run(RunSpec(arena=arena, robots=n, max_time_s=sim_s))
+    rep = replay(rec)
     if not rep.reproduced:
         raise RuntimeError(
             f"the replay of the {n}-robot run left its path at step {rep.first_deviation_step}"
@@ -89,14 +97,7 @@ def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, floa
 
 
 def path_of(spec: RunSpec) -> tuple[dict, np.ndarray]:
-    import tempfile
-    from pathlib import Path
-
-    with tempfile.TemporaryDirectory() as d:
-        spec.out_dir = Path(d)
-        spec.plot = False
-        result = run_team(spec)
-        rec = load_record(Path(d) / "record.mcap")
+    result, rec = recorded_run(spec)
     return result, np.array([[p["x_m"], p["y_m"]] for p in rec["/payload"]])
 
 

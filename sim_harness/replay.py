@@ -19,13 +19,11 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.sim.config_sim import SimDriveConfig, SimSensorConfig
 from sim_harness.arena import Arena
-from sim_harness.record import load_record
 from sim_harness.world import PhysicsConfig, World
 
 DEFAULT_TOLERANCE_M = 1e-6
@@ -143,7 +141,3 @@ def replay(
         )
     finally:
         world.close()
-
-
-def replay_file(path: str | Path, tolerance_m: float = DEFAULT_TOLERANCE_M) -> ReplayResult:
-    return replay(load_record(path), tolerance_m)
