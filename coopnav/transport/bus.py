@@ -92,9 +92,10 @@ class NeighbourSelector:
         if msg.team != self.team:
             self.stats.dropped["foreign_team"] += 1
             return False
-        if msg.robot_id == self.robot_id:
+        rid = msg.state.robot_id
+        if rid == self.robot_id:
             return False
-        prev = self.latest.get(msg.robot_id)
+        prev = self.latest.get(rid)
         if prev is not None:
             if msg.incarnation < prev.incarnation:
                 # Incarnations grow with each start of an agent: an older one is a replay.
@@ -104,7 +105,7 @@ class NeighbourSelector:
                 if not (copy or (self.copies and msg.seq == prev.seq)):
                     self.stats.dropped["out_of_order"] += 1
                 return False
-        self.latest[msg.robot_id] = msg
+        self.latest[rid] = msg
         self.stats.received += 1
         if copy:
             self.stats.beacons += 1
@@ -130,24 +131,33 @@ class NeighbourSelector:
         are taken first.
         """
         heard = []
-        for rid, msg in list(self.latest.items()):
-            if now_s - msg.t_s > self.cfg.stale_after_s:
-                del self.latest[rid]
-                self.stats.dropped["stale"] += 1
+        stale = None
+        stale_after_s = self.cfg.stale_after_s
+        range_m = self.cfg.comm_range_m
+        for rid, msg in self.latest.items():
+            if now_s - msg.t_s > stale_after_s:
+                if stale is None:
+                    stale = []
+                stale.append(rid)
                 continue
-            if position_m is not None and msg.position_m is not None:
-                d = math.hypot(msg.position_m[0] - position_m[0], msg.position_m[1] - position_m[1])
-                if d > self.cfg.comm_range_m:
+            pos = msg.position_m
+            if position_m is not None and pos is not None:
+                d = math.hypot(pos[0] - position_m[0], pos[1] - position_m[1])
+                if d > range_m:
                     continue
             else:
                 d = math.inf  # no positions: heard, ordered last (by id)
             heard.append((d, rid, msg))
-        heard.sort(key=lambda x: (x[0], x[1]))
+        if stale is not None:
+            for rid in stale:
+                del self.latest[rid]
+            self.stats.dropped["stale"] += len(stale)
+        # By distance, then id (ids are unique, so the messages are never compared).
+        heard.sort()
         limit = self.cfg.max_neighbours
         if self.cfg.selection == "ring" and centre_m is not None and position_m is not None:
             heard = _ring_first(heard, position_m, centre_m)[:limit]
-            heard.sort(key=lambda x: (x[0], x[1]))
-            return [(d, m) for d, _, m in heard]
+            heard.sort()
         return [(d, m) for d, _, m in heard[:limit]]
 
 

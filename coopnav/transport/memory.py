@@ -38,9 +38,9 @@ class InMemoryNetwork:
         self.loss = loss
         self._rng = np.random.default_rng(seed)
         self.tick = 0
-        # Per sender: recent (tick, message, lost-for-receiver mask).
-        self._queues: dict[int, deque[tuple[int, Envelope, np.ndarray]]] = {}
-        self._due: list[tuple[Envelope, np.ndarray]] = []
+        # Per sender: recent (tick, message, lost-for-receiver mask or None: none lost).
+        self._queues: dict[int, deque[tuple[int, Envelope, list[bool] | None]]] = {}
+        self._due: list[tuple[Envelope, list[bool] | None]] = []
         self._due_tick = -1
 
     def step(self) -> None:
@@ -52,17 +52,13 @@ class InMemoryNetwork:
         return InMemoryEndpoint(self, robot_id)
 
     def _publish(self, msg: Envelope) -> None:
-        lost = (
-            self._rng.random(self.n_robots) < self.loss
-            if self.loss > 0.0
-            else np.zeros(self.n_robots, dtype=bool)
-        )
+        lost = (self._rng.random(self.n_robots) < self.loss).tolist() if self.loss > 0.0 else None
         q = self._queues.setdefault(msg.robot_id, deque(maxlen=self.latency_ticks + 2))
         q.append((self.tick, msg, lost))
         if self.latency_ticks == 0:
             self._due_tick = -1  # deliverable at once: the snapshot is out of date
 
-    def due(self) -> list[tuple[Envelope, np.ndarray]]:
+    def due(self) -> list[tuple[Envelope, list[bool] | None]]:
         """Each sender's newest message deliverable now, with its lost-for-receiver mask.
 
         Computed once per tick and shared by every receiver.
@@ -111,7 +107,7 @@ class InMemoryEndpoint(NeighbourBus):
             if seen.get(sender) == key:
                 continue  # already taken (or already lost) this one
             seen[sender] = key
-            if lost[me]:
+            if lost is not None and lost[me]:
                 self.stats.dropped["lost"] += 1
                 continue
             self._selector.offer(msg)
