@@ -84,16 +84,21 @@ def recorded_run(spec: RunSpec) -> tuple[dict, dict[str, list]]:
         return result, load_record(Path(d) / "record.mcap")
 
 
-def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, float]:
-    """The full run's real-time factor, and that of pybullet's stepping alone when the
-    run's record is replayed (which must follow the recorded path)."""
+def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, float, dict]:
+    """The full run's real-time factor, that of pybullet's stepping alone when the run's
+    record is replayed (which must follow the recorded path), and where the full run's
+    control steps went: µs per step for each part of ``wall_breakdown_s``, and the
+    replay's physics."""
     r, rec = recorded_run(RunSpec(arena=arena, robots=n, max_time_s=sim_s))
     rep = replay(rec)
     if not rep.reproduced:
         raise RuntimeError(
             f"the replay of the {n}-robot run left its path at step {rep.first_deviation_step}"
         )
-    return r["sim_time_s"] / r["wall_time_s"], rep.physics_rtf
+    steps = r["sim_time_s"] * PhysicsConfig().control_hz
+    per_step = {k: v / steps * 1e6 for k, v in r["wall_breakdown_s"].items()}
+    per_step["replay_physics"] = 1e6 / (PhysicsConfig().control_hz * rep.physics_rtf)
+    return r["sim_time_s"] / r["wall_time_s"], rep.physics_rtf, per_step
 
 
 def path_of(spec: RunSpec) -> tuple[dict, np.ndarray]:
@@ -145,6 +150,10 @@ def fidelity() -> dict:
     }
 
 
+def seconds(t: float | None) -> str:
+    return "not reached" if t is None else f"{t:.2f} s"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=40.0, help="simulated seconds per measurement")
@@ -152,7 +161,8 @@ def main() -> None:
         "--repeat", type=int, default=3, help="measurements of each, interleaved; the best counts"
     )
     args = ap.parse_args()
-    out = {}
+    out: dict[str, object] = {}
+    steps: dict[int, dict[str, float]] = {}
     print(
         f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}"
         f"{'replay RTF':>12s}{'overhead':>10s}"
@@ -164,7 +174,9 @@ def main() -> None:
         bare = full = physics = 0.0
         for _ in range(args.repeat):
             bare = max(bare, bare_rtf(arena, n, args.sim_s))
-            f, p = full_and_replay_rtf(arena, n, args.sim_s)
+            f, p, parts = full_and_replay_rtf(arena, n, args.sim_s)
+            if f > full:
+                steps[n] = parts
             full, physics = max(full, f), max(physics, p)
         out[f"rtf_{n}"] = round(full, 2)
         out[f"bare_rtf_{n}"] = round(bare, 2)
@@ -179,12 +191,22 @@ def main() -> None:
         "targets: rtf_3 >= 20, rtf_15 >= 4, overhead <= 1.5 "
         "(replay: the same run's own physics, its record replayed open loop)"
     )
+    # Where the best full run's control steps went (its result's wall_breakdown_s).
+    cols = ("agents", "physics", "collisions", "record", "other", "replay_physics")
+    print("µs per control step of the best full run (replay_physics: the same run replayed)")
+    print(f"{'team':>5s}" + "".join(f"{c:>15s}" for c in cols) + f"{'agents/robot':>14s}")
+    for n, parts in steps.items():
+        print(
+            f"{n:5d}" + "".join(f"{parts[c]:15.0f}" for c in cols) + f"{parts['agents'] / n:14.0f}"
+        )
+        out[f"step_us_{n}"] = {c: round(parts[c], 1) for c in cols}
     fid = fidelity()
     print(
         f"fidelity vs reference (50 iterations, 60 Hz sensors, pybullet rays): mean path "
         f"deviation "
         f"{fid['dev']:.3f} m (limit {PATH_TOLERANCE_M}), completion "
-        f"{fid['fast']['completion_time_s']} s vs {fid['ref']['completion_time_s']} s "
+        f"{seconds(fid['fast']['completion_time_s'])} vs "
+        f"{seconds(fid['ref']['completion_time_s'])} "
         f"(rel. diff {fid['rel']:.3f}, limit {TIME_TOLERANCE}), collisions "
         f"{fid['fast']['collisions']} vs {fid['ref']['collisions']}: "
         f"{'OK' if fid['ok'] else 'DIFFERENT'}"

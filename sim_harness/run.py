@@ -185,6 +185,9 @@ class RunLog:
         self.path = out_dir / "record.mcap"
         self.rec = RunRecorder(self.path, keep=True)
         self._n_closed = 0
+        # Wall time of the control loop's parts besides the world's own (World.wall_s):
+        # the robots' ticks (timed by the loop) and recording (timed here).
+        self.wall_s = {"agents": 0.0, "record": 0.0}
         arena = spec.arena
         self.rec.write(
             "/run",
@@ -216,6 +219,7 @@ class RunLog:
         dead: Collection[int],
     ) -> float:
         """Record the current step (before physics advances); returns the goal distance."""
+        t0 = time.perf_counter()
         world, rec = self.world, self.rec
         t = world.t_s
         x, y, yaw = world.payload_pose()
@@ -249,15 +253,18 @@ class RunLog:
                 "heard": [h for k, (rep, _) in reports.items() for h in _heard_rows(k, rep)],
             },
         )
+        self.wall_s["record"] += time.perf_counter() - t0
         return gd
 
     def closed_collisions(self) -> None:
         """Record the collisions that have ended since the last call."""
         events = self.world.events
         while self._n_closed < len(events) and events[self._n_closed].t_end_s is not None:
+            t0 = time.perf_counter()
             ev = events[self._n_closed]
             self.rec.write("/collisions", ev.t_end_s or 0.0, ev.as_dict())
             self._n_closed += 1
+            self.wall_s["record"] += time.perf_counter() - t0
 
     def finish(self, reached: bool, wall_s: float, faults: list[str], **extra: Any) -> None:
         world = self.world
@@ -283,9 +290,13 @@ class RunLog:
         record = self.rec.kept if self.rec.kept is not None else load_record(self.path)
         result = compute_metrics(record)
         wall = time.perf_counter() - wall0
+        parts = {**self.wall_s, **world.wall_s}
+        parts = {k: round(parts[k], 4) for k in ("agents", "physics", "collisions", "record")}
+        parts["other"] = round(max(0.0, wall - sum(parts.values())), 4)
         result.update(
             {
                 "wall_time_s": wall,
+                "wall_breakdown_s": parts,
                 "sim_time_s": world.t_s,
                 "arena": spec.arena.name,
                 "goal": spec.goal_index,
@@ -388,6 +399,7 @@ def run_team(
             steps_per_s = int(spec.physics.control_hz)
             while world.t_s < max_time:
                 reports: dict[int, tuple[TickRecord | TickReport, ActuatorCommand]] = {}
+                t0 = time.perf_counter()
                 for k in list(agents):
                     try:
                         tr = agents[k].tick()
@@ -401,6 +413,7 @@ def run_team(
                 if not agents and not reports:
                     world.io.sense(0)  # keep poses fresh for the record
                 network.step()
+                log.wall_s["agents"] += time.perf_counter() - t0
                 gd = log.step(reports, dead)
                 if gd <= arena.goal_radius_m:
                     reached = True

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -122,6 +123,8 @@ class World:
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         self.t_s = 0.0
         self.steps = 0
+        # Wall time spent in pybullet's stepping and in the collision bookkeeping.
+        self.wall_s = {"physics": 0.0, "collisions": 0.0}
         self.events: list[CollisionEvent] = []
         self._open: dict[int, CollisionEvent] = {}
         try:
@@ -356,8 +359,13 @@ class World:
     # -- stepping ----------------------------------------------------------
     def step(self) -> None:
         """One control period of physics, then the collision bookkeeping."""
+        t0 = time.perf_counter()
         self.step_physics()
+        t1 = time.perf_counter()
         self._check_collisions()
+        wall = self.wall_s
+        wall["physics"] += t1 - t0
+        wall["collisions"] += time.perf_counter() - t1
 
     def step_physics(self) -> None:
         """One control period of pybullet stepping alone (no collision bookkeeping)."""

@@ -337,6 +337,7 @@ class WorldServer:
                 steps_per_s = int(spec.physics.control_hz)
                 first = True
                 while world.t_s < max_time:
+                    t0 = time.perf_counter()
                     if not first:
                         self.tick += 1
                         self._publish_frames()
@@ -355,6 +356,8 @@ class WorldServer:
                         for k, sv in self.served.items():
                             if sv.live and now - sv.last_answer_wall_s > self.silent_after_s:
                                 self._fail(k, f"silent for {self.silent_after_s:g} s")
+                    # Serving the frames and waiting for the answers (or for the clock).
+                    runlog.wall_s["agents"] += time.perf_counter() - t0
                     gd = runlog.step(self._records(), self.dead)
                     if gd <= spec.arena.goal_radius_m:
                         reached = True

@@ -51,6 +51,9 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
         dropped = {r: n for r, n in s["bus"]["dropped"].items() if r != "departed"}
         assert s["bus"]["received"] > 100 and dropped == {}, s  # (the others leave at the end)
     assert set(result["transport"]) == {"0", "1", "2"}
+    # The world server's wall time: most of it waiting on the agents' answers.
+    parts = result["wall_breakdown_s"]
+    assert parts["agents"] > parts["record"] > 0.0 and parts["physics"] > 0.0, parts
     # Recorded like a batch run: the same channels, one step per tick.
     rec = load_record(team.dir / "out" / "record.mcap")
     assert len(rec["/payload"]) == result["ticks"]

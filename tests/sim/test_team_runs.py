@@ -25,6 +25,12 @@ def test_team_drives_straight_to_a_visible_goal(tmp_path, make_arena):
     assert r["closest_to_goal_m"] <= 1.0  # the goal radius
     assert r["heading_error_deg"] < 5.0
     assert r["cooperation"] > 0.95
+    # Where the wall time went: every part measured, together the whole run.
+    parts = r["wall_breakdown_s"]
+    assert set(parts) == {"agents", "physics", "collisions", "record", "other"}
+    assert all(v >= 0.0 for v in parts.values()), parts
+    assert parts["physics"] > 0.0 and parts["agents"] > 0.0 and parts["record"] > 0.0
+    assert sum(parts.values()) == pytest.approx(r["wall_time_s"], abs=5e-3)
 
 
 def test_team_avoids_an_obstacle_on_the_straight_line(tmp_path, make_arena):
