@@ -4,6 +4,10 @@ In one run, with the same payload (an encoded negotiation message):
 
 - udp: a plain UDP socket ping-pong (the floor);
 - zenoh: a bare zenoh-python publisher/subscriber ping-pong, no coopnav code;
+- zenoh_keys: the same, declared as the bus declares (each robot's state key,
+  a subscription to the team's state wildcard, no delivery to itself, a
+  presence token and a presence subscriber): what Zenoh itself costs for the
+  bus's key space, so that bus / zenoh_keys is coopnav's own share;
 - bus: coopnav's ``ZenohBus`` end to end (encode, sign with a team key,
   publish, receive, verify, validate, decode) — the pong is published by the
   other process's bus from its receive callback;
@@ -32,7 +36,8 @@ One-way latency is half the round trip. Zenoh processes use explicit
 loopback endpoints with multicast scouting off.
 
 Last line: JSON with udp_p50_us, udp_p99_us, zenoh_p50_us, zenoh_p99_us,
-bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), round_15_ms
+bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), zenoh_keys_p50_us,
+zenoh_keys_p99_us, bus_overhead_keys_p50 (bus / zenoh_keys), round_15_ms
 (median over rounds), round_15_p99_ms, round_15_all_ms, round_15_zenoh_ms
 round_15_overhead (round_15 / round_15_zenoh), round_15_zenoh_scoped_ms and
 round_15_scoped_overhead (round_15 / round_15_zenoh_scoped).
@@ -149,33 +154,55 @@ class UdpPing:
 
 
 # -- bare zenoh ------------------------------------------------------------------
-def zenoh_echo(conf: str) -> None:
+def declare_ping_side(
+    s: zenoh.Session, me: int, bus_keys: bool, on_sample: Callable[[Any], None]
+) -> tuple[Any, list[Any]]:
+    """Robot ``me``'s bare-Zenoh side of a ping-pong: its publisher, and what else it
+    declared. ``bus_keys``: declared as the bus declares them (its state key, the
+    team's state wildcard, no delivery to itself, a presence token and a presence
+    subscriber); otherwise one plain key each way."""
+    if not bus_keys:
+        pub = s.declare_publisher("bench/ping" if me == 0 else "bench/pong", express=True)
+        return pub, [s.declare_subscriber("bench/pong" if me == 0 else "bench/ping", on_sample)]
+    remote = zenoh.Locality.REMOTE
+    pub = s.declare_publisher(keys.state_key(TEAM, me), express=True, allowed_destination=remote)
+    return pub, [
+        s.declare_subscriber(keys.state_wildcard(TEAM), on_sample, allowed_origin=remote),
+        s.liveliness().declare_token(keys.agent_presence_key(TEAM, me, 1)),
+        s.liveliness().declare_subscriber(keys.agent_presence_wildcard(TEAM), lambda _s: None),
+    ]
+
+
+def zenoh_echo(conf: str, bus_keys: bool) -> None:
     s = open_session(conf)
-    pub = s.declare_publisher("bench/pong", express=True)
     done = threading.Event()
+    box: dict[str, Any] = {}
 
     def on_ping(sample) -> None:  # type: ignore[no-untyped-def]
         data = sample.payload.to_bytes()
         if data == b"quit":
             done.set()
         else:
-            pub.put(data)
+            box["pub"].put(data)
 
-    sub = s.declare_subscriber("bench/ping", on_ping)
+    box["pub"], entities = declare_ping_side(s, 1, bus_keys, on_ping)
     print("ready", flush=True)
     done.wait()
-    sub.undeclare()
+    for e in entities:
+        e.undeclare()
     s.close()
 
 
 class ZenohPing:
-    def __init__(self, confs: tuple[str, str]) -> None:
+    def __init__(self, confs: tuple[str, str], bus_keys: bool = False) -> None:
         self.session = open_session(confs[0])
-        self.proc = spawn("--role", "zenoh", "--conf", confs[1])
+        role = "zenoh_keys" if bus_keys else "zenoh"
+        self.proc = spawn("--role", role, "--conf", confs[1])
         ready(self.proc)
         self.got = threading.Event()
-        self.sub = self.session.declare_subscriber("bench/pong", lambda _s: self.got.set())
-        self.pub = self.session.declare_publisher("bench/ping", express=True)
+        self.pub, self.entities = declare_ping_side(
+            self.session, 0, bus_keys, lambda _s: self.got.set()
+        )
         time.sleep(0.5)  # routes settle
 
     def block(self, n: int) -> list[int]:
@@ -184,7 +211,8 @@ class ZenohPing:
     def close(self) -> None:
         self.pub.put(b"quit")
         self.proc.wait(timeout=10)
-        self.sub.undeclare()
+        for e in self.entities:
+            e.undeclare()
         self.session.close()
 
 
@@ -489,8 +517,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.role == "udp":
         return udp_echo(args.port)
-    if args.role == "zenoh":
-        return zenoh_echo(args.conf)
+    if args.role in ("zenoh", "zenoh_keys"):
+        return zenoh_echo(args.conf, bus_keys=args.role == "zenoh_keys")
     if args.role == "bus":
         return bus_echo(args.conf)
     if args.role == "round":
@@ -506,20 +534,26 @@ def main() -> None:
         return str(a), str(b)
 
     warm = max(50, args.n // 10)
-    pingers = {"udp": UdpPing(), "zenoh": ZenohPing(confs()), "bus": BusPing(confs())}
+    pingers = {
+        "udp": UdpPing(),
+        "zenoh": ZenohPing(confs()),
+        "zenoh_keys": ZenohPing(confs(), bus_keys=True),
+        "bus": BusPing(confs()),
+    }
     try:
         rtt = interleaved(pingers, args.n, warm, args.blocks)
     finally:
         for p in pingers.values():
             p.close()
-    udp, zen, bus = (stats_us(rtt[name]) for name in ("udp", "zenoh", "bus"))
+    udp, zen, zkeys, bus = (stats_us(rtt[name]) for name in pingers)
     by_group = rounds_interleaved(confs, 15, args.rounds)
     med = {g: float(np.median(v)) for g, v in by_group.items()}
     p99 = {g: float(np.percentile(v, 99)) for g, v in by_group.items()}
     print(f"payload: {len(PAYLOAD)} bytes (+16-byte tag on the bus); one-way latency, µs")
     print(f"{'':10}{'p50':>10}{'p99':>10}{'p50 / zenoh':>14}")
-    for name, (p50, p99_us) in (("udp", udp), ("zenoh", zen), ("bus", bus)):
+    for name, (p50, p99_us) in (("udp", udp), ("zenoh", zen), ("zenoh_keys", zkeys), ("bus", bus)):
         print(f"{name:10}{p50:10.1f}{p99_us:10.1f}{p50 / zen[0]:14.2f}")
+    print(f"bus / zenoh_keys (bare Zenoh declared as the bus declares): {bus[0] / zkeys[0]:.2f}")
     print(f"negotiation round, 15 agent processes ({len(by_group['bus'])} rounds each), ms")
     # Each bus group against bare Zenoh carrying the same traffic.
     base = {
@@ -541,6 +575,9 @@ def main() -> None:
                 "bus_p50_us": round(bus[0], 1),
                 "bus_p99_us": round(bus[1], 1),
                 "bus_overhead_p50": round(bus[0] / zen[0], 3),
+                "zenoh_keys_p50_us": round(zkeys[0], 1),
+                "zenoh_keys_p99_us": round(zkeys[1], 1),
+                "bus_overhead_keys_p50": round(bus[0] / zkeys[0], 3),
                 "round_15_ms": round(med["bus"], 3),
                 "round_15_p99_ms": round(p99["bus"], 3),
                 "round_15_all_ms": round(med["bus_all"], 3),
