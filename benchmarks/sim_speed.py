@@ -25,6 +25,8 @@ collision shapes). The team's paths must stay within
 Last line: JSON with rtf_3, rtf_15, bare_rtf_3, bare_rtf_15, overhead_3 =
 bare_rtf_3 / rtf_3, overhead_15, replay_rtf_3, replay_rtf_15,
 replay_overhead_3 = replay_rtf_3 / rtf_3, replay_overhead_15,
+step_us_3 and step_us_15 (µs per control step of the best full run, by part
+of its result's ``wall_breakdown_s``, and of the replay's physics),
 fidelity_path_mean_dev_m, fidelity_time_rel_diff.
 """
 
