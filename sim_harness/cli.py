@@ -123,6 +123,18 @@ def _print_result(args: argparse.Namespace, result: dict[str, Any]) -> int:
     return 0 if result["reached"] else 1
 
 
+def _wall_shares(r: dict[str, Any]) -> str:
+    """Where the wall time went, as shares: physics, the robots (their ticks, or on the
+    world server waiting for their agents) and the record."""
+    parts, wall = r.get("wall_breakdown_s"), r["wall_time_s"]
+    if not parts or wall <= 0.0:
+        return ""
+    return "; " + ", ".join(
+        f"{name} {100 * parts[key] / wall:.0f}%"
+        for name, key in (("physics", "physics"), ("robots", "agents"), ("record", "record"))
+    )
+
+
 def summary_paragraph(r: dict[str, Any], out: Path | None) -> str:
     col = r["collisions"]
     if r["reached"]:
@@ -143,7 +155,7 @@ def summary_paragraph(r: dict[str, Any], out: Path | None) -> str:
         f"{r['convergence_error_deg']:.2f} deg on average (convergence error); each robot "
         f"moved in its required direction {100 * r['cooperation']:.0f}% of the time. "
         f"The run took {r['wall_time_s']:.1f} s of wall time (real-time factor "
-        f"{r['rtf']:.1f})."
+        f"{r['rtf']:.1f}{_wall_shares(r)})."
     )
     if out is not None:
         text += f" Picture: {out / 'trajectory.png'}; record (MCAP): {out / 'record.mcap'}."

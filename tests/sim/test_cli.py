@@ -73,3 +73,34 @@ def test_arena_command_writes_an_editable_file(tmp_path):
     assert p.returncode == 0, p.stderr
     data = json.loads(out.read_text())
     assert data["name"] == "random-3" and len(data["goals"]) == 5
+
+
+def test_summary_says_where_the_wall_time_went():
+    from sim_harness.cli import summary_paragraph
+
+    r = {
+        "reached": True,
+        "distance_m": 12.0,
+        "completion_time_s": 50.0,
+        "sim_time_s": 50.0,
+        "robots": 3,
+        "failed": 0,
+        "arena": "a",
+        "collisions": {"major": 0, "minor": 1},
+        "heading_error_deg": 3.0,
+        "convergence_error_deg": 0.5,
+        "cooperation": 0.97,
+        "wall_time_s": 4.0,
+        "rtf": 12.5,
+        "wall_breakdown_s": {
+            "agents": 1.0,
+            "physics": 2.2,
+            "collisions": 0.1,
+            "record": 0.4,
+            "other": 0.3,
+        },
+    }
+    text = summary_paragraph(r, None)
+    assert "(real-time factor 12.5; physics 55%, robots 25%, record 10%)" in text
+    del r["wall_breakdown_s"]  # a result without the breakdown: the factor alone
+    assert "(real-time factor 12.5)." in summary_paragraph(r, None)
