@@ -97,9 +97,9 @@ def full_and_replay_rtf(arena: Arena, n: int, sim_s: float) -> tuple[float, floa
         raise RuntimeError(
             f"the replay of the {n}-robot run left its path at step {rep.first_deviation_step}"
         )
-    steps = r["sim_time_s"] * PhysicsConfig().control_hz
-    per_step = {k: v / steps * 1e6 for k, v in r["wall_breakdown_s"].items()}
-    per_step["replay_physics"] = 1e6 / (PhysicsConfig().control_hz * rep.physics_rtf)
+    # The replay compared every recorded control step: the full run's step count.
+    per_step = {k: v / rep.steps * 1e6 for k, v in r["wall_breakdown_s"].items()}
+    per_step["replay_physics"] = rep.physics_wall_s / rep.steps * 1e6
     return r["sim_time_s"] / r["wall_time_s"], rep.physics_rtf, per_step
 
 

@@ -16,7 +16,6 @@ with its controllers, sensors and record, is compared against
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -107,13 +106,9 @@ def replay(
             io.fail(k)
             failed.add(k)
         max_dev, first_bad = 0.0, None
-        physics_s = 0.0
-        perf = time.perf_counter
         for step, (p, r) in enumerate(zip(payloads, rows, strict=True)):
             if step:
-                t0 = perf()
                 world.step_physics()
-                physics_s += perf() - t0
             x, y, _ = world.payload_pose()
             dev = math.hypot(x - p["x_m"], y - p["y_m"])
             max_dev = max(max_dev, dev)
@@ -137,7 +132,7 @@ def replay(
             first_deviation_step=first_bad,
             first_deviation_t_s=None if first_bad is None else first_bad / world.physics.control_hz,
             tolerance_m=tolerance_m,
-            physics_wall_s=physics_s,
+            physics_wall_s=world.wall_s["physics"],
         )
     finally:
         world.close()

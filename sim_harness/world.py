@@ -359,19 +359,18 @@ class World:
     # -- stepping ----------------------------------------------------------
     def step(self) -> None:
         """One control period of physics, then the collision bookkeeping."""
-        t0 = time.perf_counter()
         self.step_physics()
-        t1 = time.perf_counter()
+        t0 = time.perf_counter()
         self._check_collisions()
-        wall = self.wall_s
-        wall["physics"] += t1 - t0
-        wall["collisions"] += time.perf_counter() - t1
+        self.wall_s["collisions"] += time.perf_counter() - t0
 
     def step_physics(self) -> None:
         """One control period of pybullet stepping alone (no collision bookkeeping)."""
         c = self.client
+        t0 = time.perf_counter()
         for _ in range(self.physics.substeps):
             pb.stepSimulation(physicsClientId=c)
+        self.wall_s["physics"] += time.perf_counter() - t0
         self.steps += 1
         self.t_s = self.steps / self.physics.control_hz
 
