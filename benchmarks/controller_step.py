@@ -5,7 +5,8 @@ obstacles at random bearings, the light seen by half the team, messages from
 the previous step. The baseline in the same run is the identical step with
 the exact fuzzy inference in place of the tabulated control surface.
 
-Last line: JSON with step_us_3 and step_us_15 (per robot step, control surface).
+Last line: JSON with step_us_3 and step_us_15 (per robot step, control surface)
+and targets (each target's verdict, see targets.py).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import math
 import time
 
 import numpy as np
+from targets import Target, report
 
 from coopnav.core import (
     ControllerConfig,
@@ -77,8 +79,12 @@ def main() -> None:
         x = per_robot_step_us(n, exact)
         results[n] = s
         print(f"{n:6d}{s:22.1f}{x:20.1f}{x / s:9.1f}x")
-    print("target: under 50 us per robot step")
-    print(json.dumps({"step_us_3": round(results[3], 2), "step_us_15": round(results[15], 2)}))
+    lines, verdicts = report([Target(f"step_us_{n}", "<", 50.0, results[n]) for n in (3, 15)])
+    print("targets (µs per robot step):")
+    for line in lines:
+        print(f"  {line}")
+    out = {"step_us_3": round(results[3], 2), "step_us_15": round(results[15], 2)}
+    print(json.dumps({**out, "targets": verdicts}))
 
 
 if __name__ == "__main__":

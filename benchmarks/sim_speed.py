@@ -27,7 +27,9 @@ bare_rtf_3 / rtf_3, overhead_15, replay_rtf_3, replay_rtf_15,
 replay_overhead_3 = replay_rtf_3 / rtf_3, replay_overhead_15,
 step_us_3 and step_us_15 (µs per control step of the best full run, by part
 of its result's ``wall_breakdown_s``, and of the replay's physics),
-fidelity_path_mean_dev_m, fidelity_time_rel_diff.
+fidelity_path_mean_dev_m, fidelity_time_rel_diff, fidelity_ok, and targets
+(each target's verdict: met, not_met, or out_of_reach_here when bare stepping
+in the same run is itself below it; see targets.py).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ import time
 
 import numpy as np
 import pybullet as pb
+from targets import Target, report
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.sim import SimSensorConfig
@@ -165,6 +168,8 @@ def main() -> None:
     args = ap.parse_args()
     out: dict[str, object] = {}
     steps: dict[int, dict[str, float]] = {}
+    best_full: dict[int, float] = {}
+    best_bare: dict[int, float] = {}
     print(
         f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}"
         f"{'replay RTF':>12s}{'overhead':>10s}"
@@ -180,6 +185,7 @@ def main() -> None:
             if f > full:
                 steps[n] = parts
             full, physics = max(full, f), max(physics, p)
+        best_full[n], best_bare[n] = full, bare
         out[f"rtf_{n}"] = round(full, 2)
         out[f"bare_rtf_{n}"] = round(bare, 2)
         out[f"overhead_{n}"] = round(bare / full, 2)
@@ -189,10 +195,20 @@ def main() -> None:
             f"{n:5d}{full:10.2f}{bare:10.2f}{bare / full:9.2f}x"
             f"{physics:12.2f}{physics / full:9.2f}x"
         )
-    print(
-        "targets: rtf_3 >= 20, rtf_15 >= 4, overhead <= 1.5 "
-        "(replay: the same run's own physics, its record replayed open loop)"
+    print("replay: the same run's own physics, its record replayed open loop")
+    # A full run is never faster than bare stepping of its world: that bounds the rtf.
+    lines, verdicts = report(
+        [
+            Target("rtf_3", ">=", 20.0, best_full[3], best_bare[3], "bare_rtf_3"),
+            Target("rtf_15", ">=", 4.0, best_full[15], best_bare[15], "bare_rtf_15"),
+            Target("overhead_3", "<=", 1.5, best_bare[3] / best_full[3]),
+            Target("overhead_15", "<=", 1.5, best_bare[15] / best_full[15]),
+        ]
     )
+    print("targets (on one core):")
+    for line in lines:
+        print(f"  {line}")
+    out["targets"] = verdicts
     # Where the best full run's control steps went (its result's wall_breakdown_s).
     cols = ("agents", "physics", "collisions", "record", "other", "replay_physics")
     print("µs per control step of the best full run (replay_physics: the same run replayed)")

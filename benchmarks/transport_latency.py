@@ -40,7 +40,9 @@ bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), zenoh_keys_p50_us,
 zenoh_keys_p99_us, bus_overhead_keys_p50 (bus / zenoh_keys), round_15_ms
 (median over rounds), round_15_p99_ms, round_15_all_ms, round_15_zenoh_ms
 round_15_overhead (round_15 / round_15_zenoh), round_15_zenoh_scoped_ms and
-round_15_scoped_overhead (round_15 / round_15_zenoh_scoped).
+round_15_scoped_overhead (round_15 / round_15_zenoh_scoped), and targets
+(each target's verdict: met, not_met, or out_of_reach_here when bare Zenoh in
+the same run is itself beyond it; see targets.py).
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
+from targets import Target, report
 
 from coopnav.core import NeighbourState
 from coopnav.transport import keys
@@ -565,6 +568,19 @@ def main() -> None:
     print(f"{'':14}{'median':>10}{'p99':>10}{'/ same traffic in zenoh':>26}")
     for g in ROUND_GROUPS:
         print(f"{g:14}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med[base[g]]:26.2f}")
+    # The bus cannot beat bare Zenoh carrying its traffic: that bounds p99 and the round.
+    lines, verdicts = report(
+        [
+            Target("bus_overhead_p50", "<=", 1.3, bus[0] / zen[0]),
+            Target("bus_p99_us", "<", 1000.0, bus[1], zen[1], "zenoh_p99_us"),
+            Target(
+                "round_15_ms", "<", 5.0, med["bus"], med["zenoh_scoped"], "round_15_zenoh_scoped_ms"
+            ),
+        ]
+    )
+    print("targets:")
+    for line in lines:
+        print(f"  {line}")
     print(
         json.dumps(
             {
@@ -585,6 +601,7 @@ def main() -> None:
                 "round_15_overhead": round(med["bus"] / med["zenoh"], 3),
                 "round_15_zenoh_scoped_ms": round(med["zenoh_scoped"], 3),
                 "round_15_scoped_overhead": round(med["bus"] / med["zenoh_scoped"], 3),
+                "targets": verdicts,
             }
         )
     )
