@@ -79,10 +79,10 @@ def main() -> None:
         x = per_robot_step_us(n, exact)
         results[n] = s
         print(f"{n:6d}{s:22.1f}{x:20.1f}{x / s:9.1f}x")
-    lines, verdicts = report([Target(f"step_us_{n}", "<", 50.0, results[n]) for n in (3, 15)])
-    print("targets (µs per robot step):")
-    for line in lines:
-        print(f"  {line}")
+    verdicts = report(
+        "targets (µs per robot step):",
+        [Target(f"step_us_{n}", "<", 50.0, results[n]) for n in (3, 15)],
+    )
     out = {"step_us_3": round(results[3], 2), "step_us_15": round(results[15], 2)}
     print(json.dumps({**out, "targets": verdicts}))
 

@@ -52,6 +52,8 @@ from sim_harness.run import RunSpec, run_team
 from sim_harness.world import PhysicsConfig, World
 
 PATH_TOLERANCE_M = 0.5
+# The real-time factor each team size must reach (on one core).
+RTF_TARGETS = {3: 20.0, 15: 4.0}
 TIME_TOLERANCE = 0.15
 
 
@@ -168,13 +170,12 @@ def main() -> None:
     args = ap.parse_args()
     out: dict[str, object] = {}
     steps: dict[int, dict[str, float]] = {}
-    best_full: dict[int, float] = {}
-    best_bare: dict[int, float] = {}
+    targets: list[Target] = []
     print(
         f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}"
         f"{'replay RTF':>12s}{'overhead':>10s}"
     )
-    for n in (3, 15):
+    for n in RTF_TARGETS:
         arena = bench_arena(n)
         # Interleaved repeats, best of each (as timeit does): this machine's speed drifts
         # by 10-20 % over seconds, and every side gets the same treatment.
@@ -185,7 +186,11 @@ def main() -> None:
             if f > full:
                 steps[n] = parts
             full, physics = max(full, f), max(physics, p)
-        best_full[n], best_bare[n] = full, bare
+        # A full run is never faster than bare stepping of its world: that bounds the rtf.
+        targets += [
+            Target(f"rtf_{n}", ">=", RTF_TARGETS[n], full, bare, f"bare_rtf_{n}"),
+            Target(f"overhead_{n}", "<=", 1.5, bare / full),
+        ]
         out[f"rtf_{n}"] = round(full, 2)
         out[f"bare_rtf_{n}"] = round(bare, 2)
         out[f"overhead_{n}"] = round(bare / full, 2)
@@ -196,19 +201,7 @@ def main() -> None:
             f"{physics:12.2f}{physics / full:9.2f}x"
         )
     print("replay: the same run's own physics, its record replayed open loop")
-    # A full run is never faster than bare stepping of its world: that bounds the rtf.
-    lines, verdicts = report(
-        [
-            Target("rtf_3", ">=", 20.0, best_full[3], best_bare[3], "bare_rtf_3"),
-            Target("rtf_15", ">=", 4.0, best_full[15], best_bare[15], "bare_rtf_15"),
-            Target("overhead_3", "<=", 1.5, best_bare[3] / best_full[3]),
-            Target("overhead_15", "<=", 1.5, best_bare[15] / best_full[15]),
-        ]
-    )
-    print("targets (on one core):")
-    for line in lines:
-        print(f"  {line}")
-    out["targets"] = verdicts
+    out["targets"] = report("targets (on one core):", targets)
     # Where the best full run's control steps went (its result's wall_breakdown_s).
     cols = ("agents", "physics", "collisions", "record", "other", "replay_physics")
     print("µs per control step of the best full run (replay_physics: the same run replayed)")

@@ -67,7 +67,11 @@ class Target:
         return f"{head}, not met"
 
 
-def report(targets: Iterable[Target]) -> tuple[list[str], dict[str, str]]:
-    """Printable lines, and each target's verdict by name (for the JSON line)."""
+def report(heading: str, targets: Iterable[Target]) -> dict[str, str]:
+    """Print ``heading`` and a line per target; each target's verdict by name (for the
+    benchmark's JSON line)."""
     targets = list(targets)
-    return [t.line() for t in targets], {t.name: t.verdict for t in targets}
+    print(heading)
+    for t in targets:
+        print(f"  {t.line()}")
+    return {t.name: t.verdict for t in targets}

@@ -569,18 +569,16 @@ def main() -> None:
     for g in ROUND_GROUPS:
         print(f"{g:14}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med[base[g]]:26.2f}")
     # The bus cannot beat bare Zenoh carrying its traffic: that bounds p99 and the round.
-    lines, verdicts = report(
+    verdicts = report(
+        "targets:",
         [
             Target("bus_overhead_p50", "<=", 1.3, bus[0] / zen[0]),
             Target("bus_p99_us", "<", 1000.0, bus[1], zen[1], "zenoh_p99_us"),
             Target(
                 "round_15_ms", "<", 5.0, med["bus"], med["zenoh_scoped"], "round_15_zenoh_scoped_ms"
             ),
-        ]
+        ],
     )
-    print("targets:")
-    for line in lines:
-        print(f"  {line}")
     print(
         json.dumps(
             {

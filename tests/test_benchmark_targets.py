@@ -49,13 +49,16 @@ def test_strict_bounds_are_strict() -> None:
     assert t.verdict == targets.OUT_OF_REACH
 
 
-def test_report_gives_lines_and_verdicts_by_name() -> None:
-    lines, verdicts = targets.report(
-        [Target("a", ">=", 1.0, 2.0), Target("b", "<", 1.0, 2.0, 3.0, "bare_b")]
+def test_report_prints_each_line_and_gives_verdicts_by_name(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    verdicts = targets.report(
+        "targets:", [Target("a", ">=", 1.0, 2.0), Target("b", "<", 1.0, 2.0, 3.0, "bare_b")]
     )
-    assert lines == [
-        "a >= 1: 2, met",
-        "b < 1: 2, out of reach on this machine: the baseline bare_b is 3 in the same run",
+    assert capsys.readouterr().out.splitlines() == [
+        "targets:",
+        "  a >= 1: 2, met",
+        "  b < 1: 2, out of reach on this machine: the baseline bare_b is 3 in the same run",
     ]
     assert verdicts == {"a": targets.MET, "b": targets.OUT_OF_REACH}
 
