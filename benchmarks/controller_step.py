@@ -27,6 +27,7 @@ from coopnav.core import (
     RobotController,
 )
 from coopnav.core.config import MotionConfig
+from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 
 def make_inputs(n: int, steps: int, seed: int) -> list[list[Perception]]:
@@ -51,6 +52,7 @@ def per_robot_step_us(n: int, cfg: ControllerConfig, steps: int = 600) -> float:
             i,
             Mounting(math.cos(2 * math.pi * i / n) * 0.5, math.sin(2 * math.pi * i / n) * 0.3, 0.5),
             cfg,
+            limits=LIMITS,
         )
         for i in range(n)
     ]

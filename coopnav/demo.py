@@ -25,6 +25,7 @@ from coopnav.core import (
     load_config,
 )
 from coopnav.core.geometry import circular_std
+from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 
 class Chain:
@@ -45,6 +46,7 @@ class Chain:
                 Mounting(x_m=0.5 - i / max(1, n - 1), y_m=0.0, half_length_m=0.5),
                 self.cfg,
                 initial_heading_rad=init[i],
+                limits=LIMITS,
             )
             for i in range(n)
         ]

@@ -28,6 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.core.config import ConfigError, load_config
+from coopnav.transport.zenoh_session import add_zenoh_options
+
+
+# What ``pip install 'coopnav[sim]'`` adds to the base install.
+SIM_EXTRA = frozenset({"pybullet", "matplotlib", "mcap", "rich"})
 
 
 class UserError(Exception):
@@ -108,8 +113,8 @@ def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
         args,
         config=cfg,
         out_dir=args.out,
-        bus=BusConfig(selection=getattr(args, "neighbour_selection", "nearest")),
-        gui=getattr(args, "gui", False),
+        bus=BusConfig(selection=args.neighbour_selection),
+        gui=args.gui,
     )
     distance = spec.arena.distance_to_goal(args.goal)
     return _with_progress(not quiet, distance, lambda p: run_team(spec, progress=p))
@@ -180,25 +185,13 @@ def cmd_arena(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    ns = argparse.Namespace(
-        arena=None,
-        arena_seed=args.arena_seed,
-        goal=args.goal,
-        robots=3,
-        fail=0,
-        seed=0,
-        max_time_s=None,
-        config=None,
-        negotiation=None,
-        out=args.out,
-        json=False,
-    )
     print(
-        f"coopnav demo: 3 robots carry a payload through random arena {args.arena_seed} "
-        f"to goal {args.goal} (pybullet, one agent per robot)...",
+        f"coopnav demo: {args.robots} robots carry a payload through "
+        f"{args.arena or f'random arena {args.arena_seed or 1}'} to goal {args.goal} "
+        "(pybullet, one agent per robot)...",
         flush=True,
     )
-    result = _run(ns, quiet=False)
+    result = _run(args, quiet=False)
     print(summary_paragraph(result, args.out))
     return 0 if result["reached"] else 1
 
@@ -320,7 +313,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_world(args: argparse.Namespace) -> int:
     from coopnav.transport.auth import TeamKey, TeamKeyError
-    from coopnav.transport.zenoh_session import ZenohConfigError, open_session
+    from coopnav.transport.zenoh_session import ZenohConfigError, session_from_options
     from sim_harness.world_server import WorldServer
 
     spec = _team_spec(args)
@@ -329,7 +322,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     except TeamKeyError as exc:
         raise UserError(str(exc)) from None
     try:
-        session = open_session(args.zenoh_config, args.listen, args.connect)
+        session = session_from_options(args)
     except ZenohConfigError as exc:
         raise UserError(str(exc)) from None
     try:
@@ -350,59 +343,77 @@ def cmd_world(args: argparse.Namespace) -> int:
     return _print_result(args, result)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="coopnav-sim", description="Run robot teams in pybullet.")
-    ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
-    sub = ap.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run one team to one goal")
-    run.add_argument("--arena", type=Path, help="arena JSON file")
-    run.add_argument("--arena-seed", type=int, help="random arena from this seed (default 1)")
-    run.add_argument("--goal", type=int, default=0, help="goal number in the arena")
-    run.add_argument("--robots", type=int, default=3)
-    run.add_argument("--fail", type=int, default=0, help="number of failed robots")
-    run.add_argument("--seed", type=int, default=0, help="noise, loss and failure seed")
-    run.add_argument(
+def _team_options(
+    *, goal: int = 0, robots: int | None = 3, out: Path | None = None
+) -> argparse.ArgumentParser:
+    """The options of a team run (``run``, ``world``, ``demo``): the arena, the goal, the
+    team and its failures, the seed, the time limit, the output. ``robots=None``: the
+    option is required."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("team run")
+    g.add_argument("--arena", type=Path, help="arena JSON file")
+    g.add_argument("--arena-seed", type=int, help="random arena from this seed (default 1)")
+    g.add_argument("--goal", type=int, default=goal, help="goal number in the arena")
+    if robots is None:
+        g.add_argument("--robots", type=int, required=True, help="robots in the team")
+    else:
+        g.add_argument("--robots", type=int, default=robots, help="robots in the team")
+    g.add_argument("--fail", type=int, default=0, help="number of failed robots")
+    g.add_argument("--seed", type=int, default=0, help="noise, loss and failure seed")
+    g.add_argument(
         "--max-time-s",
         type=float,
         default=None,
         help="time limit (default grows with the distance to the goal)",
     )
-    run.add_argument("--config", type=Path, help="controller configuration (TOML or JSON)")
-    run.add_argument(
+    g.add_argument(
+        "--out", type=Path, default=out, help="write result.json, record.mcap, trajectory.png"
+    )
+    return p
+
+
+def _controller_options(p: argparse.ArgumentParser) -> None:
+    """The in-process controller's options (``run``, ``demo``)."""
+    p.add_argument("--config", type=Path, help="controller configuration (TOML or JSON)")
+    p.add_argument(
         "--negotiation",
         choices=["paper", "ferrante", "average", "none"],
         help="override the configuration's negotiation scheme",
     )
-    run.add_argument(
+    p.add_argument(
         "--neighbour-selection",
         choices=["nearest", "ring"],
         default="nearest",
         help="how each robot picks its two neighbours",
     )
-    run.add_argument("--out", type=Path, help="write result.json, record.mcap, trajectory.png")
+    p.add_argument("--gui", action="store_true", help="pybullet GUI (needs a display)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="coopnav-sim", description="Run robot teams in pybullet.")
+    ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one team to one goal", parents=[_team_options()])
+    _controller_options(run)
     run.add_argument("--json", action="store_true", help="print the result as one JSON line")
-    run.add_argument("--gui", action="store_true", help="pybullet GUI (needs a display)")
     run.set_defaults(func=cmd_run)
     arena = sub.add_parser("arena", help="write a random arena file to edit")
     arena.add_argument("--seed", type=int, required=True)
     arena.add_argument("--out", type=Path, required=True)
     arena.set_defaults(func=cmd_arena)
-    demo = sub.add_parser("demo", help="the main job: a 3-robot team through a random arena")
-    demo.add_argument("--out", type=Path, default=Path("out/demo"))
-    demo.add_argument("--arena-seed", type=int, default=1)
-    demo.add_argument("--goal", type=int, default=1)
+    demo = sub.add_parser(
+        "demo",
+        help="the main job: a 3-robot team through a random arena",
+        parents=[_team_options(goal=1, out=Path("out/demo"))],
+    )
+    _controller_options(demo)
     demo.set_defaults(func=cmd_demo)
     world = sub.add_parser(
-        "world", help="serve one team's world to agent processes (coopnav-agent --hal sim)"
+        "world",
+        help="serve one team's world to agent processes (coopnav-agent --hal sim)",
+        parents=[_team_options(robots=None)],
     )
-    world.add_argument("--arena", type=Path, help="arena JSON file")
-    world.add_argument("--arena-seed", type=int, help="random arena from this seed (default 1)")
-    world.add_argument("--goal", type=int, default=0, help="goal number in the arena")
-    world.add_argument("--robots", type=int, required=True)
     world.add_argument("--team", required=True, help="the agents' team name")
-    world.add_argument("--fail", type=int, default=0, help="robots failed from the start")
-    world.add_argument("--seed", type=int, default=0, help="sensor noise and failure seed")
-    world.add_argument("--max-time-s", type=float, default=None)
     mode = world.add_mutually_exclusive_group()
     mode.add_argument(
         "--lockstep",
@@ -422,11 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument(
         "--join-timeout-s", type=float, default=30.0, help="wait this long for agents at start"
     )
-    world.add_argument("--zenoh-config", type=Path, help="Zenoh configuration file, unchanged")
-    world.add_argument("--connect", action="append", default=[], help="Zenoh endpoint")
-    world.add_argument("--listen", action="append", default=[], help="Zenoh endpoint")
-    world.add_argument("--team-key", type=Path, help="file with the team's shared secret")
-    world.add_argument("--out", type=Path, help="write result.json, record.mcap, trajectory.png")
+    add_zenoh_options(world)
     world.add_argument("--json", action="store_true", help="print the result as one JSON line")
     world.set_defaults(func=cmd_world)
     rp = sub.add_parser(
@@ -495,6 +502,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted; the record written so far is complete", file=sys.stderr)
         return 130
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").split(".")[0] not in SIM_EXTRA:
+            raise
+        print(
+            f"error: coopnav-sim needs {exc.name}, which comes with the simulation extra: "
+            "pip install 'coopnav[sim]'",
+            file=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":

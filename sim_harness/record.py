@@ -24,8 +24,41 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from pydantic_core import from_json, to_json
 
+from coopnav.transport.world_messages import HeardWire, TickReport
+
 _NUM = {"type": "number"}
 _NUM_OR_NULL = {"type": ["number", "null"]}
+
+# A robot's row in /robots: its pose and velocity (the world's), then what its controller
+# saw and decided that tick (a TickReport's fields but ``heard``), then the command sent.
+POSE_FIELDS = ("x_m", "y_m", "yaw_rad", "vx_mps", "vy_mps")
+CONTROL_FIELDS = tuple(f for f in TickReport.model_fields if f != "heard")
+COMMAND_FIELDS = ("steering_rad", "drive_force_n")
+HEARD_FIELDS = tuple(HeardWire.model_fields)
+
+
+def _json_types(schema: dict[str, Any]) -> set[str]:
+    """The JSON types a pydantic field's schema admits (an enum of strings is a string)."""
+    if "anyOf" in schema:
+        return set().union(*(_json_types(s) for s in schema["anyOf"]))
+    if "$ref" in schema:  # the only referenced definitions here are string enums
+        return {"string"}
+    if "enum" in schema:
+        return {"integer" if isinstance(v, int) else "string" for v in schema["enum"]}
+    return {schema["type"]}
+
+
+def _properties(model: type[Any], fields: tuple[str, ...], nullable: bool) -> dict[str, Any]:
+    """The fields' JSON types from the model's own schema (``nullable``: each may also be
+    null, as a robot's row is for a robot that did not report that tick)."""
+    props = model.model_json_schema()["properties"]
+    out = {}
+    for f in fields:
+        kinds = _json_types(props[f]) | ({"null"} if nullable else set())
+        out[f] = {"type": sorted(kinds) if len(kinds) > 1 else kinds.pop()}
+    return out
+
+
 SCHEMAS: dict[str, dict[str, Any]] = {
     "/run": {
         "type": "object",
@@ -69,20 +102,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                     "properties": {
                         "id": {"type": "integer"},
                         "failed": {"type": "boolean"},
-                        "x_m": _NUM,
-                        "y_m": _NUM,
-                        "yaw_rad": _NUM,
-                        "vx_mps": _NUM,
-                        "vy_mps": _NUM,
-                        "d_obs_m": _NUM_OR_NULL,
-                        "theta_obs_rad": _NUM_OR_NULL,
-                        "light_bearing_rad": _NUM_OR_NULL,
-                        "theta_social_rad": _NUM_OR_NULL,
-                        "state": {"type": ["string", "null"]},
-                        "backtrack_dir": {"type": ["integer", "null"]},
-                        "heading_error_rad": _NUM_OR_NULL,
-                        "steering_rad": _NUM_OR_NULL,
-                        "drive_force_n": _NUM_OR_NULL,
+                        **dict.fromkeys(POSE_FIELDS, _NUM),
+                        **_properties(TickReport, CONTROL_FIELDS, nullable=True),
+                        **dict.fromkeys(COMMAND_FIELDS, _NUM_OR_NULL),
                     },
                 },
             },
@@ -99,11 +121,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                     "type": "object",
                     "properties": {
                         "receiver": {"type": "integer"},
-                        "sender": {"type": "integer"},
-                        "seq": {"type": "integer"},
-                        "theta_social_rad": _NUM,
-                        "d_obs_m": _NUM_OR_NULL,
-                        "state": {"type": "string"},
+                        **_properties(HeardWire, HEARD_FIELDS, nullable=False),
                     },
                 },
             },

@@ -1,34 +1,46 @@
-"""One team run: a world, one agent per robot, the in-memory bus, the record.
+"""One team run: a world, its robots' commands each control step, the record, the result.
 
-The agents are the same runtime that runs one per process on robots; here
-they are ticked in robot-number order each control step (lock-step), with
-neighbour messages over a range-limited in-memory bus.
+``run_loop`` is the loop of every team run; a ``TeamDriver`` supplies how one
+tick's commands are obtained. ``run_team`` drives it with in-process agents
+(``InProcessAgents``: the same runtime that runs one per process on robots,
+ticked in robot-number order each control step, with neighbour messages over
+a range-limited in-memory bus); the world server (``sim_harness.world_server``)
+drives it with agent processes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import tempfile
 import time
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from coopnav.agent import Agent, AgentFault, TickRecord
+from coopnav.agent import Agent, AgentFault
 from coopnav.core import ControllerConfig, RobotController
 from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.noise import NoiseConfig, NoisyHAL
-from coopnav.hal.sim import SimDriveConfig, SimHAL, SimHALConfig, SimSensorConfig
+from coopnav.hal.registry import make_hal
+from coopnav.hal.sim import SimDriveConfig, SimHALConfig, SimSensorConfig
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.memory import InMemoryNetwork
 from coopnav.transport.world_messages import TickReport
 from sim_harness.arena import Arena
 from sim_harness.metrics import compute_metrics
-from sim_harness.record import RunRecorder, load_record
+from sim_harness.record import (
+    COMMAND_FIELDS,
+    CONTROL_FIELDS,
+    HEARD_FIELDS,
+    RunRecorder,
+    load_record,
+)
 from sim_harness.world import PhysicsConfig, World
 
 TEAM = "sim"
@@ -76,12 +88,14 @@ def _robot_row(
     world: World,
     k: int,
     failed: bool,
-    report: TickRecord | TickReport | None,
+    report: TickReport | None,
     sent: ActuatorCommand | None,
 ) -> dict[str, Any]:
+    """Robot ``k``'s row of /robots: its pose (the world's), then what its controller saw
+    and did this tick (all None without a report); the fields are the record's schema."""
     x, y, yaw = world.io.poses[k]
     vx, vy = world.robot_velocity(k)
-    return {
+    row: dict[str, Any] = {
         "id": k,
         "failed": failed,
         "x_m": x,
@@ -89,82 +103,27 @@ def _robot_row(
         "yaw_rad": yaw,
         "vx_mps": vx,
         "vy_mps": vy,
-        **_control_row(report, sent),
     }
-
-
-def _control_row(
-    report: TickRecord | TickReport | None, sent: ActuatorCommand | None
-) -> dict[str, Any]:
-    """What the robot's controller saw and did this tick (all None without a report)."""
     if report is None or sent is None:
-        return dict.fromkeys(_CONTROL_FIELDS)
-    if isinstance(report, TickRecord):  # an in-process tick: read it directly
-        out = report.output
-        obs = out.obstacle
-        light = report.frame.light
-        err = out.heading_error_rad
-        return {
-            "d_obs_m": None if obs is None else obs.d_obs_m,
-            "theta_obs_rad": None if obs is None else obs.theta_obs_rad,
-            "light_bearing_rad": None if light is None else light.bearing_rad,
-            "theta_social_rad": out.theta_social_rad,
-            "state": out.state.value,
-            "backtrack_dir": out.message.backtrack_dir,
-            "heading_error_rad": err if err is not None and math.isfinite(err) else None,
-            "steering_rad": sent.steering_rad,
-            "drive_force_n": sent.drive_force_n,
-        }
-    return {
-        "d_obs_m": report.d_obs_m,
-        "theta_obs_rad": report.theta_obs_rad,
-        "light_bearing_rad": report.light_bearing_rad,
-        "theta_social_rad": report.theta_social_rad,
-        "state": report.state.value,
-        "backtrack_dir": report.backtrack_dir,
-        "heading_error_rad": report.heading_error_rad,
-        "steering_rad": sent.steering_rad,
-        "drive_force_n": sent.drive_force_n,
-    }
+        row.update(dict.fromkeys(CONTROL_FIELDS + COMMAND_FIELDS))
+        return row
+    for f in CONTROL_FIELDS:
+        v = getattr(report, f)
+        row[f] = v.value if isinstance(v, StrEnum) else v
+    row["steering_rad"] = sent.steering_rad
+    row["drive_force_n"] = sent.drive_force_n
+    return row
 
 
-def _heard_rows(k: int, report: TickRecord | TickReport) -> list[dict[str, Any]]:
-    if isinstance(report, TickRecord):
-        return [
-            {
-                "receiver": k,
-                "sender": m.state.robot_id,
-                "seq": m.seq,
-                "theta_social_rad": m.state.theta_social_rad,
-                "d_obs_m": m.state.d_obs_m,
-                "state": m.state.state.value,
-            }
-            for m in report.heard
-        ]
-    return [
-        {
-            "receiver": k,
-            "sender": h.sender,
-            "seq": h.seq,
-            "theta_social_rad": h.theta_social_rad,
-            "d_obs_m": h.d_obs_m,
-            "state": h.state.value,
-        }
-        for h in report.heard
-    ]
-
-
-_CONTROL_FIELDS = (
-    "d_obs_m",
-    "theta_obs_rad",
-    "light_bearing_rad",
-    "theta_social_rad",
-    "state",
-    "backtrack_dir",
-    "heading_error_rad",
-    "steering_rad",
-    "drive_force_n",
-)
+def _heard_rows(k: int, report: TickReport) -> list[dict[str, Any]]:
+    rows = []
+    for h in report.heard:
+        row: dict[str, Any] = {"receiver": k}
+        for f in HEARD_FIELDS:
+            v = getattr(h, f)
+            row[f] = v.value if isinstance(v, StrEnum) else v
+        rows.append(row)
+    return rows
 
 
 class RunLog:
@@ -215,7 +174,7 @@ class RunLog:
 
     def step(
         self,
-        reports: dict[int, tuple[TickRecord | TickReport, ActuatorCommand]],
+        reports: dict[int, tuple[TickReport, ActuatorCommand]],
         dead: Collection[int],
     ) -> float:
         """Record the current step (before physics advances); returns the goal distance."""
@@ -352,84 +311,153 @@ def make_world(spec: RunSpec) -> World:
 def robot_hal(spec: RunSpec, world: World, k: int) -> NoisyHAL:
     """Robot ``k``'s HAL in this world: the sim backend with the run's sensor noise."""
     return NoisyHAL(
-        SimHAL(SimHALConfig(robot_id=k), world.io), spec.noise, seed=spec.seed * 1000 + k
+        make_hal(SimHALConfig(robot_id=k), port=world.io), spec.noise, seed=spec.seed * 1000 + k
     )
+
+
+Reports = dict[int, tuple[TickReport, ActuatorCommand]]
+
+
+class TeamDriver(Protocol):
+    """How a run's robots are driven: everything the run loop leaves to its caller.
+
+    ``begin`` sets the robots up in the new world; ``commands`` obtains one tick's
+    commands (applied to the world's robots before it returns) and what each robot
+    that answered reported; ``end`` is told why the run ended, before ``close``."""
+
+    dead: set[int]  # robots that are failed now (recorded as such)
+    faults: list[str]
+
+    def begin(self, world: World, failed: list[int]) -> None: ...
+    def commands(self, world: World) -> Reports: ...
+    def end(self, reason: str) -> None: ...
+    def close(self) -> None: ...
+    def extra(self) -> dict[str, Any]: ...
+
+
+def run_loop(
+    spec: RunSpec,
+    driver: TeamDriver,
+    out_dir: Path | None,
+    progress: Callable[[float, float, float], None] | None = None,
+) -> dict[str, Any]:
+    """Run one team to one goal: the world, the driver's commands each control step, the
+    record, and the result computed from the record. The one loop of every team run
+    (in-process agents, or agent processes served by the world server).
+
+    ``out_dir``: where result.json, record.mcap and the plot go (None: a temporary
+    folder, and no files kept). ``progress(t_s, max_time_s, distance_to_goal_m)`` is
+    called about once per simulated second."""
+    max_time, failed = run_limits(spec)
+    with _output_dir(out_dir) as out:
+        wall0 = time.perf_counter()
+        world = make_world(spec)
+        reached = False
+        reason = "stopped"
+        try:
+            driver.begin(world, failed)
+            log = RunLog(spec, world, failed, max_time, out)
+            try:
+                steps_per_s = int(spec.physics.control_hz)
+                while world.t_s < max_time:
+                    t0 = time.perf_counter()
+                    reports = driver.commands(world)
+                    log.wall_s["agents"] += time.perf_counter() - t0
+                    gd = log.step(reports, driver.dead)
+                    if gd <= spec.arena.goal_radius_m:
+                        reached = True
+                        break
+                    world.step()
+                    log.closed_collisions()
+                    if progress is not None and world.steps % steps_per_s == 0:
+                        progress(world.t_s, max_time, gd)
+                reason = "reached" if reached else "time_limit"
+                log.finish(reached, time.perf_counter() - wall0, driver.faults, **driver.extra())
+            finally:
+                log.close()
+        finally:
+            try:
+                driver.end(reason)
+            finally:
+                driver.close()
+                world.close()
+        return log.result(wall0, driver.faults, write_files=out_dir is not None, **driver.extra())
+
+
+@contextlib.contextmanager
+def _output_dir(out_dir: Path | None) -> Iterator[Path]:
+    """``out_dir``, created, or a temporary folder removed afterwards."""
+    if out_dir is None:
+        with tempfile.TemporaryDirectory(prefix="coopnav-run-") as tmp:
+            yield Path(tmp)
+        return
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    yield out
+
+
+class InProcessAgents:
+    """A batch run's driver: one agent per robot in this process, ticked in robot-number
+    order each control step (lock-step), over a range-limited in-memory bus."""
+
+    def __init__(self, spec: RunSpec) -> None:
+        self.spec = spec
+        self.network = InMemoryNetwork(
+            TEAM, spec.robots, spec.bus, spec.latency_ticks, spec.loss, seed=spec.seed
+        )
+        self.agents: dict[int, Agent] = {}
+        self.dead: set[int] = set()
+        self.faults: list[str] = []
+
+    def begin(self, world: World, failed: list[int]) -> None:
+        spec = self.spec
+        yaw0 = math.radians(spec.arena.start.yaw_deg)
+        self.dead = set(failed)
+        for k, place in enumerate(world.layout.places):
+            if k in failed:
+                world.io.fail(k)
+                continue
+            ctrl = RobotController(k, place.mounting, spec.config, initial_heading_rad=yaw0)
+            agent = Agent(
+                k, TEAM, robot_hal(spec, world, k), self.network.endpoint(k), ctrl, incarnation=k
+            )
+            self.agents[k] = agent
+            agent.start()
+
+    def commands(self, world: World) -> Reports:
+        reports: Reports = {}
+        agents = self.agents
+        for k in list(agents):
+            try:
+                rec = agents[k].tick()
+            except AgentFault as exc:
+                self.faults.append(str(exc))
+                world.io.fail(k)
+                self.dead.add(k)
+                agents.pop(k).close()
+                continue
+            reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+        if not agents and not reports:
+            world.io.sense(0)  # keep poses fresh for the record
+        self.network.step()
+        return reports
+
+    def end(self, reason: str) -> None:
+        pass
+
+    def close(self) -> None:
+        for a in self.agents.values():
+            a.close()
+
+    def extra(self) -> dict[str, Any]:
+        return {}
 
 
 def run_team(
     spec: RunSpec, progress: Callable[[float, float, float], None] | None = None
 ) -> dict[str, Any]:
-    """Run one team to one goal; returns the result (metrics from the record).
-
-    ``progress(t_s, max_time_s, distance_to_goal_m)`` is called about once per
-    simulated second.
-    """
+    """Run one team to one goal with in-process agents; returns the result (metrics
+    from the record). ``progress(t_s, max_time_s, distance_to_goal_m)`` is called about
+    once per simulated second."""
     spec = with_team_size(spec)
-    arena = spec.arena
-    max_time, failed = run_limits(spec)
-    tmp = None
-    if spec.out_dir is None:
-        tmp = tempfile.TemporaryDirectory(prefix="coopnav-run-")
-        out_dir = Path(tmp.name)
-    else:
-        out_dir = Path(spec.out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-    wall0 = time.perf_counter()
-    world = make_world(spec)
-    network = InMemoryNetwork(
-        TEAM, spec.robots, spec.bus, spec.latency_ticks, spec.loss, seed=spec.seed
-    )
-    yaw0 = math.radians(arena.start.yaw_deg)
-    agents: dict[int, Agent] = {}
-    for k, place in enumerate(world.layout.places):
-        if k in failed:
-            world.io.fail(k)
-            continue
-        ctrl = RobotController(k, place.mounting, spec.config, initial_heading_rad=yaw0)
-        agents[k] = Agent(
-            k, TEAM, robot_hal(spec, world, k), network.endpoint(k), ctrl, incarnation=k
-        )
-        agents[k].start()
-    faults: list[str] = []
-    reached = False
-    dead = set(failed)
-    try:
-        log = RunLog(spec, world, failed, max_time, out_dir)
-        try:
-            steps_per_s = int(spec.physics.control_hz)
-            while world.t_s < max_time:
-                reports: dict[int, tuple[TickRecord | TickReport, ActuatorCommand]] = {}
-                t0 = time.perf_counter()
-                for k in list(agents):
-                    try:
-                        tr = agents[k].tick()
-                    except AgentFault as exc:
-                        faults.append(str(exc))
-                        world.io.fail(k)
-                        dead.add(k)
-                        agents.pop(k).close()
-                        continue
-                    reports[k] = (tr, tr.sent)
-                if not agents and not reports:
-                    world.io.sense(0)  # keep poses fresh for the record
-                network.step()
-                log.wall_s["agents"] += time.perf_counter() - t0
-                gd = log.step(reports, dead)
-                if gd <= arena.goal_radius_m:
-                    reached = True
-                    break
-                world.step()
-                log.closed_collisions()
-                if progress is not None and world.steps % steps_per_s == 0:
-                    progress(world.t_s, max_time, gd)
-            log.finish(reached, time.perf_counter() - wall0, faults)
-        finally:
-            log.close()
-    finally:
-        for a in agents.values():
-            a.close()
-        world.close()
-    result = log.result(wall0, faults, write_files=spec.out_dir is not None)
-    if tmp is not None:
-        tmp.cleanup()
-    return result
+    return run_loop(spec, InProcessAgents(spec), spec.out_dir, progress)

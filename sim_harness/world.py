@@ -19,14 +19,14 @@ import pybullet as pb
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from coopnav.hal.sim.config_sim import SimDriveConfig, SimSensorConfig
-from coopnav.hal.sim.pybullet_io import (
+from sim_harness.arena import Arena
+from sim_harness.pybullet_io import (
     GROUP_GROUND,
     GROUP_OBSTACLE,
     GROUP_TEAM,
     PybulletTeamIO,
     RobotBody,
 )
-from sim_harness.arena import Arena
 from sim_harness.team import ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, TeamLayout, team_layout
 
 STEER_L, WHEEL_L, STEER_R, WHEEL_R, CASTER = range(5)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import math
-import tempfile
 import threading
 import time
 from collections import Counter, deque
@@ -49,7 +48,9 @@ from coopnav.transport.world_messages import (
     decode_world,
     encode_world,
 )
-from sim_harness.run import RunLog, RunSpec, make_world, robot_hal, run_limits
+from coopnav.transport.zenoh_session import undeclare_all
+from sim_harness.run import RunSpec, robot_hal, run_loop
+from sim_harness.world import World
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +107,9 @@ class WorldServer:
         self._inbox: deque[tuple[str, Any]] = deque()
         self._cv = threading.Condition()
         self.tick = -1
+        self.served: dict[int, Served] = {}
+        self.dead: set[int] = set()
+        self._entities: list[Any] = []
 
     # -- Zenoh threads: decode, check and queue ----------------------------
     def _payload(self, sample: zenoh.Sample) -> bytes | None:
@@ -209,25 +213,14 @@ class WorldServer:
     def _publish_frames(self) -> None:
         for k, s in self.served.items():
             frame: SensorFrame = s.hal.read()
-            msg = SenseMessage.model_construct(
-                v=1,
+            msg = SenseMessage.of_frame(
+                frame,
                 team=self.team,
                 robot_id=k,
                 tick=self.tick,
-                t_s=frame.stamp_s,
-                yaw_rad=frame.yaw_rad,
-                position_m=frame.position_m,
-                angles_rad=frame.scan.angles_rad.tolist(),
-                ranges_m=[
-                    r if math.isfinite(r) and r >= 0.0 else None
-                    for r in frame.scan.ranges_m.tolist()
-                ],
-                light_bearing_rad=None if frame.light is None else frame.light.bearing_rad,
-                light_intensity=None if frame.light is None else frame.light.intensity,
                 mounting=s.mounting,
                 team_size=self.spec.robots,
-                steering_limit_rad=s.hal.limits.steering_limit_rad,
-                max_drive_force_n=s.hal.limits.max_drive_force_n,
+                limits=s.hal.limits,
             )
             self._put(keys.sense_key(self.team, k), encode_world(msg))
 
@@ -280,24 +273,13 @@ class WorldServer:
             self.events.append(f"robots {missing} had no agent at the start")
             self.faults.append(f"robots {missing}: no agent at the start")
 
-    def run(
-        self,
-        out_dir: Path | None = None,
-        progress: Callable[[float, float, float], None] | None = None,
-    ) -> dict[str, Any]:
+    # -- the run loop's driver (sim_harness.run.TeamDriver) ------------------
+    def begin(self, world: World, failed: list[int]) -> None:
+        """Serve every robot that is not failed from the start; wait for the agents."""
         spec = self.spec
-        max_time, failed = run_limits(spec)
-        tmp = None
-        if out_dir is None:
-            tmp = tempfile.TemporaryDirectory(prefix="coopnav-world-")
-            out = Path(tmp.name)
-        else:
-            out = Path(out_dir)
-            out.mkdir(parents=True, exist_ok=True)
-        wall0 = time.perf_counter()
-        self.world = world = make_world(spec)
-        self.dead: set[int] = set(range(spec.robots))
-        self.served: dict[int, Served] = {}
+        self.world = world
+        self.dead = set(range(spec.robots))
+        self.served = {}
         for k, place in enumerate(world.layout.places):
             world.io.fail(k)  # until its agent answers
             if k in failed:
@@ -305,20 +287,9 @@ class WorldServer:
             hal = robot_hal(spec, world, k)
             hal.configure()
             hal.activate()
-            m = place.mounting
-            self.served[k] = Served(
-                hal,
-                MountingWire(
-                    x_m=m.x_m,
-                    y_m=m.y_m,
-                    half_length_m=m.half_length_m,
-                    yaw_rad=m.yaw_rad,
-                    half_width_m=m.half_width_m,
-                ),
-            )
-        team = self.team
-        s = self.session
-        entities = [
+            self.served[k] = Served(hal, MountingWire.of(place.mounting))
+        team, s = self.team, self.session
+        self._entities = [
             s.liveliness().declare_token(keys.world_presence_key(team)),
             s.declare_subscriber(keys.act_wildcard(team), self._on_agent_message),
             s.declare_subscriber(keys.report_wildcard(team), self._on_agent_message),
@@ -326,77 +297,65 @@ class WorldServer:
                 keys.agent_presence_wildcard(team), self._on_presence, history=True
             ),
         ]
-        reached = False
-        reason: Literal["reached", "time_limit", "stopped"] = "stopped"
-        try:
-            runlog = RunLog(spec, world, failed, max_time, out)
-            try:
-                self._join()
-                period = 1.0 / (spec.physics.control_hz * self.rate)
-                next_wall = time.monotonic()
-                steps_per_s = int(spec.physics.control_hz)
-                first = True
-                while world.t_s < max_time:
-                    t0 = time.perf_counter()
-                    if not first:
-                        self.tick += 1
-                        self._publish_frames()
-                    first = False
-                    if self.mode == "lockstep":
-                        self._wait(time.monotonic() + self.deadline_s, self._answered)
-                        for k, sv in self.served.items():
-                            if sv.live and sv.report_tick < self.tick:
-                                self._fail(k, f"no answer within {self.deadline_s:g} s")
-                    else:
-                        next_wall += period
-                        self._wait(next_wall, lambda: False)
-                        now = time.monotonic()
-                        if now - next_wall > 1.0:
-                            next_wall = now  # fell far behind: do not race to catch up
-                        for k, sv in self.served.items():
-                            if sv.live and now - sv.last_answer_wall_s > self.silent_after_s:
-                                self._fail(k, f"silent for {self.silent_after_s:g} s")
-                    # Serving the frames and waiting for the answers (or for the clock).
-                    runlog.wall_s["agents"] += time.perf_counter() - t0
-                    gd = runlog.step(self._records(), self.dead)
-                    if gd <= spec.arena.goal_radius_m:
-                        reached = True
-                        break
-                    world.step()
-                    runlog.closed_collisions()
-                    if progress is not None and world.steps % steps_per_s == 0:
-                        progress(world.t_s, max_time, gd)
-                reason = "reached" if reached else "time_limit"
-                runlog.finish(reached, time.perf_counter() - wall0, self.faults, events=self.events)
-            finally:
-                runlog.close()
-                self._put(
-                    keys.world_end_key(team),
-                    encode_world(EndMessage(team=team, reason=reason)),
-                )
-                # Let the end message reach the agents before the presence token goes,
-                # so they exit as "run ended", not "world server lost".
-                time.sleep(END_GRACE_S)
-        finally:
-            for e in entities:
-                try:
-                    e.undeclare()
-                except Exception as exc:
-                    log.debug("undeclare failed: %s", exc)
-            for sv in self.served.values():
-                sv.hal.close()
-            world.close()
-        result = runlog.result(
-            wall0,
-            self.faults,
-            write_files=out_dir is not None,
-            events=self.events,
-            mode=self.mode,
-            team=team,
-            ticks=self.tick + 1,
-            server_dropped=dict(self.dropped),
-            transport={str(k): sv.bus for k, sv in self.served.items() if sv.bus is not None},
+        self._join()
+        self._period_s = 1.0 / (spec.physics.control_hz * self.rate)
+        self._next_wall = time.monotonic()
+        self._first = True
+
+    def commands(self, world: World) -> dict[int, tuple[TickReport, ActuatorCommand]]:
+        """Serve this tick's frames (tick 0's went out while joining) and apply the
+        commands that come back: until every live agent answered or the deadline
+        (lock-step), or until the wall clock's next period (real time)."""
+        if not self._first:
+            self.tick += 1
+            self._publish_frames()
+        self._first = False
+        if self.mode == "lockstep":
+            self._wait(time.monotonic() + self.deadline_s, self._answered)
+            for k, sv in self.served.items():
+                if sv.live and sv.report_tick < self.tick:
+                    self._fail(k, f"no answer within {self.deadline_s:g} s")
+        else:
+            self._next_wall += self._period_s
+            self._wait(self._next_wall, lambda: False)
+            now = time.monotonic()
+            if now - self._next_wall > 1.0:
+                self._next_wall = now  # fell far behind: do not race to catch up
+            for k, sv in self.served.items():
+                if sv.live and now - sv.last_answer_wall_s > self.silent_after_s:
+                    self._fail(k, f"silent for {self.silent_after_s:g} s")
+        return self._records()
+
+    def end(self, reason: str) -> None:
+        """Tell the agents the run is over, and let that reach them before the presence
+        token goes, so they exit as "run ended", not "world server lost"."""
+        self._put(
+            keys.world_end_key(self.team),
+            encode_world(EndMessage(team=self.team, reason=reason)),
         )
-        if tmp is not None:
-            tmp.cleanup()
-        return result
+        time.sleep(END_GRACE_S)
+
+    def close(self) -> None:
+        undeclare_all(self._entities, log)
+        self._entities = []
+        for sv in self.served.values():
+            sv.hal.close()
+
+    def extra(self) -> dict[str, Any]:
+        return {
+            "events": self.events,
+            "mode": self.mode,
+            "team": self.team,
+            "ticks": self.tick + 1,
+            "server_dropped": dict(self.dropped),
+            "transport": {str(k): sv.bus for k, sv in self.served.items() if sv.bus is not None},
+        }
+
+    def run(
+        self,
+        out_dir: Path | None = None,
+        progress: Callable[[float, float, float], None] | None = None,
+    ) -> dict[str, Any]:
+        """Serve one run to the agents; the result is ``coopnav-sim run``'s, with the
+        server's own fields (events, mode, ticks, drops, each agent's bus counters)."""
+        return run_loop(self.spec, self, out_dir, progress)

@@ -83,7 +83,10 @@ class Agent:
         self._checked_scan: RangeScan | None = None
 
     def start(self) -> None:
+        """Bring the HAL up, give the controller the platform's limits the HAL reports,
+        and activate the HAL."""
         self.hal.configure()
+        self.controller.configure(self.hal.limits)
         self.hal.activate()
 
     def _stop_safely(self, what: str, exc: BaseException) -> AgentFault:

@@ -9,14 +9,17 @@ problem.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 M = TypeVar("M", bound=BaseModel)
+log = logging.getLogger(__name__)
 
 
 class ConfigError(ValueError):
@@ -103,8 +106,9 @@ class NegotiationConfig(_Model):
     )
 
 
-class TransportConfig(_Model):
-    """Cooperative transport behaviour (Fig. 6)."""
+class CooperativeConfig(_Model):
+    """Cooperative transport behaviour (Fig. 6). The file section is ``[cooperative]``
+    (``[transport]``, its former name, is still read and reported as deprecated)."""
 
     alpha: float = Field(
         0.25,
@@ -348,10 +352,9 @@ class FuzzyConfig(_Model):
 
 
 class MotionConfig(_Model):
-    """Platform limits the motion controller scales its normalised outputs to."""
+    """The fuzzy motion controller. Its outputs are normalised; the platform's limits
+    (steering angle, drive force) come from the robot's HAL, not from here."""
 
-    steering_limit_deg: float = Field(35.0, gt=0.0, le=90.0, description="mechanical limit")
-    max_drive_force_n: float = Field(20.0, gt=0.0, description="force at output 1.0")
     fuzzy: FuzzyConfig = Field(default_factory=FuzzyConfig)
     use_surface: bool = Field(
         True,
@@ -379,22 +382,56 @@ class ControllerConfig(_Model):
     )
     sensing: SensingConfig = SensingConfig()
     negotiation: NegotiationConfig = NegotiationConfig()
-    transport: TransportConfig = TransportConfig()
+    cooperative: CooperativeConfig = CooperativeConfig()
     backtrack: BacktrackConfig = BacktrackConfig()
     motion: MotionConfig = MotionConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _former_names(cls, data: Any) -> Any:
+        """Read the former section name; refuse settings that now belong to the HAL."""
+        if not isinstance(data, dict):
+            return data
+        motion = data.get("motion")
+        if isinstance(motion, dict):
+            moved = sorted(k for k in _HAL_OWNED_MOTION_FIELDS if k in motion)
+            if moved:
+                raise ValueError(
+                    f"motion.{moved[0]} is no longer a controller setting: the platform's "
+                    "limits come from the robot's HAL (the sim backend's drive settings, the "
+                    "robot's firmware); remove it from the controller configuration"
+                )
+        if DEPRECATED_SECTION in data:
+            if "cooperative" in data:
+                raise ValueError("give [cooperative] or its former name [transport], not both")
+            data = dict(data)
+            data["cooperative"] = data.pop(DEPRECATED_SECTION)
+        return data
 
     @property
     def control_period_s(self) -> float:
         return 1.0 / self.control_rate_hz
 
 
-def format_validation_error(source: str, err: ValidationError) -> str:
-    """One line per problem: ``source: field.path: message``."""
+# The cooperative-transport section's former name (``coopnav.transport`` is the network).
+DEPRECATED_SECTION = "transport"
+_HAL_OWNED_MOTION_FIELDS = ("steering_limit_deg", "max_drive_force_n")
+
+
+def format_validation_error(
+    source: str, err: ValidationError, given_by: Mapping[str, str] | None = None
+) -> str:
+    """One line per problem: ``source: field.path: message``. ``given_by``: top-level
+    fields that another source set (a command-line option), named instead of ``source``."""
     lines = []
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
         msg = e["msg"].removeprefix("Value error, ")
-        lines.append(f"{source}: {loc}: {msg}")
+        top = str(e["loc"][0]) if e["loc"] else ""
+        if given_by and top in given_by:
+            lines.append(f"{given_by[top]}: {msg}")
+        else:
+            lines.append(f"{source}: {loc}: {msg}")
     return "\n".join(lines)
 
 
@@ -416,17 +453,32 @@ def read_structured_file(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_model(model: type[M], path: str | Path) -> M:
-    """Validate a file against a pydantic model; errors name the file and fields."""
-    data = read_structured_file(path)
+def validate_model(
+    model: type[M], data: Any, source: str, given_by: Mapping[str, str] | None = None
+) -> M:
+    """Validate ``data`` against a pydantic model; ConfigError names ``source`` (or, for a
+    field in ``given_by``, what set it) and the fields."""
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(str(path), exc)) from exc
+        raise ConfigError(format_validation_error(source, exc, given_by)) from None
+
+
+def load_model(model: type[M], path: str | Path) -> M:
+    """Validate a file against a pydantic model; errors name the file and fields."""
+    return validate_model(model, read_structured_file(path), str(path))
 
 
 def load_config(path: str | Path | None) -> ControllerConfig:
     """Load a controller configuration; ``None`` gives the defaults."""
     if path is None:
         return ControllerConfig()
-    return load_model(ControllerConfig, path)
+    data = read_structured_file(path)
+    if DEPRECATED_SECTION in data and "cooperative" not in data:
+        log.warning(
+            "%s: section [%s] is deprecated: call it [cooperative] (the cooperative "
+            "transport behaviour's settings)",
+            path,
+            DEPRECATED_SECTION,
+        )
+    return validate_model(ControllerConfig, data, str(path))

@@ -58,7 +58,7 @@ def proposed_heading(
     - neither: nothing; the robot follows the negotiation.
     """
     tangent = (
-        math.radians(cfg.transport.tangent_deg) if cfg.transport.repulsion == "tangent" else 0.0
+        math.radians(cfg.cooperative.tangent_deg) if cfg.cooperative.repulsion == "tangent" else 0.0
     )
     if obstacle is not None:
         if goal_rad is None:

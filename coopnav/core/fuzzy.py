@@ -1,4 +1,5 @@
-"""Fuzzy motion controller: Mamdani inference, vectorised with numpy.
+"""Fuzzy motion controller: rule-based inference (additive by default, or Mamdani),
+vectorised with numpy.
 
 Inputs: heading error and placement; outputs: normalised steering and force
 (``coopnav.core.config.FuzzyConfig`` documents the variables). The rule base
@@ -78,7 +79,8 @@ class _SetBank:
 
 
 class FuzzyInference:
-    """Exact Mamdani inference of the configured rule base."""
+    """Exact inference of the configured rule base, of the kind it names (``inference``:
+    additive, the default, or mamdani)."""
 
     def __init__(self, cfg: FuzzyConfig) -> None:
         self.cfg = cfg

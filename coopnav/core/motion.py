@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import functools
-import math
 
 from coopnav.core.config import FuzzyConfig, MotionConfig
 from coopnav.core.fuzzy import ControlSurface, FuzzyInference
 from coopnav.core.geometry import wrap
-from coopnav.core.types import DriveCommand, MotionState
+from coopnav.core.types import ActuatorLimits, DriveCommand, MotionState
 
 
 @functools.lru_cache(maxsize=8)
@@ -17,15 +16,20 @@ def _surface_for(fuzzy_json: str) -> ControlSurface:
 
 
 class MotionController:
-    """Fuzzy steering and force, scaled to the platform's limits.
+    """Fuzzy steering and force, scaled to the platform's limits (``limits``, which
+    the robot's HAL reports).
 
     The control surface is shared by every controller with the same fuzzy
     configuration (it is built once per process).
     """
 
-    def __init__(self, cfg: MotionConfig, backtrack_force_fraction: float) -> None:
+    def __init__(
+        self, cfg: MotionConfig, backtrack_force_fraction: float, limits: ActuatorLimits
+    ) -> None:
         self.cfg = cfg
-        self._limit_rad = math.radians(cfg.steering_limit_deg)
+        self.limits = limits
+        self._limit_rad = limits.steering_limit_rad
+        self._max_force_n = limits.max_drive_force_n
         self._backtrack_fraction = backtrack_force_fraction
         if cfg.use_surface:
             self._infer = _surface_for(cfg.fuzzy.model_dump_json())
@@ -52,10 +56,10 @@ class MotionController:
         error = wrap(theta_social_rad - team_yaw_rad)
         steer_n, force_n = self._infer(error, placement)
         if state is MotionState.BACKTRACK:
-            force = backtrack_dir * self._backtrack_fraction * self.cfg.max_drive_force_n
+            force = backtrack_dir * self._backtrack_fraction * self._max_force_n
             steer = steer_n if backtrack_dir > 0 else -steer_n
         else:
-            force = force_n * self.cfg.max_drive_force_n
+            force = force_n * self._max_force_n
             steer = steer_n
         steering = max(-self._limit_rad, min(self._limit_rad, steer * self._limit_rad))
         return DriveCommand(steering_rad=steering, drive_force_n=force), error

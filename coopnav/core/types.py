@@ -153,3 +153,51 @@ class ControlOutput:
     goal_bearing_rad: float | None
     obstacle: ObstacleEstimate | None
     neighbours_used: tuple[int, ...] = field(default=())
+
+
+@dataclass(frozen=True, slots=True)
+class SensorFrame:
+    """All of one robot's readings at one instant.
+
+    ``scan``: range sensor, body frame; ``light``: goal light, ``None`` when
+    not seen; ``yaw_rad``: compass heading of the robot body; ``position_m``:
+    the robot's position estimate (x, y) if the platform has one (used only to
+    pick neighbours by communication range).
+    """
+
+    stamp_s: float
+    scan: RangeScan
+    light: LightReading | None
+    yaw_rad: float
+    position_m: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorCommand:
+    """Steering angle of the front wheels (positive left) and signed drive force."""
+
+    steering_rad: float
+    drive_force_n: float
+
+    @staticmethod
+    def stop() -> ActuatorCommand:
+        return ActuatorCommand(0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorLimits:
+    """The platform's limits: steering angle either side of straight, and drive force.
+
+    Reported by the robot's HAL (``RobotHAL.limits``); the controller scales its
+    outputs to them (``RobotController.configure``)."""
+
+    steering_limit_rad: float
+    max_drive_force_n: float
+
+    def clip(self, cmd: ActuatorCommand) -> ActuatorCommand:
+        s, f = cmd.steering_rad, cmd.drive_force_n
+        if not (math.isfinite(s) and math.isfinite(f)):
+            # A non-finite command is never passed to the hardware.
+            return ActuatorCommand.stop()
+        lim, fmax = self.steering_limit_rad, self.max_drive_force_n
+        return ActuatorCommand(min(lim, max(-lim, s)), min(fmax, max(-fmax, f)))

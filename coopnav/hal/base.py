@@ -25,13 +25,34 @@ from __future__ import annotations
 import abc
 import contextlib
 import math
-from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
 
 import numpy as np
 
-from coopnav.core.types import LightReading, RangeScan
+from coopnav.core.types import ActuatorCommand, ActuatorLimits, RangeScan, SensorFrame
+
+__all__ = [
+    "REFERENCE_LIMITS",
+    "ActuatorCommand",
+    "ActuatorLimits",
+    "EndOfRun",
+    "HalError",
+    "Lifecycle",
+    "LinkLostError",
+    "NotActiveError",
+    "NotConfiguredError",
+    "ReadError",
+    "RobotHAL",
+    "SensorFrame",
+    "validate_frame",
+]
+
+
+# The reference robot's platform limits (the simulated robot's and the fake's defaults):
+# front wheels steer 35° either side, drive force up to 20 N.
+REFERENCE_STEERING_LIMIT_DEG = 35.0
+REFERENCE_MAX_DRIVE_FORCE_N = 20.0
 
 
 class HalError(RuntimeError):
@@ -63,49 +84,6 @@ class Lifecycle(StrEnum):
     INACTIVE = "inactive"
     ACTIVE = "active"
     CLOSED = "closed"
-
-
-@dataclass(frozen=True, slots=True)
-class SensorFrame:
-    """All of one robot's readings at one instant.
-
-    ``scan``: range sensor, body frame; ``light``: goal light, ``None`` when
-    not seen; ``yaw_rad``: compass heading of the robot body; ``position_m``:
-    the robot's position estimate (x, y) if the platform has one (used only to
-    pick neighbours by communication range).
-    """
-
-    stamp_s: float
-    scan: RangeScan
-    light: LightReading | None
-    yaw_rad: float
-    position_m: tuple[float, float] | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class ActuatorCommand:
-    """Steering angle of the front wheels (positive left) and signed drive force."""
-
-    steering_rad: float
-    drive_force_n: float
-
-    @staticmethod
-    def stop() -> ActuatorCommand:
-        return ActuatorCommand(0.0, 0.0)
-
-
-@dataclass(frozen=True, slots=True)
-class ActuatorLimits:
-    steering_limit_rad: float
-    max_drive_force_n: float
-
-    def clip(self, cmd: ActuatorCommand) -> ActuatorCommand:
-        s, f = cmd.steering_rad, cmd.drive_force_n
-        if not (math.isfinite(s) and math.isfinite(f)):
-            # A non-finite command is never passed to the hardware.
-            return ActuatorCommand.stop()
-        lim, fmax = self.steering_limit_rad, self.max_drive_force_n
-        return ActuatorCommand(min(lim, max(-lim, s)), min(fmax, max(-fmax, f)))
 
 
 class RobotHAL(abc.ABC):
@@ -192,6 +170,11 @@ class RobotHAL(abc.ABC):
 
     @abc.abstractmethod
     def _write(self, cmd: ActuatorCommand) -> None: ...
+
+
+REFERENCE_LIMITS = ActuatorLimits(
+    math.radians(REFERENCE_STEERING_LIMIT_DEG), REFERENCE_MAX_DRIVE_FORCE_N
+)
 
 
 def validate_frame(frame: SensorFrame, checked_scan: RangeScan | None = None) -> SensorFrame:

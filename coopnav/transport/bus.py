@@ -81,8 +81,11 @@ class NeighbourSelector:
         self.stats = stats
         self.latest: dict[int, Envelope] = {}
         # True where each message may arrive twice (on its state key and as a
-        # beacon): the second copy is ignored, not counted as out of order.
+        # beacon): the second copy is ignored, not counted as out of order, and so is
+        # an older message on one path after a newer one on the other (the two keys
+        # are not ordered with each other).
         self.copies = False
+        self._latest_was_copy: dict[int, bool] = {}
 
     def offer(self, msg: Envelope, copy: bool = False) -> bool:
         """Keep ``msg`` if it is for this team, from another robot, and newer.
@@ -102,10 +105,12 @@ class NeighbourSelector:
                 self.stats.dropped["replayed"] += 1
                 return False
             if msg.incarnation == prev.incarnation and msg.seq <= prev.seq:
-                if not (copy or (self.copies and msg.seq == prev.seq)):
+                other_path = self.copies and self._latest_was_copy.get(rid, False) != copy
+                if not (copy or other_path or (self.copies and msg.seq == prev.seq)):
                     self.stats.dropped["out_of_order"] += 1
                 return False
         self.latest[rid] = msg
+        self._latest_was_copy[rid] = copy
         self.stats.received += 1
         if copy:
             self.stats.beacons += 1

@@ -37,7 +37,8 @@ def sense_key(team: str, robot_id: int) -> str:
 
 
 def act_key(team: str, robot_id: int) -> str:
-    """Agent → world server: the robot's actuator command (and its tick report)."""
+    """Agent → world server: the robot's actuator command for one tick (the tick's report
+    goes on its own key, ``report_key``)."""
     return f"{PREFIX}/{team}/robot/{robot_id}/act"
 
 

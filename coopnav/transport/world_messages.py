@@ -3,19 +3,41 @@
 ``SenseMessage`` (``coopnav/v1/<team>/robot/<id>/sense``): one tick's sensor
 frame of one robot, with what an agent needs to set itself up (its mounting
 on the payload and its actuator limits). ``ActMessage``
-(``.../robot/<id>/act``): the agent's command for that tick, with a report of
-what its controller did, which the world server records exactly as a batch
-run does. Same encoding and authentication as the negotiation messages.
+(``.../robot/<id>/act``): the agent's command for that tick.
+``ReportMessage`` (``.../robot/<id>/report``): what its controller did that
+tick (``TickReport``), which the world server records exactly as a batch run
+does. Same encoding and authentication as the negotiation messages.
+
+Each message converts to and from the in-process values it carries here,
+beside its schema: ``SenseMessage.of_frame`` / ``to_frame``,
+``MountingWire.of`` / ``to_mounting``, ``TickReport.of``.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable
 from typing import Annotated, Literal, TypeVar
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from coopnav.core.types import MotionState
-from coopnav.transport.messages import PROTOCOL_VERSION, Finite, MessageError, TeamName
+from coopnav.core.types import (
+    ActuatorLimits,
+    ControlOutput,
+    LightReading,
+    MotionState,
+    Mounting,
+    RangeScan,
+    SensorFrame,
+)
+from coopnav.transport.messages import (
+    PROTOCOL_VERSION,
+    Envelope,
+    Finite,
+    MessageError,
+    TeamName,
+)
 
 MAX_WORLD_MESSAGE_BYTES = 16384
 
@@ -32,6 +54,19 @@ class MountingWire(_Strict):
     half_length_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     yaw_rad: Finite = 0.0
     half_width_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] | None = None
+
+    @staticmethod
+    def of(m: Mounting) -> MountingWire:
+        return MountingWire(
+            x_m=m.x_m,
+            y_m=m.y_m,
+            half_length_m=m.half_length_m,
+            yaw_rad=m.yaw_rad,
+            half_width_m=m.half_width_m,
+        )
+
+    def to_mounting(self) -> Mounting:
+        return Mounting(self.x_m, self.y_m, self.half_length_m, self.yaw_rad, self.half_width_m)
 
 
 class SenseMessage(_Strict):
@@ -53,6 +88,63 @@ class SenseMessage(_Strict):
     steering_limit_rad: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     max_drive_force_n: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
 
+    @staticmethod
+    def of_frame(
+        frame: SensorFrame,
+        *,
+        team: str,
+        robot_id: int,
+        tick: int,
+        mounting: MountingWire,
+        team_size: int | None,
+        limits: ActuatorLimits,
+    ) -> SenseMessage:
+        """One robot's frame for its agent (built without re-validation: the values are
+        the world's own; a range that is not a finite non-negative number goes as None)."""
+        light = frame.light
+        return SenseMessage.model_construct(
+            v=PROTOCOL_VERSION,
+            team=team,
+            robot_id=robot_id,
+            tick=tick,
+            t_s=frame.stamp_s,
+            yaw_rad=frame.yaw_rad,
+            position_m=frame.position_m,
+            angles_rad=frame.scan.angles_rad.tolist(),
+            ranges_m=[
+                r if math.isfinite(r) and r >= 0.0 else None for r in frame.scan.ranges_m.tolist()
+            ],
+            light_bearing_rad=None if light is None else light.bearing_rad,
+            light_intensity=None if light is None else light.intensity,
+            mounting=mounting,
+            team_size=team_size,
+            steering_limit_rad=limits.steering_limit_rad,
+            max_drive_force_n=limits.max_drive_force_n,
+        )
+
+    def to_frame(self) -> SensorFrame:
+        """The frame as the robot's HAL returns it (no return: ``inf``)."""
+        ranges = np.array([math.inf if r is None else r for r in self.ranges_m], dtype=float)
+        light = (
+            None
+            if self.light_bearing_rad is None
+            else LightReading(
+                self.light_bearing_rad,
+                self.light_intensity if self.light_intensity is not None else 1.0,
+            )
+        )
+        return SensorFrame(
+            self.t_s,
+            RangeScan(np.array(self.angles_rad, dtype=float), ranges),
+            light,
+            self.yaw_rad,
+            self.position_m,
+        )
+
+    @property
+    def limits(self) -> ActuatorLimits:
+        return ActuatorLimits(self.steering_limit_rad, self.max_drive_force_n)
+
 
 class HeardWire(_Strict):
     sender: int = Field(ge=0, le=1023)
@@ -63,7 +155,8 @@ class HeardWire(_Strict):
 
 
 class TickReport(_Strict):
-    """What one agent tick saw and decided (the fields of a batch run's record)."""
+    """What one agent tick saw and decided: the controller's fields of a run's record
+    (``sim_harness.record`` generates the record's schema from this model)."""
 
     d_obs_m: NonNegative | None = None
     theta_obs_rad: Finite | None = None
@@ -73,6 +166,34 @@ class TickReport(_Strict):
     backtrack_dir: Literal[-1, 1] = -1
     heading_error_rad: Finite | None = None
     heard: list[HeardWire] = Field(default_factory=list, max_length=64)
+
+    @staticmethod
+    def of(
+        output: ControlOutput, light: LightReading | None, heard: Iterable[Envelope]
+    ) -> TickReport:
+        """One tick's report from what the controller decided, the light it saw and the
+        messages it used (built without re-validation: the values are ours)."""
+        obs = output.obstacle
+        err = output.heading_error_rad
+        return TickReport.model_construct(
+            d_obs_m=None if obs is None else obs.d_obs_m,
+            theta_obs_rad=None if obs is None else obs.theta_obs_rad,
+            light_bearing_rad=None if light is None else light.bearing_rad,
+            theta_social_rad=output.theta_social_rad,
+            state=output.state,
+            backtrack_dir=output.message.backtrack_dir,
+            heading_error_rad=err if err is not None and math.isfinite(err) else None,
+            heard=[
+                HeardWire.model_construct(
+                    sender=m.robot_id,
+                    seq=m.seq,
+                    theta_social_rad=m.state.theta_social_rad,
+                    d_obs_m=m.state.d_obs_m,
+                    state=m.state.state,
+                )
+                for m in heard
+            ],
+        )
 
 
 class ActMessage(_Strict):

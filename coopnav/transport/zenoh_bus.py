@@ -34,6 +34,7 @@ from coopnav.transport import keys
 from coopnav.transport.auth import TAG_BYTES, TeamKey, seal, unseal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
 from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
+from coopnav.transport.zenoh_session import undeclare_all
 
 log = logging.getLogger(__name__)
 
@@ -244,9 +245,5 @@ class ZenohBus(NeighbourBus):
         entities = [self._token, self._presence, self._sub, *subs, self._pub]
         if self._beacon_pub is not None:
             entities.append(self._beacon_pub)
-        for entity in entities:
-            try:
-                entity.undeclare()
-            except Exception as exc:  # the session may already be closed
-                log.debug("undeclare failed: %s", exc)
+        undeclare_all(entities, log)  # the session may already be closed
         self.poll()

@@ -8,8 +8,12 @@ of 2 s instead of Zenoh's 10 s, so a robot that vanishes is noticed quickly.
 
 from __future__ import annotations
 
+import argparse
 import json
+import logging
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -72,3 +76,28 @@ def loopback_config_text(listen_port: int | None, connect_ports: list[int]) -> s
         "transport": {"link": {"tx": {"lease": DEFAULT_LEASE_MS}}},
     }
     return json.dumps(conf, indent=2)
+
+
+def undeclare_all(entities: Iterable[Any], log: logging.Logger) -> None:
+    """Undeclare Zenoh entities (publishers, subscribers, tokens) at shutdown; one that
+    fails (its session already closing) is logged and the rest still go."""
+    for entity in entities:
+        try:
+            entity.undeclare()
+        except Exception as exc:
+            log.debug("undeclare failed: %s", exc)
+
+
+def add_zenoh_options(parser: argparse.ArgumentParser) -> None:
+    """The options every coopnav process on Zenoh takes (``coopnav-agent``,
+    ``coopnav-sim world``): the configuration file, extra endpoints, the team key."""
+    g = parser.add_argument_group("Zenoh")
+    g.add_argument("--zenoh-config", type=Path, help="Zenoh configuration file, used unchanged")
+    g.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to")
+    g.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    g.add_argument("--team-key", type=Path, help="file with the team's shared secret")
+
+
+def session_from_options(args: argparse.Namespace) -> zenoh.Session:
+    """A session opened as ``add_zenoh_options``'s options say."""
+    return open_session(args.zenoh_config, args.listen, args.connect)

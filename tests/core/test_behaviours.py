@@ -14,6 +14,7 @@ from coopnav.core.behaviours import (
 from coopnav.core.cooperative import avoid_hops, proposed_heading
 from coopnav.core.geometry import angle_diff
 from coopnav.core.types import LightReading, NeighbourState
+from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 from .chain import perception
 
@@ -82,13 +83,13 @@ def test_no_goal_repulsion_is_weighted_by_proximity():
 
 def test_goal_memory_bridges_a_short_occlusion():
     cfg = ControllerConfig()
-    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
     r.step(perception(goal_rel=0.8), [], 0.0)
     for k in range(1, 200):
         out = r.step(perception(), [], k / 60)
     assert out.goal_bearing_rad == pytest.approx(0.8)
     assert abs(angle_diff(out.theta_social_rad, 0.8)) < 0.01
-    late = r.step(perception(), [], cfg.transport.goal_memory_s + 1.0)
+    late = r.step(perception(), [], cfg.cooperative.goal_memory_s + 1.0)
     assert late.goal_bearing_rad is None
 
 
@@ -101,12 +102,12 @@ def test_avoidance_news_spreads_and_expires():
 
 def test_backtrack_direction_depends_on_where_the_obstacle_is():
     cfg = ControllerConfig()
-    front = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    front = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
     out = front.step(perception(obstacle_rel=0.0, d_obs=0.1), [], 0.0)
     assert out.state is MotionState.BACKTRACK and out.message.backtrack_dir == -1
     assert out.command.drive_force_n < 0.0
     rear = RobotController(
-        1, Mounting(-0.5, 0.0, 0.5, yaw_rad=math.pi), cfg, initial_heading_rad=0.0
+        1, Mounting(-0.5, 0.0, 0.5, yaw_rad=math.pi), cfg, initial_heading_rad=0.0, limits=LIMITS
     )
     # The rear robot faces backwards; an obstacle right behind the payload.
     out = rear.step(perception(yaw=math.pi, obstacle_rel=0.0, d_obs=0.1), [], 0.0)
@@ -115,7 +116,7 @@ def test_backtrack_direction_depends_on_where_the_obstacle_is():
 
 def test_episode_ends_after_its_duration():
     cfg = ControllerConfig()
-    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
     r.step(perception(obstacle_rel=0.0, d_obs=0.1), [], 0.0)
     later = r.step(perception(), [], cfg.backtrack.duration_s + 0.01)
     assert later.state is MotionState.FORWARD
@@ -123,7 +124,7 @@ def test_episode_ends_after_its_duration():
 
 def test_team_heading_turns_toward_visible_goal():
     cfg = ControllerConfig()
-    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
     for k in range(100):
         out = r.step(perception(goal_rel=1.0), [], k / 60)
     assert abs(angle_diff(out.theta_social_rad, 1.0)) < 1e-3
@@ -139,8 +140,10 @@ def _at(x, goal_rel=0.0):
 
 def test_a_robot_that_drives_but_does_not_move_backtracks():
     cfg = ControllerConfig()
-    stuck = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
-    moving = RobotController(1, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    stuck = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
+    moving = RobotController(
+        1, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS
+    )
     window = cfg.backtrack.stall_window_s
     n = int(window * 60) + 5
     for k in range(n):
@@ -152,7 +155,7 @@ def test_a_robot_that_drives_but_does_not_move_backtracks():
     assert out_stuck.command.drive_force_n < 0.0
     assert out_moving.state is MotionState.FORWARD
     # Without a position estimate nothing is inferred.
-    blind = RobotController(2, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    blind = RobotController(2, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
     for k in range(n):
         out = blind.step(perception(goal_rel=0.0), [], k / 60)
     assert out.state is MotionState.FORWARD

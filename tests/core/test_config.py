@@ -23,8 +23,8 @@ def test_load_toml(tmp_path):
 
 def test_load_json(tmp_path):
     f = tmp_path / "c.json"
-    f.write_text(json.dumps({"transport": {"alpha": 0.5}}))
-    assert load_config(f).transport.alpha == 0.5
+    f.write_text(json.dumps({"cooperative": {"alpha": 0.5}}))
+    assert load_config(f).cooperative.alpha == 0.5
 
 
 @pytest.mark.parametrize(
@@ -33,7 +33,7 @@ def test_load_json(tmp_path):
         ("[negotiation]\nbeta = 1.5\n", "negotiation.beta", "less than or equal to 1"),
         ("[sensing]\nd_safe_m = 2.0\nd_max_m = 1.0\n", "sensing", "smaller than d_max_m"),
         ('[negotiation]\nscheme = "vote"\n', "negotiation.scheme", "paper"),
-        ("[transport]\nalfa = 0.2\n", "transport.alfa", "Extra inputs"),
+        ("[cooperative]\nalfa = 0.2\n", "cooperative.alfa", "Extra inputs"),
         ('[motion.fuzzy.force_rules]\nZ = "XF"\n', "motion.fuzzy", "unknown force set 'XF'"),
     ],
 )

@@ -9,6 +9,7 @@ import pytest
 
 from coopnav.core import ControllerConfig, MotionState, Mounting, RobotController
 from coopnav.core.config import load_config
+from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 from .chain import perception
 
@@ -36,11 +37,11 @@ def test_an_obstacle_beside_another_part_of_the_team_is_too_close_with_the_optio
     # within 0.3 m of the team (where a failed robot's blind side may be touching it).
     bearing = math.atan2(0.75, -0.2)  # toward (0.5, 0.42) in the payload frame
     p = perception(obstacle_rel=bearing, d_obs=0.78)
-    plain = RobotController(0, FRONT_RIGHT, _cfg(), initial_heading_rad=0.0)
+    plain = RobotController(0, FRONT_RIGHT, _cfg(), initial_heading_rad=0.0, limits=LIMITS)
     out = plain.step(p, [], 0.0)
     assert out.state is MotionState.FORWARD and out.obstacle is not None
     assert out.obstacle.d_obs_m == pytest.approx(0.78)
-    aware = RobotController(0, FRONT_RIGHT, _cfg(footprint_clearance=True), 0.0)
+    aware = RobotController(0, FRONT_RIGHT, _cfg(footprint_clearance=True), 0.0, limits=LIMITS)
     out = aware.step(p, [], 0.0)
     assert out.state is MotionState.BACKTRACK
     assert out.obstacle is not None and out.obstacle.d_obs_m < 0.3
@@ -51,7 +52,9 @@ def test_an_obstacle_beside_another_part_of_the_team_is_too_close_with_the_optio
 
 def test_footprint_clearance_needs_the_payload_width() -> None:
     with pytest.raises(ValueError, match="half width"):
-        RobotController(0, Mounting(0.5, 0.0, 0.5), _cfg(footprint_clearance=True), 0.0)
+        RobotController(
+            0, Mounting(0.5, 0.0, 0.5), _cfg(footprint_clearance=True), 0.0, limits=LIMITS
+        )
 
 
 def _turn_cfg(window_s: float) -> ControllerConfig:
@@ -62,7 +65,7 @@ def test_a_team_that_cannot_turn_forward_reverses() -> None:
     # The heading is held 120 deg to the left (a visible goal there) and the team's yaw
     # does not follow (failed robots drag it straight).
     cfg = _turn_cfg(3.0)
-    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
     first_reverse = None
     for k in range(6 * 60):
         out = r.step(perception(goal_rel=math.radians(120)), [], k / 60)
@@ -74,7 +77,9 @@ def test_a_team_that_cannot_turn_forward_reverses() -> None:
     assert until - first_reverse == pytest.approx(cfg.backtrack.turn_reverse_s)
     # Off by default (the paper's scheme), and no reversing while the error shrinks.
     for cfg_, turning in ((ControllerConfig(), False), (cfg, True)):
-        r = RobotController(0, Mounting(0.5, 0.0, 0.5), cfg_, initial_heading_rad=0.0)
+        r = RobotController(
+            0, Mounting(0.5, 0.0, 0.5), cfg_, initial_heading_rad=0.0, limits=LIMITS
+        )
         for k in range(6 * 60):
             yaw = math.radians(120) * min(1.0, k / 300) if turning else 0.0
             out = r.step(perception(yaw=yaw, goal_rel=math.radians(120) - yaw), [], k / 60)
@@ -97,16 +102,20 @@ def test_when_teammate_silent_the_options_wait_for_a_missing_teammate() -> None:
             "sensing": {"footprint_clearance": True},
         }
     )
-    healthy = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0)
+    healthy = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0, limits=LIMITS)
     out = healthy.step(p, [], 0.0, teammates_heard=5)  # everyone talks: the paper's scheme
     assert out.state is MotionState.FORWARD and out.obstacle is not None
     assert out.obstacle.d_obs_m == pytest.approx(0.78)
-    degraded = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0)
+    degraded = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0, limits=LIMITS)
     out = degraded.step(p, [], 0.0, teammates_heard=4)  # one robot silent
     assert out.state is MotionState.BACKTRACK and out.obstacle.d_obs_m < 0.3
     with pytest.raises(ValueError, match="team_size"):
         RobotController(
-            0, FRONT_RIGHT, cfg.model_copy(update={"team_size": None}), initial_heading_rad=0.0
+            0,
+            FRONT_RIGHT,
+            cfg.model_copy(update={"team_size": None}),
+            initial_heading_rad=0.0,
+            limits=LIMITS,
         )
     shipped = load_config("configs/failure_tolerant_when_silent.toml")
     assert shipped.failure_tolerant_when == "teammate_silent"

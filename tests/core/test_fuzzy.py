@@ -6,7 +6,8 @@ import pytest
 from coopnav.core.config import FuzzyConfig, MotionConfig
 from coopnav.core.fuzzy import ControlSurface, FuzzyInference, membership
 from coopnav.core.motion import MotionController
-from coopnav.core.types import MotionState
+from coopnav.core.types import ActuatorLimits, MotionState
+from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +71,8 @@ def test_surface_matches_exact_inference(inference):
 
 
 def test_motion_controller_limits_and_backtrack_reverses():
-    cfg = MotionConfig(steering_limit_deg=20.0, max_drive_force_n=10.0)
-    mc = MotionController(cfg, backtrack_force_fraction=0.5)
+    # The platform's limits are the HAL's, given to the motion controller.
+    mc = MotionController(MotionConfig(), 0.5, ActuatorLimits(math.radians(20.0), 10.0))
     cmd, err = mc.command(math.pi / 2, 0.0, 1.0, MotionState.FORWARD, -1)
     assert err == pytest.approx(math.pi / 2)
     assert 0.0 < cmd.steering_rad <= math.radians(20.0) + 1e-12
@@ -85,8 +86,8 @@ def test_motion_controller_limits_and_backtrack_reverses():
 
 
 def test_exact_and_surface_motion_agree():
-    a = MotionController(MotionConfig(use_surface=True), 0.7)
-    b = MotionController(MotionConfig(use_surface=False), 0.7)
+    a = MotionController(MotionConfig(use_surface=True), 0.7, LIMITS)
+    b = MotionController(MotionConfig(use_surface=False), 0.7, LIMITS)
     for e in np.linspace(-3.0, 3.0, 13):
         ca, _ = a.command(float(e), 0.0, 0.8, MotionState.FORWARD, -1)
         cb, _ = b.command(float(e), 0.0, 0.8, MotionState.FORWARD, -1)

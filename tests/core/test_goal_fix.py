@@ -8,6 +8,7 @@ import pytest
 
 from coopnav.core import ControllerConfig, LightReading, Perception, RangeScan, RobotController
 from coopnav.core.types import Mounting
+from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 LIGHT = (10.0, 4.0)
 
@@ -20,9 +21,9 @@ def _perceive(x: float, y: float, seen: bool) -> Perception:
 
 def _controller(goal_fix: bool) -> RobotController:
     cfg = ControllerConfig.model_validate(
-        {"transport": {"goal_fix": goal_fix, "goal_memory_s": 60.0}}
+        {"cooperative": {"goal_fix": goal_fix, "goal_memory_s": 60.0}}
     )
-    return RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0)
+    return RobotController(0, Mounting(0.5, 0.0, 0.5), cfg, initial_heading_rad=0.0, limits=LIMITS)
 
 
 @pytest.mark.parametrize("goal_fix", [True, False])

@@ -42,7 +42,8 @@ def test_agent_fake_config_errors_name_the_field(tmp_path: Path, capsys) -> None
         agent_main(["--hal", "fake", "--team", "t", "--robot", "0", "--fake-config", str(f)]) == 2
     )
     err = capsys.readouterr().err
-    assert "fake.json" in err and "'rays'" in err
+    # Reported as the controller's configuration is: the file, the field, the problem.
+    assert "fake.json: rays: Input should be greater than or equal to 1" in err
 
 
 def test_world_option_errors(tmp_path: Path, capsys) -> None:

@@ -119,6 +119,22 @@ def test_selector_rejects_replays_and_forgets_departed_robots() -> None:
     assert 0 not in sel.latest and stats.dropped["departed"] == 1
 
 
+def test_a_beacon_overtaking_the_state_message_is_not_a_drop() -> None:
+    """A robot's state key and its beacons are two streams with no order between them:
+    an older message on one after a newer one on the other is ignored, not dropped."""
+    stats = BusStats()
+    sel = NeighbourSelector(9, "t", BusConfig(), stats)
+    sel.copies = True
+    assert sel.offer(env(0, 6), copy=True)  # the beacon of seq 6 comes first
+    assert not sel.offer(env(0, 5))  # then the state message of seq 5: superseded
+    assert not sel.offer(env(0, 6))  # and seq 6's own copy on the state key
+    assert sel.offer(env(0, 7))
+    assert not sel.offer(env(0, 7), copy=True)
+    assert dict(stats.dropped) == {}
+    assert not sel.offer(env(0, 4))  # older on the same path as the latest: out of order
+    assert dict(stats.dropped) == {"out_of_order": 1}
+
+
 def test_team_key_signs_key_and_payload(tmp_path: Path) -> None:
     tag = KEY.sign("a/b", b"x")
     assert KEY.verify("a/b", b"x", tag)

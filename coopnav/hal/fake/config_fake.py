@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from coopnav.hal.base import REFERENCE_MAX_DRIVE_FORCE_N, REFERENCE_STEERING_LIMIT_DEG
 
 
 class FakeObstacle(BaseModel):
@@ -32,8 +34,8 @@ class FakeHALConfig(BaseModel):
     start_yaw_deg: float = 0.0
     wheelbase_m: float = Field(0.3, gt=0.0)
     speed_per_newton_mps: float = Field(0.03, gt=0.0, description="steady speed per N of drive")
-    steering_limit_deg: float = Field(35.0, gt=0.0, le=90.0)
-    max_drive_force_n: float = Field(20.0, gt=0.0)
+    steering_limit_deg: float = Field(REFERENCE_STEERING_LIMIT_DEG, gt=0.0, le=90.0)
+    max_drive_force_n: float = Field(REFERENCE_MAX_DRIVE_FORCE_N, gt=0.0)
     rays: int = Field(24, ge=1)
     fov_deg: float = Field(180.0, gt=0.0, le=360.0)
     range_m: float = Field(1.5, gt=0.0)
@@ -41,3 +43,20 @@ class FakeHALConfig(BaseModel):
     light_y_m: float | None = None
     light_fov_deg: float = Field(240.0, gt=0.0, le=360.0)
     obstacles: tuple[FakeObstacle, ...] = ()
+    mounting: tuple[float, ...] = Field(
+        (0.0, 0.0, 0.5),
+        description="where the robot sits on the payload: x_m, y_m, half_length_m "
+        "[, yaw_deg [, half_width_m]] (a list, or the same numbers comma-separated)",
+    )
+
+    @field_validator("mounting", mode="before")
+    @classmethod
+    def _mounting_numbers(cls, v: object) -> object:
+        if isinstance(v, str):
+            try:
+                v = tuple(float(x) for x in v.split(","))
+            except ValueError:
+                raise ValueError("need 3, 4 or 5 comma-separated numbers") from None
+        if isinstance(v, list | tuple) and len(v) not in (3, 4, 5):
+            raise ValueError(f"need 3, 4 or 5 numbers, got {len(v)}")
+        return v

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coopnav.core.config import ConfigError
 from coopnav.core.geometry import wrap
-from coopnav.core.types import LightReading, RangeScan
+from coopnav.core.types import LightReading, Mounting, RangeScan
 from coopnav.hal.base import (
     ActuatorCommand,
     ActuatorLimits,
@@ -26,6 +27,7 @@ from coopnav.hal.base import (
     SensorFrame,
 )
 from coopnav.hal.fake.config_fake import FakeHALConfig
+from coopnav.hal.registry import OpenRobot, RobotContext
 
 
 @dataclass
@@ -129,3 +131,22 @@ class FakeHAL(RobotHAL):
             raise LinkLostError("fake: actuator link lost")
         self._cmd = cmd
         self.applied.append(cmd)
+
+
+def open_robot(cfg: FakeHALConfig, ctx: RobotContext) -> OpenRobot:
+    """The fake robot for one agent process, ticked by the agent at ``period_s``."""
+    v = cfg.mounting
+    try:
+        yaw = math.radians(v[3]) if len(v) >= 4 else 0.0
+        mounting = Mounting(v[0], v[1], v[2], yaw, v[4] if len(v) == 5 else None)
+    except ValueError as exc:
+        raise ConfigError(f"--mounting {','.join(f'{x:g}' for x in v)}: {exc}") from None
+    hal = FakeHAL(cfg)
+    hal.configure()
+    return OpenRobot(
+        hal=hal,
+        mounting=mounting,
+        initial_heading_rad=math.radians(cfg.start_yaw_deg) - mounting.yaw_rad,
+        paced=False,
+        period_s=cfg.period_s,
+    )

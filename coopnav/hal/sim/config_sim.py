@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from coopnav.hal.base import REFERENCE_MAX_DRIVE_FORCE_N, REFERENCE_STEERING_LIMIT_DEG
+
 
 class SimSensorConfig(BaseModel):
     """The simulated robot's sensors."""
@@ -42,9 +44,11 @@ class SimDriveConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    steering_limit_deg: float = Field(35.0, gt=0.0, le=80.0, description="mechanical limit")
+    steering_limit_deg: float = Field(
+        REFERENCE_STEERING_LIMIT_DEG, gt=0.0, le=80.0, description="mechanical limit"
+    )
     steering_rate_dps: float = Field(180.0, gt=0.0, description="steering servo speed")
-    max_drive_force_n: float = Field(20.0, gt=0.0)
+    max_drive_force_n: float = Field(REFERENCE_MAX_DRIVE_FORCE_N, gt=0.0)
     max_speed_mps: float = Field(0.5, gt=0.0, description="wheel surface speed at full drive")
     failed_brake_force_n: float = Field(
         3.0, ge=0.0, description="drag of a failed robot's wheels, as a force at the wheel"
@@ -52,9 +56,16 @@ class SimDriveConfig(BaseModel):
 
 
 class SimHALConfig(BaseModel):
-    """The ``sim`` backend: a robot body in a pybullet world, reached through a port."""
+    """The ``sim`` backend: a robot body in a pybullet world, reached through a port
+    (in-process in a batch run, or over Zenoh from its world server)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     type: Literal["sim"] = "sim"
     robot_id: int = Field(0, ge=0)
+    connect_timeout_s: float = Field(
+        30.0, gt=0.0, description="remote port: how long to wait for the world's first frame"
+    )
+    frame_timeout_s: float = Field(
+        5.0, gt=0.0, description="remote port: a world server silent this long is lost"
+    )

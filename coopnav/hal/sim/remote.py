@@ -1,4 +1,5 @@
-"""An agent's link to the world server that owns its robot's physics.
+"""The sim backend's remote port: a robot process's link to the world server that
+owns its robot's physics.
 
 Implements the sim HAL backend's port (``SimPort``) over Zenoh: ``sense()``
 waits for the world server's next sensor frame for this robot, ``actuate()``
@@ -12,14 +13,13 @@ world server has ended raises ``RunEnded``.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 from collections import Counter
+from typing import Any
 
-import numpy as np
 import zenoh
 
-from coopnav.core.types import LightReading, Mounting, RangeScan
+from coopnav.core.types import Mounting
 from coopnav.hal.base import (
     ActuatorCommand,
     ActuatorLimits,
@@ -27,6 +27,9 @@ from coopnav.hal.base import (
     LinkLostError,
     SensorFrame,
 )
+from coopnav.hal.registry import OpenRobot, RobotContext
+from coopnav.hal.sim.config_sim import SimHALConfig
+from coopnav.hal.sim.sim import SimHAL
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal, unseal
 from coopnav.transport.messages import MessageError
@@ -40,6 +43,7 @@ from coopnav.transport.world_messages import (
     decode_world,
     encode_world,
 )
+from coopnav.transport.zenoh_session import undeclare_all
 
 log = logging.getLogger(__name__)
 
@@ -83,9 +87,10 @@ class WorldLink:
                 keys.world_presence_key(team), self._on_world_presence, history=True
             ),
         ]
-        self.limits = ActuatorLimits(math.radians(35.0), 20.0)  # replaced by the first frame
+        self.limits: ActuatorLimits | None = None  # the world's, from its first frame
         self.mounting: Mounting | None = None
         self.team_size: int | None = None  # as the world server says
+        self.first: SenseMessage | None = None
 
     # -- Zenoh threads -----------------------------------------------------
     def _decoded(self, sample: zenoh.Sample, model: type[M]) -> M | None:
@@ -161,10 +166,10 @@ class WorldLink:
         """Wait for the first frame; take the robot's mounting and limits from it."""
         msg = self._next(timeout_s)
         self._consumed_tick = msg.tick - 1  # hand the same frame to the first sense()
-        m = msg.mounting
-        self.mounting = Mounting(m.x_m, m.y_m, m.half_length_m, m.yaw_rad, m.half_width_m)
+        self.first = msg
+        self.mounting = msg.mounting.to_mounting()
         self.team_size = msg.team_size
-        self.limits = ActuatorLimits(msg.steering_limit_rad, msg.max_drive_force_n)
+        self.limits = msg.limits
         self._t_s = msg.t_s
         return msg
 
@@ -179,22 +184,7 @@ class WorldLink:
         msg = self._next(self.frame_timeout_s)
         self._tick = msg.tick
         self._t_s = msg.t_s
-        ranges = np.array([math.inf if r is None else r for r in msg.ranges_m], dtype=float)
-        light = (
-            None
-            if msg.light_bearing_rad is None
-            else LightReading(
-                msg.light_bearing_rad,
-                msg.light_intensity if msg.light_intensity is not None else 1.0,
-            )
-        )
-        return SensorFrame(
-            msg.t_s,
-            RangeScan(np.array(msg.angles_rad, dtype=float), ranges),
-            light,
-            msg.yaw_rad,
-            msg.position_m,
-        )
+        return msg.to_frame()
 
     def _put(self, pub: zenoh.Publisher, key_expr: str, data: bytes) -> None:
         pub.put(seal(self.key, key_expr, data))
@@ -228,8 +218,36 @@ class WorldLink:
         self._put(self._report_pub, self._report_key, encode_world(msg))
 
     def close(self) -> None:
-        for entity in (*self._subs, self._act_pub, self._report_pub):
-            try:
-                entity.undeclare()
-            except Exception as exc:
-                log.debug("undeclare failed: %s", exc)
+        undeclare_all([*self._subs, self._act_pub, self._report_pub], log)
+
+
+def open_robot(cfg: SimHALConfig, ctx: RobotContext) -> OpenRobot:
+    """Robot ``ctx.robot_id`` of the world server of team ``ctx.team``, reached over the
+    process's Zenoh session: waits for the world's first frame, which says where the
+    robot sits on the payload, the team's size and the platform's limits."""
+    if ctx.session is None:
+        raise ValueError("the sim backend's remote port needs a Zenoh session")
+    link = WorldLink(
+        ctx.session, ctx.team, ctx.robot_id, ctx.incarnation, ctx.key, cfg.frame_timeout_s
+    )
+    try:
+        hal = SimHAL(cfg.model_copy(update={"robot_id": ctx.robot_id}), link)
+        hal.configure()  # waits for the first frame (connect_timeout_s)
+    except BaseException:
+        link.close()
+        raise
+    assert link.mounting is not None
+
+    def after_tick(rec: Any, bus: dict[str, Any]) -> None:
+        link.report(TickReport.of(rec.output, rec.frame.light, rec.heard), bus)
+
+    return OpenRobot(
+        hal=hal,
+        mounting=link.mounting,
+        initial_heading_rad=link.first.yaw_rad - link.mounting.yaw_rad,
+        team_size=link.team_size,
+        paced=True,
+        after_tick=after_tick,
+        counters=lambda: {"link_dropped": dict(link.dropped)},
+        close=link.close,
+    )
