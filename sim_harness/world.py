@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +35,7 @@ WHEEL_LINKS = (WHEEL_L, WHEEL_R, CASTER)
 # Beyond the chassis: wheels stick out about 0.05 m; plus pybullet's contact margin.
 CONTACT_REACH_MARGIN_M = 0.25
 CANDIDATE_SLACK_M = 2.0
+CHASSIS_HALF_HEIGHT_M = 0.03
 
 
 class PhysicsConfig(BaseModel):
@@ -209,118 +211,24 @@ class World:
         self._build_team()
 
     def _build_team(self) -> None:
+        """The payload, then each robot: its body, joined to the payload at its place."""
         c = self.client
         ph = self.physics
         lay = self.layout
-        r = ph.wheel_radius_m
-        chassis_half_h = 0.03
-        chassis_z = r + 0.03
-        payload_z = chassis_z + chassis_half_h + ph.payload_thickness_m / 2 + 0.005
         start = self.arena.start
         yaw0 = math.radians(start.yaw_deg)
         q0 = pb.getQuaternionFromEuler([0, 0, yaw0])
-        scale = lay.n / 3.0
-        pshape = pb.createCollisionShape(
-            pb.GEOM_BOX,
-            halfExtents=[
-                lay.payload_length_m / 2,
-                lay.payload_width_m / 2,
-                ph.payload_thickness_m / 2,
-            ],
-            physicsClientId=c,
-        )
-        pvis = pb.createVisualShape(
-            pb.GEOM_BOX,
-            halfExtents=[
-                lay.payload_length_m / 2,
-                lay.payload_width_m / 2,
-                ph.payload_thickness_m / 2,
-            ],
-            rgbaColor=[0.8, 0.6, 0.2, 1],
-            physicsClientId=c,
-        )
-        self.payload = pb.createMultiBody(
-            ph.payload_mass_kg * max(1.0, scale),
-            pshape,
-            pvis,
-            [start.x_m, start.y_m, payload_z],
-            q0,
-            physicsClientId=c,
-        )
-        pb.setCollisionFilterGroupMask(
-            self.payload, -1, GROUP_TEAM, GROUP_OBSTACLE | GROUP_GROUND, physicsClientId=c
-        )
-        chassis = pb.createCollisionShape(
-            pb.GEOM_BOX,
-            halfExtents=[ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, chassis_half_h],
-            physicsClientId=c,
-        )
-        cvis = pb.createVisualShape(
-            pb.GEOM_BOX,
-            halfExtents=[ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, chassis_half_h],
-            rgbaColor=[0.1, 0.3, 0.8, 1],
-            physicsClientId=c,
-        )
-        wheel = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
-        wx = ROBOT_HALF_LENGTH_M * 0.6
-        wy = ROBOT_HALF_WIDTH_M + 0.005
+        chassis_z = ph.wheel_radius_m + 0.03
+        payload_z = chassis_z + CHASSIS_HALF_HEIGHT_M + ph.payload_thickness_m / 2 + 0.005
+        self.payload = self._payload_body([start.x_m, start.y_m, payload_z], q0)
+        shapes = self._robot_shapes()
         self.robot_bodies: list[RobotBody] = []
         self.robot_ids: list[int] = []
         for place in lay.places:
             m = place.mounting
             cx = start.x_m + math.cos(yaw0) * m.x_m - math.sin(yaw0) * m.y_m
             cy = start.y_m + math.sin(yaw0) * m.x_m + math.cos(yaw0) * m.y_m
-            body = pb.createMultiBody(
-                ph.chassis_mass_kg,
-                chassis,
-                cvis,
-                [cx, cy, chassis_z],
-                q0,
-                linkMasses=[0.05, ph.wheel_mass_kg, 0.05, ph.wheel_mass_kg, 0.1],
-                linkCollisionShapeIndices=[-1, wheel, -1, wheel, wheel],
-                linkVisualShapeIndices=[-1, -1, -1, -1, -1],
-                linkPositions=[
-                    [wx, wy, -0.03],
-                    [0, 0, 0],
-                    [wx, -wy, -0.03],
-                    [0, 0, 0],
-                    [-wx, 0, -0.03],
-                ],
-                linkOrientations=[[0, 0, 0, 1]] * 5,
-                linkInertialFramePositions=[[0, 0, 0]] * 5,
-                linkInertialFrameOrientations=[[0, 0, 0, 1]] * 5,
-                linkParentIndices=[0, 1, 0, 3, 0],
-                linkJointTypes=[
-                    pb.JOINT_REVOLUTE,
-                    pb.JOINT_REVOLUTE,
-                    pb.JOINT_REVOLUTE,
-                    pb.JOINT_REVOLUTE,
-                    pb.JOINT_FIXED,
-                ],
-                linkJointAxis=[[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]],
-                physicsClientId=c,
-            )
-            for link in (-1, *range(5)):
-                pb.setCollisionFilterGroupMask(
-                    body, link, GROUP_TEAM, GROUP_OBSTACLE | GROUP_GROUND, physicsClientId=c
-                )
-            for link in (WHEEL_L, WHEEL_R):
-                pb.changeDynamics(
-                    body,
-                    link,
-                    lateralFriction=ph.wheel_friction,
-                    spinningFriction=0.0,
-                    rollingFriction=0.0,
-                    physicsClientId=c,
-                )
-            pb.changeDynamics(
-                body,
-                CASTER,
-                lateralFriction=0.0,
-                spinningFriction=0.0,
-                rollingFriction=0.0,
-                physicsClientId=c,
-            )
+            body = self._robot_body(shapes, [cx, cy, chassis_z], q0)
             cid = pb.createConstraint(
                 self.payload,
                 -1,
@@ -333,21 +241,7 @@ class World:
                 physicsClientId=c,
             )
             pb.changeConstraint(cid, maxForce=1e5, physicsClientId=c)
-            out = place.outward_rad
-            self.robot_bodies.append(
-                RobotBody(
-                    body_id=body,
-                    steer_joints=(STEER_L, STEER_R),
-                    wheel_joints=(WHEEL_L, WHEEL_R),
-                    wheel_radius_m=r,
-                    sensor_offset_m=(
-                        math.cos(out) * (ROBOT_HALF_LENGTH_M + 0.01),
-                        math.sin(out) * (ROBOT_HALF_WIDTH_M + 0.01),
-                        0.0,
-                    ),
-                    sensor_yaw_rad=out,
-                )
-            )
+            self.robot_bodies.append(self._robot_handles(body, place.outward_rad))
             self.robot_ids.append(body)
         self._team_link = {bid: k for k, bid in enumerate(self.robot_ids)}
         # Only obstacles within reach of some part of the team can touch it (the margin
@@ -355,6 +249,116 @@ class World:
         self._contact_reach_m = lay.radius_m() + CONTACT_REACH_MARGIN_M
         self._candidates: list[int] = []
         self._candidates_at = (math.inf, math.inf)
+
+    def _payload_body(self, position: list[float], orientation: Sequence[float]) -> int:
+        """The carried box; its mass grows with the team (per 3 robots)."""
+        c, ph, lay = self.client, self.physics, self.layout
+        half = [lay.payload_length_m / 2, lay.payload_width_m / 2, ph.payload_thickness_m / 2]
+        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.8, 0.6, 0.2, 1], physicsClientId=c
+        )
+        body = pb.createMultiBody(
+            ph.payload_mass_kg * max(1.0, lay.n / 3.0),
+            shape,
+            vis,
+            position,
+            orientation,
+            physicsClientId=c,
+        )
+        pb.setCollisionFilterGroupMask(
+            body, -1, GROUP_TEAM, GROUP_OBSTACLE | GROUP_GROUND, physicsClientId=c
+        )
+        return body
+
+    def _robot_shapes(self) -> tuple[int, int, int]:
+        """(chassis collision shape, chassis visual, wheel shape), shared by every robot."""
+        c = self.client
+        half = [ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M, CHASSIS_HALF_HEIGHT_M]
+        chassis = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.1, 0.3, 0.8, 1], physicsClientId=c
+        )
+        wheel = pb.createCollisionShape(
+            pb.GEOM_SPHERE, radius=self.physics.wheel_radius_m, physicsClientId=c
+        )
+        return chassis, vis, wheel
+
+    def _robot_body(
+        self, shapes: tuple[int, int, int], position: list[float], orientation: Sequence[float]
+    ) -> int:
+        """One robot: a chassis with two steerable driven front wheels and a caster."""
+        c, ph = self.client, self.physics
+        chassis, vis, wheel = shapes
+        wx = ROBOT_HALF_LENGTH_M * 0.6
+        wy = ROBOT_HALF_WIDTH_M + 0.005
+        body = pb.createMultiBody(
+            ph.chassis_mass_kg,
+            chassis,
+            vis,
+            position,
+            orientation,
+            linkMasses=[0.05, ph.wheel_mass_kg, 0.05, ph.wheel_mass_kg, 0.1],
+            linkCollisionShapeIndices=[-1, wheel, -1, wheel, wheel],
+            linkVisualShapeIndices=[-1, -1, -1, -1, -1],
+            linkPositions=[
+                [wx, wy, -0.03],
+                [0, 0, 0],
+                [wx, -wy, -0.03],
+                [0, 0, 0],
+                [-wx, 0, -0.03],
+            ],
+            linkOrientations=[[0, 0, 0, 1]] * 5,
+            linkInertialFramePositions=[[0, 0, 0]] * 5,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 5,
+            linkParentIndices=[0, 1, 0, 3, 0],
+            linkJointTypes=[
+                pb.JOINT_REVOLUTE,
+                pb.JOINT_REVOLUTE,
+                pb.JOINT_REVOLUTE,
+                pb.JOINT_REVOLUTE,
+                pb.JOINT_FIXED,
+            ],
+            linkJointAxis=[[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]],
+            physicsClientId=c,
+        )
+        for link in (-1, *range(5)):
+            pb.setCollisionFilterGroupMask(
+                body, link, GROUP_TEAM, GROUP_OBSTACLE | GROUP_GROUND, physicsClientId=c
+            )
+        for link in (WHEEL_L, WHEEL_R):
+            pb.changeDynamics(
+                body,
+                link,
+                lateralFriction=ph.wheel_friction,
+                spinningFriction=0.0,
+                rollingFriction=0.0,
+                physicsClientId=c,
+            )
+        pb.changeDynamics(
+            body,
+            CASTER,
+            lateralFriction=0.0,
+            spinningFriction=0.0,
+            rollingFriction=0.0,
+            physicsClientId=c,
+        )
+        return body
+
+    def _robot_handles(self, body: int, outward_rad: float) -> RobotBody:
+        """The joints the drive uses and where the sensors sit (facing outward)."""
+        return RobotBody(
+            body_id=body,
+            steer_joints=(STEER_L, STEER_R),
+            wheel_joints=(WHEEL_L, WHEEL_R),
+            wheel_radius_m=self.physics.wheel_radius_m,
+            sensor_offset_m=(
+                math.cos(outward_rad) * (ROBOT_HALF_LENGTH_M + 0.01),
+                math.sin(outward_rad) * (ROBOT_HALF_WIDTH_M + 0.01),
+                0.0,
+            ),
+            sensor_yaw_rad=outward_rad,
+        )
 
     # -- stepping ----------------------------------------------------------
     def step(self) -> None:
