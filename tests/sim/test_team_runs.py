@@ -123,3 +123,37 @@ def test_ring_selection_connects_a_large_team_in_a_real_run(
             g.add_edge(h["sender"], h["receiver"])
     assert all(g.in_degree(n) <= 2 for n in g)  # never more than two neighbours
     assert nx.is_strongly_connected(g) is connected
+
+
+def test_recorded_rows_follow_the_schema_generated_from_the_tick_report(tmp_path, make_arena):
+    """/robots and /neighbours rows have exactly the schema's fields, of its types; the
+    controller's fields are TickReport's (the schema is generated, not listed by hand)."""
+    from coopnav.transport.world_messages import HeardWire, TickReport
+    from sim_harness.record import SCHEMAS
+
+    _r, rec = run(tmp_path, make_arena(goal=(12.0, 5.0)), max_time_s=3.0, fail=[2])
+    py_types = {
+        "number": (float, int),
+        "integer": (int,),
+        "string": (str,),
+        "boolean": (bool,),
+        "null": (type(None),),
+    }
+
+    def check(rows, props):
+        assert rows
+        for row in rows:
+            assert list(row) == list(props)
+            for k, v in row.items():
+                kinds = props[k]["type"]
+                kinds = kinds if isinstance(kinds, list) else [kinds]
+                assert isinstance(v, tuple(t for kind in kinds for t in py_types[kind])), (k, v)
+
+    robot_props = SCHEMAS["/robots"]["properties"]["robots"]["items"]["properties"]
+    assert set(TickReport.model_fields) - {"heard"} < set(robot_props)
+    rows = [r for step in rec["/robots"] for r in step["robots"]]
+    check(rows, robot_props)
+    assert any(r["state"] is None for r in rows) and any(r["state"] for r in rows)
+    heard_props = SCHEMAS["/neighbours"]["properties"]["heard"]["items"]["properties"]
+    assert set(heard_props) == {"receiver", *HeardWire.model_fields}
+    check([h for step in rec["/neighbours"] for h in step["heard"]], heard_props)
