@@ -30,7 +30,6 @@ from typing import Any
 from coopnav.core.config import ConfigError, load_config
 from coopnav.transport.zenoh_session import add_zenoh_options
 
-
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
 SIM_EXTRA = frozenset({"pybullet", "matplotlib", "mcap", "rich"})
 

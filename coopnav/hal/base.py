@@ -32,23 +32,6 @@ import numpy as np
 
 from coopnav.core.types import ActuatorCommand, ActuatorLimits, RangeScan, SensorFrame
 
-__all__ = [
-    "REFERENCE_LIMITS",
-    "ActuatorCommand",
-    "ActuatorLimits",
-    "EndOfRun",
-    "HalError",
-    "Lifecycle",
-    "LinkLostError",
-    "NotActiveError",
-    "NotConfiguredError",
-    "ReadError",
-    "RobotHAL",
-    "SensorFrame",
-    "validate_frame",
-]
-
-
 # The reference robot's platform limits (the simulated robot's and the fake's defaults):
 # front wheels steer 35° either side, drive force up to 20 N.
 REFERENCE_STEERING_LIMIT_DEG = 35.0
