@@ -35,7 +35,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from coopnav.agent.runtime import Agent, AgentFault
 from coopnav.core import RobotController
-from coopnav.core.config import ConfigError, load_config
+from coopnav.core.config import ConfigError, load_config, validate_model
 from coopnav.transport.auth import TeamKey, TeamKeyError
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import TeamName
@@ -126,19 +126,11 @@ def _backend_config(args: argparse.Namespace) -> Any:
 
 
 def _bus_config(args: argparse.Namespace) -> BusConfig:
-    try:
-        return BusConfig(
-            comm_range_m=args.comm_range_m,
-            max_neighbours=args.max_neighbours,
-            stale_after_s=args.stale_after_s,
-            beacon_period_s=args.beacon_period_s,
-            selection=args.neighbour_selection,
-        )
-    except ValidationError as exc:
-        e = exc.errors()[0]
-        if not e["loc"]:  # a rule across options
-            raise ConfigError(str(e["msg"]).removeprefix("Value error, ")) from None
-        raise ConfigError(f"--{str(e['loc'][0]).replace('_', '-')}: {e['msg']}") from None
+    fields = ("comm_range_m", "max_neighbours", "stale_after_s", "beacon_period_s")
+    data = {f: getattr(args, f) for f in fields}
+    data["selection"] = args.neighbour_selection
+    flags = {f: "--" + f.replace("_", "-") for f in fields}
+    return validate_model(BusConfig, data, "the bus options", flags)
 
 
 def run(args: argparse.Namespace) -> int:
