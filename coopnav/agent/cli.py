@@ -237,19 +237,15 @@ def _loop(agent: Agent, robot: Any, seen: _Seen) -> None:
     """Tick until stopped. A paced backend's read waits for the next period (the world's
     next frame); otherwise the agent ticks at the backend's period on the wall clock."""
     after = robot.after_tick
-    if robot.paced:
-        while True:
-            rec = agent.tick()
-            seen.add(agent, rec)
-            if after is not None:
-                after(rec, agent.bus.stats.as_dict())
-    period = robot.period_s
+    period = None if robot.paced else robot.period_s
     next_t = time.monotonic()
     while True:
         rec = agent.tick()
         seen.add(agent, rec)
         if after is not None:
             after(rec, agent.bus.stats.as_dict())
+        if period is None:
+            continue
         next_t += period
         delay = next_t - time.monotonic()
         if delay > 0:
