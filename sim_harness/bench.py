@@ -23,6 +23,9 @@ from sim_harness.metrics import mean_or_none
 
 BENCHES = ("success", "scalability", "robustness", "convergence")
 SCHEMES = ("paper", "ferrante", "average", "none")
+# The paper's scheme and nothing else: the bench's first column (beside the defaults).
+PAPER_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
+PAPER_SIZES = (3, 6, 9, 12, 15)  # the scalability bench's team sizes, as in the paper
 
 PAPER = {
     "success": {"collision_free_rate": 0.88, "minor_or_better_rate": 0.96},
@@ -45,12 +48,12 @@ class Job:
     seed: int
     series: bool = False  # keep the per-step convergence/cooperation series
     config: str = ""  # controller configuration file ("" = defaults)
-    selection: str = "nearest"  # neighbour selection on the bus
+    selection: str = ""  # overrides the configuration's neighbour selection ("" = its own)
 
     @property
     def key(self) -> str:
         variant = f"+{Path(self.config).stem}" if self.config else ""
-        if self.selection != "nearest":
+        if self.selection:
             variant += f"+{self.selection}"
         return (
             f"{self.bench}/{self.scheme}{variant}/{self.arena}/g{self.goal}/n{self.robots}"
@@ -120,23 +123,47 @@ def arena_for(name: str) -> Arena:
 
 
 def plan(
-    bench: str, scheme: str, seed: int, quick: bool, config: str = "", selection: str = "nearest"
+    bench: str,
+    scheme: str,
+    seed: int,
+    quick: bool,
+    config: str = "",
+    selection: str = "",
+    repeats: int | None = None,
+    sizes: tuple[int, ...] | None = None,
 ) -> list[Job]:
-    """The runs of one bench for one negotiation scheme (configuration, neighbour selection)."""
+    """The runs of one bench for one negotiation scheme and configuration (``selection``
+    overrides its neighbour selection; ``repeats``: runs per course instead of the
+    bench's own number; ``sizes``: the scalability bench's team sizes)."""
     import dataclasses
 
+    if repeats is not None and repeats < 1:
+        raise ValueError(f"repeats must be at least 1, got {repeats}")
+    if sizes is not None and (not sizes or any(not 1 <= n <= 64 for n in sizes)):
+        raise ValueError(f"team sizes must be between 1 and 64, got {list(sizes or ())}")
     return [
         dataclasses.replace(j, config=config, selection=selection)
-        for j in _plan(bench, scheme, seed, quick)
+        for j in _plan(bench, scheme, seed, quick, repeats, sizes)
     ]
 
 
-def _plan(bench: str, scheme: str, seed: int, quick: bool) -> list[Job]:
+def _plan(
+    bench: str,
+    scheme: str,
+    seed: int,
+    quick: bool,
+    repeats: int | None = None,
+    sizes: tuple[int, ...] | None = None,
+) -> list[Job]:
     jobs: list[Job] = []
+
+    def runs_of(n: int) -> range:
+        return range(repeats if repeats is not None else 1 if quick else n)
+
     if bench == "success":
         arenas = [seed * 100 + k for k in range(1, 2 if quick else 6)]
         goals = range(2 if quick else 5)
-        runs = range(1 if quick else 3)
+        runs = runs_of(3)
         kind = "quick" if quick else "random"
         jobs = [
             Job(bench, scheme, f"{kind}:{a}", g, 3, 0, seed * 1000 + r)
@@ -145,25 +172,23 @@ def _plan(bench: str, scheme: str, seed: int, quick: bool) -> list[Job]:
             for r in runs
         ]
     elif bench == "scalability":
-        sizes = (3, 6) if quick else (3, 6, 9, 12, 15)
+        team_sizes = sizes or ((3, 6) if quick else PAPER_SIZES)
         where = "quick-wide" if quick else "scalability"
         jobs = [
             Job(bench, scheme, where, 0, n, 0, seed * 1000 + r)
-            for n in sizes
-            for r in range(1 if quick else 3)
+            for n in team_sizes
+            for r in runs_of(3)
         ]
     elif bench == "robustness":
         failed = (0, 1) if quick else (0, 1, 2, 3, 4, 5)
         where = "quick-wide" if quick else "scalability"
         jobs = [
-            Job(bench, scheme, where, 0, 6, f, seed * 1000 + r)
-            for f in failed
-            for r in range(1 if quick else 3)
+            Job(bench, scheme, where, 0, 6, f, seed * 1000 + r) for f in failed for r in runs_of(3)
         ]
     elif bench == "convergence":
         jobs = [
             Job(bench, scheme, "convergence", 0, 3, 0, seed * 1000 + r, series=True)
-            for r in range(1 if quick else 5)
+            for r in runs_of(5)
         ]
     else:
         raise ValueError(f"unknown bench {bench!r}; choose from {', '.join(BENCHES)}")
@@ -180,18 +205,16 @@ def run_job(job: Job) -> dict[str, Any]:
     from sim_harness.run import RunSpec, run_team
 
     cfg = load_config(job.config) if job.config else ControllerConfig()
-    cfg = cfg.model_copy(
-        update={"negotiation": cfg.negotiation.model_copy(update={"scheme": job.scheme})}
-    )
+    negotiation = {"scheme": job.scheme}
+    if job.selection:
+        negotiation["neighbour_selection"] = job.selection
+    cfg = cfg.model_copy(update={"negotiation": cfg.negotiation.model_copy(update=negotiation)})
     arena = arena_for(job.arena)
     row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
     with tempfile.TemporaryDirectory(prefix="coopnav-bench-") as d:
-        from coopnav.transport.bus import BusConfig
-
         result = run_team(
             RunSpec(
                 arena=arena,
-                bus=BusConfig(selection=job.selection),
                 goal_index=job.goal,
                 robots=job.robots,
                 fail=job.fail,

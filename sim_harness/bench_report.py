@@ -17,7 +17,7 @@ from sim_harness.bench import PAPER, fmt
 
 def markdown(summaries: dict[str, dict[str, Any]], wall_s: float) -> str:
     schemes = list(summaries)
-    head = "| figure | paper | " + " | ".join(schemes) + " |"
+    head = "| figure | paper (published) | " + " | ".join(schemes) + " |"
     sep = "| --- | --- | " + " | ".join("---" for _ in schemes) + " |"
     rows: list[str] = []
 

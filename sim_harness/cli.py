@@ -27,7 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from coopnav.core.config import ConfigError, load_config
+from coopnav.core.config import ConfigError, ControllerConfig, load_config
 from coopnav.transport.zenoh_session import add_zenoh_options
 
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
@@ -99,22 +99,23 @@ def _with_progress(
             raise UserError(str(exc)) from exc
 
 
+def _controller_config(args: argparse.Namespace) -> ControllerConfig:
+    """``--config`` with the ``--negotiation`` and ``--neighbour-selection`` overrides."""
+    cfg = load_config(args.config)
+    update = {}
+    if args.negotiation is not None:
+        update["scheme"] = args.negotiation
+    if args.neighbour_selection is not None:
+        update["neighbour_selection"] = args.neighbour_selection
+    if update:
+        cfg = cfg.model_copy(update={"negotiation": cfg.negotiation.model_copy(update=update)})
+    return cfg
+
+
 def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:
-    from coopnav.transport.bus import BusConfig
     from sim_harness.run import run_team
 
-    cfg = load_config(args.config)
-    if args.negotiation is not None:
-        cfg = cfg.model_copy(
-            update={"negotiation": cfg.negotiation.model_copy(update={"scheme": args.negotiation})}
-        )
-    spec = _team_spec(
-        args,
-        config=cfg,
-        out_dir=args.out,
-        bus=BusConfig(selection=args.neighbour_selection),
-        gui=args.gui,
-    )
+    spec = _team_spec(args, config=_controller_config(args), out_dir=args.out, gui=args.gui)
     distance = spec.arena.distance_to_goal(args.goal)
     return _with_progress(not quiet, distance, lambda p: run_team(spec, progress=p))
 
@@ -246,15 +247,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
     if args.jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {args.jobs}")
-    config = ""
-    if args.config is not None:
-        load_config(args.config)  # report a bad file now, not in every worker
-        config = str(args.config.resolve())
+    if args.repeats is not None and args.repeats < 1:
+        raise UserError(f"--repeats must be at least 1, got {args.repeats}")
+    sizes = _sizes(args.sizes)
+    columns = _bench_columns(args.config or None, schemes)
+    selection = args.neighbour_selection or ""
     jobs = [
         j
-        for s in schemes
+        for _label, config, scheme in columns
         for b in benches
-        for j in plan(b, s, args.seed, args.quick, config, args.neighbour_selection)
+        for j in plan(b, scheme, args.seed, args.quick, config, selection, args.repeats, sizes)
     ]
     t0 = time.perf_counter()
     console = Console(stderr=True)
@@ -280,27 +282,40 @@ def cmd_bench(args: argparse.Namespace) -> int:
         rows = execute(jobs, args.out, args.jobs, args.resume, on_done=done)
     wall = time.perf_counter() - t0
     summaries = {
-        s: {
-            b: summarise(b, [r for r in rows if r["job"]["scheme"] == s and r["job"]["bench"] == b])
+        label: {
+            b: summarise(
+                b,
+                [
+                    r
+                    for r in rows
+                    if r["job"]["scheme"] == scheme
+                    and r["job"]["config"] == config
+                    and r["job"]["bench"] == b
+                ],
+            )
             for b in benches
         }
-        for s in schemes
+        for label, config, scheme in columns
     }
     meta = {
         "benches": benches,
         "schemes": schemes,
+        "columns": {label: {"config": c or None, "scheme": s} for label, c, s in columns},
         "seed": args.seed,
         "quick": args.quick,
-        "config": config or None,
+        "repeats": args.repeats,
+        "sizes": list(sizes) if sizes else None,
         "neighbour_selection": args.neighbour_selection,
         "jobs": args.jobs,
         "wall_time_s": wall,
         "runs": len(rows),
     }
     figures = write_outputs(args.out, summaries, rows, wall, meta)
-    primary = summaries[schemes[0]]
+    # The JSON line's top level is the defaults' column (else the last one).
+    labels = [label for label, _, _ in columns]
+    primary = summaries["defaults"] if "defaults" in summaries else summaries[labels[-1]]
     if args.json:
-        print(json.dumps({**primary, "by_scheme": summaries, "meta": meta}))
+        print(json.dumps({**primary, "by_column": summaries, "meta": meta}))
     else:
         print((args.out / "summary.md").read_text())
         print(
@@ -308,6 +323,52 @@ def cmd_bench(args: argparse.Namespace) -> int:
             f"{len(figures)} figures in {args.out}/"
         )
     return 0
+
+
+def _sizes(text: str | None) -> tuple[int, ...] | None:
+    """``--sizes 3,6,20``: team sizes for the scalability bench."""
+    if text is None:
+        return None
+    try:
+        sizes = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UserError(
+            f"--sizes: give team sizes as comma-separated integers, got {text!r}"
+        ) from None
+    bad = [n for n in sizes if not 1 <= n <= 64]
+    if not sizes or bad:
+        raise UserError(f"--sizes: team sizes must be between 1 and 64, got {text!r}")
+    return sizes
+
+
+def _bench_columns(configs: list[str] | None, schemes: list[str]) -> list[tuple[str, str, str]]:
+    """(column label, configuration file or "" for the defaults, scheme) per column.
+    No --config: configs/paper.toml (the paper's scheme only) beside the defaults."""
+    from sim_harness.bench import PAPER_CONFIG
+
+    if configs is None:
+        if not PAPER_CONFIG.exists():
+            raise UserError(
+                f"{PAPER_CONFIG} is missing (it comes with the source tree); name the "
+                "configurations to bench with --config FILE or --config defaults"
+            )
+        configs = [str(PAPER_CONFIG), "defaults"]
+    columns = []
+    for c in configs:
+        if c == "defaults":
+            label, path = "defaults", ""
+        else:
+            p = Path(c)
+            load_config(p)  # report a bad file now, not in every worker
+            path = str(p.resolve())
+            label = f"configs/{p.name}" if p.resolve().parent.name == "configs" else str(p)
+        for s in schemes:
+            name = label if s == "paper" and len(schemes) == 1 else f"{label}, {s}"
+            columns.append((name, path, s))
+    labels = [c[0] for c in columns]
+    if len(set(labels)) != len(labels):
+        raise UserError(f"--config: the same configuration twice ({labels})")
+    return columns
 
 
 def cmd_world(args: argparse.Namespace) -> int:
@@ -382,8 +443,9 @@ def _controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--neighbour-selection",
         choices=["nearest", "ring"],
-        default="nearest",
-        help="how each robot picks its two neighbours",
+        default=None,
+        help="override the configuration's negotiation.neighbour_selection (who each robot "
+        "negotiates with)",
     )
     p.add_argument("--gui", action="store_true", help="pybullet GUI (needs a display)")
 
@@ -462,15 +524,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--config",
-        type=Path,
-        help="controller configuration (TOML or JSON) "
-        "for every run, e.g. configs/gentle_trailing.toml",
+        action="append",
+        help="a controller configuration (TOML or JSON) to bench, one column of the "
+        "summary each; 'defaults' for the defaults. Give it again for more columns. "
+        "Default: configs/paper.toml (the paper's scheme only) and the defaults",
     )
     bench.add_argument(
         "--neighbour-selection",
         choices=["nearest", "ring"],
-        default="nearest",
-        help="how each robot picks its two neighbours (see docs/experiments.md)",
+        default=None,
+        help="override every configuration's negotiation.neighbour_selection",
+    )
+    bench.add_argument(
+        "--sizes",
+        help="scalability: team sizes, comma-separated (default the paper's 3,6,9,12,15)",
+    )
+    bench.add_argument(
+        "--repeats",
+        type=int,
+        help="runs per course (default: 3; convergence 5; --quick 1)",
     )
     bench.add_argument(
         "--resume", action="store_true", help="keep the runs already in --out and do only the rest"

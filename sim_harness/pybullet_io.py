@@ -71,6 +71,7 @@ class PybulletTeamIO:
         self.limits = ActuatorLimits(
             math.radians(drive.steering_limit_deg), drive.max_drive_force_n
         )
+        self.range_reach_m: float | None = sensors.range_m
         n = sensors.range_rays
         half = math.radians(sensors.range_fov_deg) / 2
         self.ray_angles = np.linspace(-half, half, n) if n > 1 else np.zeros(1)

@@ -70,6 +70,10 @@ class RunSpec:
     out_dir: Path | None = None
     gui: bool = False
     plot: bool = True
+    # Each robot's own clock: robot k's reads sim time * (1 + drift_ppm[k] * 1e-6) +
+    # offset_s[k] (cycled; empty: sim time). No robot compares another's clock with its own.
+    clock_offsets_s: tuple[float, ...] = ()
+    clock_drift_ppm: tuple[float, ...] = ()
 
 
 def choose_failed(n: int, fail: int | list[int], seed: int) -> list[int]:
@@ -310,9 +314,13 @@ def make_world(spec: RunSpec) -> World:
 
 def robot_hal(spec: RunSpec, world: World, k: int) -> NoisyHAL:
     """Robot ``k``'s HAL in this world: the sim backend with the run's sensor noise."""
-    return NoisyHAL(
-        make_hal(SimHALConfig(robot_id=k), port=world.io), spec.noise, seed=spec.seed * 1000 + k
+    offsets, drifts = spec.clock_offsets_s, spec.clock_drift_ppm
+    cfg = SimHALConfig(
+        robot_id=k,
+        clock_offset_s=offsets[k % len(offsets)] if offsets else 0.0,
+        clock_drift_ppm=drifts[k % len(drifts)] if drifts else 0.0,
     )
+    return NoisyHAL(make_hal(cfg, port=world.io), spec.noise, seed=spec.seed * 1000 + k)
 
 
 Reports = dict[int, tuple[TickReport, ActuatorCommand]]
@@ -402,8 +410,10 @@ class InProcessAgents:
 
     def __init__(self, spec: RunSpec) -> None:
         self.spec = spec
+        # Who a robot negotiates with is its controller's choice; the bus picks them.
+        bus = spec.bus.model_copy(update={"selection": spec.config.negotiation.neighbour_selection})
         self.network = InMemoryNetwork(
-            TEAM, spec.robots, spec.bus, spec.latency_ticks, spec.loss, seed=spec.seed
+            TEAM, spec.robots, bus, spec.latency_ticks, spec.loss, seed=spec.seed
         )
         self.agents: dict[int, Agent] = {}
         self.dead: set[int] = set()

@@ -221,6 +221,7 @@ class WorldServer:
                 mounting=s.mounting,
                 team_size=self.spec.robots,
                 limits=s.hal.limits,
+                range_reach_m=s.hal.range_reach_m,
             )
             self._put(keys.sense_key(self.team, k), encode_world(msg))
 

@@ -92,7 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
         "to everyone, no beacons)",
     )
     bus.add_argument(
-        "--neighbour-selection", choices=["nearest", "ring"], default=BusConfig().selection
+        "--neighbour-selection",
+        choices=["nearest", "ring"],
+        default=None,
+        help="override the controller configuration's negotiation.neighbour_selection",
     )
     for b in avail:  # each backend's own options, overriding fields of its configuration
         if b.options:
@@ -125,10 +128,11 @@ def _backend_config(args: argparse.Namespace) -> Any:
     return load_backend_config(args.hal, path, overrides, for_process=True)
 
 
-def _bus_config(args: argparse.Namespace) -> BusConfig:
+def _bus_config(args: argparse.Namespace, selection: str) -> BusConfig:
+    """The bus options; who the robot negotiates with is the controller's choice."""
     fields = ("comm_range_m", "max_neighbours", "stale_after_s", "beacon_period_s")
-    data = {f: getattr(args, f) for f in fields}
-    data["selection"] = args.neighbour_selection
+    data: dict[str, Any] = {f: getattr(args, f) for f in fields}
+    data["selection"] = selection
     flags = {f: "--" + f.replace("_", "-") for f in fields}
     return validate_model(BusConfig, data, "the bus options", flags)
 
@@ -144,7 +148,15 @@ def run(args: argparse.Namespace) -> int:
     if args.robot < 0:
         raise ConfigError(f"--robot must be >= 0, got {args.robot}")
     cfg = load_config(args.config)
-    bus_cfg = _bus_config(args)
+    if args.neighbour_selection is not None:
+        cfg = cfg.model_copy(
+            update={
+                "negotiation": cfg.negotiation.model_copy(
+                    update={"neighbour_selection": args.neighbour_selection}
+                )
+            }
+        )
+    bus_cfg = _bus_config(args, cfg.negotiation.neighbour_selection)
     key = TeamKey.from_file(args.team_key) if args.team_key else None
     hal_cfg = _backend_config(args)
 

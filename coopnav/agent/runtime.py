@@ -86,7 +86,7 @@ class Agent:
         """Bring the HAL up, give the controller the platform's limits the HAL reports,
         and activate the HAL."""
         self.hal.configure()
-        self.controller.configure(self.hal.limits)
+        self.controller.configure(self.hal.limits, self.hal.range_reach_m)
         self.hal.activate()
 
     def _stop_safely(self, what: str, exc: BaseException) -> AgentFault:

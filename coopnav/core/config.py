@@ -1,9 +1,11 @@
 """The controller's configuration: every parameter of the algorithm, with its unit.
 
-Defaults are the values the project tuned in simulation (see docs/algorithm.md
-for which numbers are the paper's and which are reconstructed). A file is
-TOML or JSON; ``load_config`` reports errors with the file, the field and the
-problem.
+Defaults are the best configuration the project measured in simulation: the
+paper's scheme with the project's additions switched on (docs/algorithm.md
+lists every addition, its switch and its measured effect, and which numbers
+are the paper's and which are reconstructed). ``configs/paper.toml`` switches
+every addition off: the paper's scheme and nothing else. A file is TOML or
+JSON; ``load_config`` reports errors with the file, the field and the problem.
 """
 
 from __future__ import annotations
@@ -38,11 +40,12 @@ class SensingConfig(_Model):
     )
     d_safe_m: float = Field(0.3, gt=0.0, description="closer than this: too close, backtrack")
     footprint_clearance: bool = Field(
-        False,
+        True,
         description="too close is judged by the obstacle's distance from the whole team "
         "(the payload rectangle plus footprint_margin_m) instead of from the sensor, so a "
         "robot that sees an obstacle beside another part of the team (a failed robot's blind "
-        "side) backs off; needs the payload's half width in the mounting",
+        "side) backs off; acts only when the mounting gives the payload's half width (and "
+        "see failure_tolerant_when)",
     )
     footprint_margin_m: float = Field(
         0.15, ge=0.0, le=2.0, description="how far the robots stick out of the payload"
@@ -73,6 +76,7 @@ class InfluenceTable(_Model):
 
 
 NegotiationScheme = Literal["paper", "ferrante", "average", "none"]
+NeighbourSelection = Literal["nearest", "ring"]
 
 
 class NegotiationConfig(_Model):
@@ -97,6 +101,13 @@ class NegotiationConfig(_Model):
     )
     influence: InfluenceTable = InfluenceTable()
     max_neighbours: int = Field(2, ge=0, le=16, description="neighbours used per round")
+    neighbour_selection: NeighbourSelection = Field(
+        "ring",
+        description="which robots a robot negotiates with (its bus picks them): nearest: "
+        "the nearest within communication range (the paper names none); ring: the nearest "
+        "on each side around the team's centre first, which keeps a rigid team's "
+        "communication graph connected with two neighbours",
+    )
     avoid_horizon_hops: int = Field(
         8,
         ge=0,
@@ -152,12 +163,24 @@ class CooperativeConfig(_Model):
         le=90.0,
         description="with repulsion=tangent, how far theta_obs + pi is turned toward the goal side",
     )
+    away_update_weighted: bool = Field(
+        True,
+        description="obstacle seen, goal not (Fig. 6 step 13): the update toward the "
+        "repulsion direction is weighted by the proximity weight (alpha * w), so a barely "
+        "seen obstacle turns the team slowly; false: the paper's update by alpha",
+    )
 
 
 class BacktrackConfig(_Model):
     """Backtracking after a too-close reading, or when the robot is stuck."""
 
     duration_s: float = Field(1.0, gt=0.0, le=30.0, description="length of one episode")
+    direction: Literal["away_from_obstacle", "reverse"] = Field(
+        "away_from_obstacle",
+        description="which way a too-close episode drives: away_from_obstacle: reverse when "
+        "the obstacle is ahead of the payload centre, forward when behind; reverse: always "
+        "reverse (the paper's 'backtrack')",
+    )
     force_fraction: float = Field(
         0.7,
         gt=0.0,
@@ -173,13 +196,14 @@ class BacktrackConfig(_Model):
     )
     stall_distance_m: float = Field(0.05, gt=0.0, le=5.0)
     turn_stall_window_s: float = Field(
-        0.0,
+        4.0,
         ge=0.0,
         le=60.0,
         description="a robot driving forward whose heading error stays above "
         "turn_stall_error_deg and shrinks by less than turn_stall_progress_deg in this long "
         "reverses for turn_reverse_s (a team that cannot turn forward, e.g. with failed "
-        "robots dragging on one side, turns by reversing); 0 disables (the paper's scheme)",
+        "robots dragging on one side, turns by reversing); 0 disables; see "
+        "failure_tolerant_when",
     )
     turn_stall_error_deg: float = Field(60.0, gt=0.0, le=180.0)
     turn_stall_progress_deg: float = Field(10.0, ge=0.0, le=180.0)
@@ -230,6 +254,12 @@ def _default_placement_sets() -> dict[str, MembershipFunction]:
     }
 
 
+def _paper_placement_sets() -> dict[str, MembershipFunction]:
+    # The paper's placement is leading or trailing; a robot between the ends is
+    # partly both.
+    return {"TRAIL": _mf(-1.0, -1.0, 1.0), "LEAD": _mf(-1.0, 1.0, 1.0)}
+
+
 def _default_steering_sets() -> dict[str, MembershipFunction]:
     return {
         "LR": _mf(-1.0, -1.0, -0.95, -0.6),
@@ -248,15 +278,16 @@ def _default_force_sets() -> dict[str, MembershipFunction]:
     }
 
 
-def _default_steering_rules() -> dict[str, dict[str, str]]:
+def _default_steering_rules(mid: bool = True) -> dict[str, dict[str, str]]:
     # Positive heading error = the heading is to the left. Leading robots steer
     # toward it, trailing robots the opposite way, robots at the middle of the
     # payload straight: the team turns about its centre like a vehicle with
     # steering at both ends.
     lead = {"NL": "LR", "NS": "SR", "Z": "ST", "PS": "SL", "PL": "LL"}
     trail = {"NL": "LL", "NS": "SL", "Z": "ST", "PS": "SR", "PL": "LR"}
-    mid = dict.fromkeys(ERROR_LABELS, "ST")
-    return {"LEAD": lead, "MID": mid, "TRAIL": trail}
+    if not mid:
+        return {"LEAD": lead, "TRAIL": trail}
+    return {"LEAD": lead, "MID": dict.fromkeys(ERROR_LABELS, "ST"), "TRAIL": trail}
 
 
 def _default_force_rules() -> dict[str, str]:
@@ -278,6 +309,12 @@ class FuzzyConfig(_Model):
     force: dict[str, MembershipFunction] = Field(default_factory=_default_force_sets)
     steering_rules: dict[str, dict[str, str]] = Field(default_factory=_default_steering_rules)
     force_rules: dict[str, str] = Field(default_factory=_default_force_rules)
+    mid_placement: bool = Field(
+        True,
+        description="a MID placement set whose robots steer straight, between TRAIL and "
+        "LEAD; false: the paper's two placements, leading and trailing (TRAIL and LEAD "
+        "triangles over the whole payload), unless the file gives its own sets",
+    )
     inference: Literal["additive", "mamdani"] = Field(
         "additive",
         description="additive: product AND, product implication, sum aggregation, centroid "
@@ -297,9 +334,10 @@ class FuzzyConfig(_Model):
         if not isinstance(data, dict):
             return data
         merged = dict(data)
+        mid = data.get("mid_placement", True) is not False
         defaults = {
             "heading_error_deg": _default_error_sets,
-            "placement": _default_placement_sets,
+            "placement": _default_placement_sets if mid else _paper_placement_sets,
             "steering": _default_steering_sets,
             "force": _default_force_sets,
             "force_rules": _default_force_rules,
@@ -307,8 +345,12 @@ class FuzzyConfig(_Model):
         for key, factory in defaults.items():
             if isinstance(data.get(key), dict):
                 merged[key] = {**factory(), **data[key]}
+            elif key not in data and not mid and key == "placement":
+                merged[key] = factory()
+        if not mid and "steering_rules" not in data:
+            merged["steering_rules"] = _default_steering_rules(mid)
         if isinstance(data.get("steering_rules"), dict):
-            rules = _default_steering_rules()
+            rules = _default_steering_rules(mid)
             for placement, row in data["steering_rules"].items():
                 rules[placement] = (
                     {**rules.get(placement, {}), **row} if isinstance(row, dict) else row
@@ -361,6 +403,11 @@ class MotionConfig(_Model):
         description="interpolate a precomputed control surface "
         "instead of running the inference every step",
     )
+    mirror_reverse_steering: bool = Field(
+        True,
+        description="while reversing, steer the other way, so the team still turns toward "
+        "its heading; false: the same steering as driving forward",
+    )
 
 
 class ControllerConfig(_Model):
@@ -375,10 +422,11 @@ class ControllerConfig(_Model):
         "the world server fill it in); lets a robot notice teammates that do not talk",
     )
     failure_tolerant_when: Literal["always", "teammate_silent"] = Field(
-        "always",
+        "teammate_silent",
         description="when sensing.footprint_clearance and the turn-stall reverse act: "
         "always, or only while this robot hears fewer than team_size - 1 teammates (a "
-        "failed robot does not talk), so a healthy team runs the paper's scheme unchanged",
+        "failed robot does not talk; without team_size they never act), so a healthy "
+        "team drives without them",
     )
     sensing: SensingConfig = SensingConfig()
     negotiation: NegotiationConfig = NegotiationConfig()

@@ -1,17 +1,21 @@
 """One robot's controller: cooperative transport behaviour + motion controller.
 
-Deterministic given its inputs: no clock (the caller passes ``now_s``), no I/O.
+Deterministic given its inputs: no clock (the caller passes ``now_s``, this
+robot's own clock, which is never compared with another robot's), no I/O.
 ``step`` follows the paper's Fig. 6: perceive the goal and the nearest
-obstacle, start a backtrack episode of this robot's own when too close,
-propose a heading, negotiate it with the neighbours (Fig. 4), then drive.
+obstacle, join a neighbour's backtrack episode or start one of this robot's
+own when too close, propose a heading, negotiate it with the neighbours
+(Fig. 4), then drive.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
 
+from coopnav.core.backtrack import Backtracking
 from coopnav.core.behaviours import (
     goal_bearing,
     nearest_return,
@@ -35,9 +39,15 @@ from coopnav.core.types import (
     RangeScan,
 )
 
+log = logging.getLogger(__name__)
+
 
 class NotConfiguredError(RuntimeError):
     """``step`` before ``configure``: the controller needs the platform's limits."""
+
+
+class SensorReachError(ValueError):
+    """``sensing.d_max_m`` is beyond what the robot's range sensor reaches."""
 
 
 class RobotController:
@@ -54,20 +64,28 @@ class RobotController:
     ) -> None:
         self.robot_id = robot_id
         self.mounting = mounting
-        self.cfg = cfg or ControllerConfig()
-        if self.cfg.sensing.footprint_clearance and mounting.half_width_m is None:
-            raise ValueError(
-                "sensing.footprint_clearance needs the payload's half width in the robot's "
-                "mounting (half_width_m)"
-            )
-        if self.cfg.failure_tolerant_when == "teammate_silent" and self.cfg.team_size is None:
+        self.cfg = cfg = cfg or ControllerConfig()
+        # The failure-tolerant options are on by default and act where they can; one
+        # that a configuration asks for by name and cannot act is refused.
+        if cfg.sensing.footprint_clearance and mounting.half_width_m is None:
+            if "footprint_clearance" in cfg.sensing.model_fields_set:
+                raise ValueError(
+                    "sensing.footprint_clearance needs the payload's half width in the robot's "
+                    "mounting (half_width_m)"
+                )
+            log.debug("robot %d: no payload half width: footprint clearance is off", robot_id)
+        if (
+            cfg.failure_tolerant_when == "teammate_silent"
+            and cfg.team_size is None
+            and "failure_tolerant_when" in cfg.model_fields_set
+        ):
             raise ValueError("failure_tolerant_when = 'teammate_silent' needs team_size")
         self.motion: MotionController | None = None
+        self.range_reach_m: float | None = None
         if limits is not None:
             self.configure(limits)
         self.theta_social_rad: float | None = initial_heading_rad
-        self.backtrack_until_s = -math.inf
-        self.backtrack_dir = -1
+        self.episodes = Backtracking(robot_id)
         self._last_message: NeighbourState | None = None
         self.goal = GoalEstimator(self.cfg.cooperative)
         self.stall = StallDetector(self.cfg.backtrack)
@@ -75,10 +93,23 @@ class RobotController:
         self._scan_seen: RangeScan | None = None
         self._nearest: tuple[float, float] | None = None
 
-    def configure(self, limits: ActuatorLimits) -> None:
-        """Take the platform's limits (steering angle, drive force) from its HAL."""
+    def configure(self, limits: ActuatorLimits, range_reach_m: float | None = None) -> None:
+        """Take the platform's limits (steering angle, drive force) and its range sensor's
+        reach (None: not reported) from its HAL. A ``sensing.d_max_m`` beyond the reach is
+        refused: the controller would take "nothing seen" for "nothing there"."""
         if not (limits.steering_limit_rad > 0.0 and limits.max_drive_force_n > 0.0):
             raise ValueError(f"platform limits must be positive, got {limits}")
+        d_max = self.cfg.sensing.d_max_m
+        if range_reach_m is not None:
+            if not range_reach_m > 0.0:
+                raise ValueError(f"the range sensor's reach must be positive, got {range_reach_m}")
+            if d_max > range_reach_m + 1e-9:
+                raise SensorReachError(
+                    f"sensing.d_max_m ({d_max:g} m) is beyond the reach of robot "
+                    f"{self.robot_id}'s range sensor ({range_reach_m:g} m, as its HAL reports): "
+                    f"set sensing.d_max_m to at most {range_reach_m:g}"
+                )
+        self.range_reach_m = range_reach_m
         self.motion = MotionController(self.cfg.motion, self.cfg.backtrack.force_fraction, limits)
 
     @property
@@ -88,19 +119,29 @@ class RobotController:
     def team_yaw(self, robot_yaw_rad: float) -> float:
         return wrap(robot_yaw_rad - self.mounting.yaw_rad)
 
+    @property
+    def backtrack_until_s(self) -> float:
+        """When this robot's current (or last) episode ends, on its own clock."""
+        return self.episodes.until_s
+
+    @property
+    def backtrack_dir(self) -> int:
+        return self.episodes.direction
+
     def _backtrack_direction(self, obstacle: ObstacleEstimate, team_yaw_rad: float) -> int:
         """Drive away from the obstacle: reverse (-1) when it is ahead of the payload
-        centre, forward (+1) when it is behind."""
+        centre, forward (+1) when it is behind (``backtrack.direction``; the paper's
+        is always reverse)."""
+        if self.cfg.backtrack.direction == "reverse":
+            return -1
         ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
         return -1 if self.mounting.x_m + ahead_of_robot > 0.0 else 1
 
     def _start_backtrack(
         self, now_s: float, direction: int, duration_s: float | None = None
     ) -> None:
-        self.backtrack_until_s = now_s + (
-            self.cfg.backtrack.duration_s if duration_s is None else duration_s
-        )
-        self.backtrack_dir = direction
+        duration = self.cfg.backtrack.duration_s if duration_s is None else duration_s
+        self.episodes.start(now_s, direction, duration)
         self.stall.reset()
 
     @property
@@ -114,7 +155,8 @@ class RobotController:
         cfg = self.cfg
         if cfg.failure_tolerant_when == "always":
             return True
-        assert cfg.team_size is not None
+        if cfg.team_size is None:
+            return False  # cannot tell that a teammate is silent
         return teammates_heard is not None and teammates_heard < cfg.team_size - 1
 
     def _obstacle(
@@ -157,14 +199,19 @@ class RobotController:
         now_s: float,
         tolerant: bool,
     ) -> None:
-        """Avoid obstacle: too close starts an episode of this robot's own (never because
-        of a neighbour; mediation adopts neighbours' episodes). So do the stall checks."""
-        if now_s < self.backtrack_until_s:
-            return
+        """Avoid obstacle: too close starts an episode of this robot's own, unless the
+        episode it is in (its own or adopted) already drives away from the obstacle.
+        Outside an episode, so do the stall checks."""
+        active = self.episodes.active(now_s)
         if obstacle is not None and obstacle.too_close:
             assert seen is not None
-            self._start_backtrack(now_s, self._backtrack_direction(seen, team_yaw))
-        elif self.stall.stalled(perception.position_m, now_s):
+            direction = self._backtrack_direction(seen, team_yaw)
+            if not active or direction != self.episodes.direction:
+                self._start_backtrack(now_s, direction)
+            return
+        if active:
+            return
+        if self.stall.stalled(perception.position_m, now_s):
             # Driving but not moving: pressed against something no working
             # sensor sees (a failed robot's side is blind). Back off.
             self._start_backtrack(now_s, -1)
@@ -197,10 +244,17 @@ class RobotController:
         seen, obstacle = self._obstacle(perception, team_yaw, tolerant)
         if self.theta_social_rad is None:
             self.theta_social_rad = team_yaw
+        # Backtracking (Fig. 4 steps 16-23, Fig. 6 steps 1-5): join the best-ranked
+        # episode heard (its stall watch starts over: the robot is about to move), then
+        # this robot's own reasons to start one.
+        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
+        if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s) is not None:
+            self.stall.reset()
         self._own_backtrack(seen, obstacle, perception, team_yaw, now_s, tolerant)
+        episodes = self.episodes
+        backtracking = episodes.active(now_s)
 
         # (3-17) the heading this robot proposes, blended into its own.
-        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
         proposal = proposed_heading(goal, obstacle, hops is not None, cfg, self.theta_social_rad)
         theta = self.theta_social_rad
@@ -209,41 +263,31 @@ class RobotController:
             theta = blend(theta, theta_new, cfg.cooperative.alpha * weight)
 
         # (19) social mediation with the neighbours.
-        own_state = MotionState.BACKTRACK if self.backtrack_until_s > now_s else MotionState.FORWARD
+        state = MotionState.BACKTRACK if backtracking else MotionState.FORWARD
         me = NeighbourState(
             robot_id=self.robot_id,
             theta_social_rad=theta,
             d_obs_m=obstacle.d_obs_m if obstacle is not None else None,
-            state=own_state,
-            backtrack_until_s=self.backtrack_until_s,
-            backtrack_dir=self.backtrack_dir,
+            state=state,
+            backtrack_remaining_s=episodes.remaining_s(now_s),
+            backtrack_dir=episodes.direction,  # type: ignore[arg-type]
+            episode_gen=episodes.gen,
+            episode_origin=episodes.origin,
             informed=obstacle is not None or goal is not None,
             avoid_hops=hops,
         )
-        result = mediate(me, neighbours, cfg.negotiation, cfg.sensing.d_max_m, now_s)
+        result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
         self.theta_social_rad = result.theta_social_rad
-        self.backtrack_until_s = result.backtrack_until_s
-        self.backtrack_dir = result.backtrack_dir
 
         # The motion controller drives the negotiated heading.
         command, error = self.motion.command(
-            result.theta_social_rad,
-            team_yaw,
-            self.mounting.placement,
-            result.state,
-            result.backtrack_dir,
+            result.theta_social_rad, team_yaw, self.mounting.placement, state, episodes.direction
         )
-        message = dataclasses.replace(
-            me,
-            theta_social_rad=result.theta_social_rad,
-            state=result.state,
-            backtrack_until_s=result.backtrack_until_s,
-            backtrack_dir=result.backtrack_dir,
-        )
+        message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
         self._last_message = message
         return ControlOutput(
             theta_social_rad=result.theta_social_rad,
-            state=result.state,
+            state=state,
             command=command,
             message=message,
             heading_error_rad=error,

@@ -47,10 +47,11 @@ def proposed_heading(
       direction by proximity weight;
     - obstacle, no goal (step 13): away from the obstacle, θ_obs + π (turned
       toward the side of the current heading ``current_rad`` with tangent
-      repulsion), with the update weighted by the proximity weight: a
-      barely-seen obstacle turns the team slowly, a close one quickly. (The
-      paper turns straight to θ_obs + π, which sends a team that glimpses an
-      obstacle at the edge of its range into a U-turn.);
+      repulsion), with the update weighted by the proximity weight
+      (``cooperative.away_update_weighted``): a barely-seen obstacle turns the
+      team slowly, a close one quickly. (The paper turns straight to
+      θ_obs + π, which sends a team that glimpses an obstacle at the edge of
+      its range into a U-turn.);
     - goal, no obstacle (steps 3-7, 17): the goal bearing — misalignment
       correction — unless the team is avoiding an obstacle (a robot within the
       avoidance horizon sees one), because obstacle avoidance takes precedence
@@ -63,7 +64,7 @@ def proposed_heading(
     if obstacle is not None:
         if goal_rad is None:
             away = repulsion_angle(obstacle.theta_obs_rad, current_rad, tangent)
-            return away, obstacle.weight
+            return away, obstacle.weight if cfg.cooperative.away_update_weighted else 1.0
         away = repulsion_angle(obstacle.theta_obs_rad, goal_rad, tangent)
         return obstacle_avoid_angle(goal_rad, away, obstacle.weight), 1.0
     if goal_rad is not None and not team_avoiding:

@@ -1,10 +1,9 @@
 """Social mediation (the paper's Fig. 4, reconstructed) and the baseline schemes.
 
 Each scheme maps (self, neighbours) to the robot's new θ_social. Backtrack
-propagation is shared by every scheme except ``none``: an episode is described
-by its end time, a robot adopts a neighbour's episode only if it ends later
-than its own, and a neighbour never starts a *new* episode. So one robot's
-backtrack reaches the whole team within one hop per round and still ends.
+propagation (``coopnav.core.backtrack``) is shared by every scheme except
+``none``: one robot's backtrack reaches the whole team within one hop per
+round, resolves to one direction, and still ends.
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ from dataclasses import dataclass
 from coopnav.core.behaviours import proximity_weight
 from coopnav.core.config import InfluenceTable, NegotiationConfig
 from coopnav.core.geometry import circular_mean
-from coopnav.core.types import MotionState, NeighbourState
+from coopnav.core.types import NeighbourState
 
 
 def degree_of_influence(
@@ -41,9 +40,6 @@ def degree_of_influence(
 @dataclass(frozen=True, slots=True)
 class MediationResult:
     theta_social_rad: float
-    state: MotionState
-    backtrack_until_s: float
-    backtrack_dir: int
     neighbours_used: tuple[int, ...]
 
 
@@ -114,21 +110,10 @@ def mediate(
     neighbours: Sequence[NeighbourState],
     cfg: NegotiationConfig,
     d_max_m: float,
-    now_s: float,
 ) -> MediationResult:
-    """One round of social mediation for the robot whose own state is ``me``.
-
-    ``me.backtrack_until_s``/``me.backtrack_dir`` describe its own episode (if
-    any, started by its avoid-obstacle behaviour this or an earlier step).
-    """
+    """One round of social mediation of the heading for the robot whose own state is
+    ``me`` (Fig. 4 steps 1-15). Backtrack episodes (steps 16-23) are
+    ``coopnav.core.backtrack``'s."""
     others = select_neighbours(neighbours, cfg.max_neighbours)
     theta, used = SCHEMES[cfg.scheme](me, others, cfg, d_max_m)
-    until, direction = me.backtrack_until_s, me.backtrack_dir
-    if cfg.scheme != "none":
-        for n in others:
-            # Adopt a neighbour's episode only if it ends later: an end time,
-            # not a flag, so neighbours cannot keep re-triggering each other.
-            if n.state is MotionState.BACKTRACK and n.backtrack_until_s > max(until, now_s):
-                until, direction = n.backtrack_until_s, n.backtrack_dir
-    state = MotionState.BACKTRACK if until > now_s else MotionState.FORWARD
-    return MediationResult(theta, state, until, direction, used)
+    return MediationResult(theta, used)

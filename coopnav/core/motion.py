@@ -52,12 +52,13 @@ class MotionController:
     ) -> tuple[DriveCommand, float]:
         """(command, heading error). Backtracking drives at a fixed force in
         ``backtrack_dir``; reversing mirrors the steering so the team still
-        turns toward the heading."""
+        turns toward the heading (``mirror_reverse_steering``)."""
         error = wrap(theta_social_rad - team_yaw_rad)
         steer_n, force_n = self._infer(error, placement)
         if state is MotionState.BACKTRACK:
             force = backtrack_dir * self._backtrack_fraction * self._max_force_n
-            steer = steer_n if backtrack_dir > 0 else -steer_n
+            mirror = backtrack_dir < 0 and self.cfg.mirror_reverse_steering
+            steer = -steer_n if mirror else steer_n
         else:
             force = force_n * self._max_force_n
             steer = steer_n

@@ -111,8 +111,11 @@ class NeighbourState:
     """What a robot tells its neighbours each round (and what it hears from them).
 
     ``d_obs_m`` is ``None`` when no obstacle is in range. A backtrack episode
-    is described by when it ends and which way it drives (+1 forward, -1
-    reverse), so that it can spread through the team and still end.
+    is described by how long it still lasts (as of the message: no robot's
+    clock is compared with another's), which way it drives (+1 forward, -1
+    reverse) and which episode it is (``episode_gen``, ``episode_origin``:
+    the generation and the robot that started it; ``coopnav.core.backtrack``),
+    so that it spreads through the team, resolves to one direction, and ends.
 
     The bounds in the annotations are the negotiation message's: a message
     from the network is validated against them as it is decoded
@@ -126,9 +129,12 @@ class NeighbourState:
     theta_social_rad: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)]
     d_obs_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] | None = None
     state: MotionState = MotionState.FORWARD
-    # -inf: no episode (absent on the wire); a received value must be finite.
-    backtrack_until_s: Annotated[float, Field(allow_inf_nan=False)] = -math.inf
+    # 0: not backtracking (absent on the wire).
+    backtrack_remaining_s: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=60.0)] = 0.0
     backtrack_dir: Literal[-1, 1] = -1
+    # The episode the robot is in, or was in last (0 and None: none yet).
+    episode_gen: Annotated[int, Field(ge=0, lt=2**53)] = 0
+    episode_origin: Annotated[int, Field(ge=0, le=1023)] | None = None
     informed: bool = False
     avoid_hops: Annotated[int, Field(ge=0, le=64)] | None = None
 

@@ -72,8 +72,11 @@ class Lifecycle(StrEnum):
 class RobotHAL(abc.ABC):
     """One robot's hardware. Subclasses implement the ``_``-prefixed hooks."""
 
-    def __init__(self, limits: ActuatorLimits) -> None:
+    def __init__(self, limits: ActuatorLimits, range_reach_m: float | None = None) -> None:
         self.limits = limits
+        # How far the range sensor sees (None: not reported); the controller refuses a
+        # sensing.d_max_m beyond it.
+        self.range_reach_m = range_reach_m
         self.state = Lifecycle.UNCONFIGURED
         self.last_command = ActuatorCommand.stop()
 

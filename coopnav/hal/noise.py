@@ -34,7 +34,7 @@ class NoisyHAL(RobotHAL):
     _BLOCK = 1024
 
     def __init__(self, inner: RobotHAL, noise: NoiseConfig, seed: int) -> None:
-        super().__init__(inner.limits)
+        super().__init__(inner.limits, inner.range_reach_m)
         self.inner = inner
         self.noise = noise
         self._rng = np.random.default_rng(seed)
@@ -54,6 +54,7 @@ class NoisyHAL(RobotHAL):
 
     def configure(self) -> None:
         self.inner.configure()
+        self.limits, self.range_reach_m = self.inner.limits, self.inner.range_reach_m
         super().configure()
 
     def activate(self) -> None:

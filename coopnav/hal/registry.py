@@ -194,6 +194,18 @@ register_backend(
                 float,
                 "a world server silent this long is lost (--hal sim)",
             ),
+            Option(
+                "--clock-offset-s",
+                "clock_offset_s",
+                float,
+                "this robot's clock reads sim time plus this (--hal sim)",
+            ),
+            Option(
+                "--clock-drift-ppm",
+                "clock_drift_ppm",
+                float,
+                "this robot's clock runs this many parts per million fast (--hal sim)",
+            ),
         ),
     )
 )

@@ -2,14 +2,20 @@
 
 Every implementation shares the selection rule (``NeighbourSelector``): a
 robot hears at most ``max_neighbours`` robots within ``comm_range_m``,
-nearest first by the positions the messages carry, none older than
-``stale_after_s``; messages of other teams are dropped. Drops are counted,
-never raised.
+nearest first by the positions the messages carry, none received longer than
+``stale_after_s`` ago; messages of other teams are dropped. Drops are
+counted, never raised.
+
+Times are the receiver's own: a message is stamped with the receiver's clock
+when the bus takes it (``offer``), its age is judged by that stamp, and a
+backtrack episode's remaining duration is counted down from it. The sender's
+``t_s`` is never compared with the receiver's clock.
 """
 
 from __future__ import annotations
 
 import abc
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -28,7 +34,11 @@ class BusConfig(BaseModel):
 
     comm_range_m: float = Field(3.0, gt=0.0, description="neighbours farther away are not heard")
     max_neighbours: int = Field(2, ge=0, le=16)
-    stale_after_s: float = Field(0.5, gt=0.0, description="a neighbour silent this long is dropped")
+    stale_after_s: float = Field(
+        0.5,
+        gt=0.0,
+        description="a neighbour not heard from this long (receiver's clock) is dropped",
+    )
     beacon_period_s: float = Field(
         0.1,
         ge=0.0,
@@ -38,10 +48,11 @@ class BusConfig(BaseModel):
         "receives every robot's full-rate messages",
     )
     selection: Literal["nearest", "ring"] = Field(
-        "nearest",
+        "ring",
         description="nearest: the nearest robots first; ring: the nearest robot on each side "
         "around the team's centre first (keeps a rigid team's communication graph connected "
-        "with two neighbours), then the nearest others",
+        "with two neighbours), then the nearest others. Agents and the simulation set it "
+        "from the controller's negotiation.neighbour_selection",
     )
 
     @model_validator(mode="after")
@@ -80,6 +91,7 @@ class NeighbourSelector:
         self.cfg = cfg
         self.stats = stats
         self.latest: dict[int, Envelope] = {}
+        self.received_s: dict[int, float] = {}  # when each latest was taken (receiver's clock)
         # True where each message may arrive twice (on its state key and as a
         # beacon): the second copy is ignored, not counted as out of order, and so is
         # an older message on one path after a newer one on the other (the two keys
@@ -87,8 +99,9 @@ class NeighbourSelector:
         self.copies = False
         self._latest_was_copy: dict[int, bool] = {}
 
-    def offer(self, msg: Envelope, copy: bool = False) -> bool:
-        """Keep ``msg`` if it is for this team, from another robot, and newer.
+    def offer(self, msg: Envelope, now_s: float, copy: bool = False) -> bool:
+        """Keep ``msg``, received at ``now_s`` (this robot's clock), if it is for this
+        team, from another robot, and newer.
 
         ``copy``: the message may be a second copy of one already taken (a
         beacon); one not newer is then ignored rather than counted as a drop."""
@@ -110,6 +123,7 @@ class NeighbourSelector:
                     self.stats.dropped["out_of_order"] += 1
                 return False
         self.latest[rid] = msg
+        self.received_s[rid] = now_s
         self._latest_was_copy[rid] = copy
         self.stats.received += 1
         if copy:
@@ -121,6 +135,7 @@ class NeighbourSelector:
         prev = self.latest.get(robot_id)
         if prev is not None and prev.incarnation <= incarnation:
             del self.latest[robot_id]
+            del self.received_s[robot_id]
             self.stats.dropped["departed"] += 1
 
     def select(
@@ -129,7 +144,9 @@ class NeighbourSelector:
         now_s: float,
         centre_m: tuple[float, float] | None = None,
     ) -> list[tuple[float, Envelope]]:
-        """(distance, message) of the heard neighbours, nearest first.
+        """(distance, message) of the heard neighbours, nearest first, as of ``now_s``
+        (this robot's clock): a backtrack episode's remaining duration is what is left
+        of it now, counted from when the message was received.
 
         With ``selection = "ring"`` and the team's centre known, the nearest
         robot counter-clockwise and the nearest clockwise around the centre
@@ -139,8 +156,10 @@ class NeighbourSelector:
         stale = None
         stale_after_s = self.cfg.stale_after_s
         range_m = self.cfg.comm_range_m
+        received = self.received_s
         for rid, msg in self.latest.items():
-            if now_s - msg.t_s > stale_after_s:
+            age = now_s - received[rid]
+            if age > stale_after_s:
                 if stale is None:
                     stale = []
                 stale.append(rid)
@@ -152,10 +171,13 @@ class NeighbourSelector:
                     continue
             else:
                 d = math.inf  # no positions: heard, ordered last (by id)
+            if age > 0.0 and msg.state.backtrack_remaining_s > 0.0:
+                msg = _aged(msg, age)
             heard.append((d, rid, msg))
         if stale is not None:
             for rid in stale:
                 del self.latest[rid]
+                del received[rid]
             self.stats.dropped["stale"] += len(stale)
         # By distance, then id (ids are unique, so the messages are never compared).
         heard.sort()
@@ -164,6 +186,14 @@ class NeighbourSelector:
             heard = _ring_first(heard, position_m, centre_m)[:limit]
             heard.sort()
         return [(d, m) for d, _, m in heard[:limit]]
+
+
+def _aged(msg: Envelope, age_s: float) -> Envelope:
+    """``msg`` with its backtrack episode counted down by ``age_s``."""
+    left = max(0.0, msg.state.backtrack_remaining_s - age_s)
+    return dataclasses.replace(
+        msg, state=dataclasses.replace(msg.state, backtrack_remaining_s=left)
+    )
 
 
 def _ring_first(

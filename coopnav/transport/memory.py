@@ -110,5 +110,5 @@ class InMemoryEndpoint(NeighbourBus):
             if lost is not None and lost[me]:
                 self.stats.dropped["lost"] += 1
                 continue
-            self._selector.offer(msg)
+            self._selector.offer(msg, now_s)
         return [m for _, m in self._selector.select(position_m, now_s, centre_m)]

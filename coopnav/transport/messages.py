@@ -1,13 +1,17 @@
 """The negotiation message: what a robot tells its neighbours each round.
 
-Versioned and bounded: finite angles and times, non-negative distances, known
-states, a size limit on the encoded form. One encoding on the wire: compact
-UTF-8 JSON of ``WireMessage`` (see docs/zenoh.md).
+Versioned and bounded: finite angles and durations, non-negative distances,
+known states, a size limit on the encoded form. One encoding on the wire:
+compact UTF-8 JSON of ``WireMessage`` (see docs/zenoh.md).
+
+Nothing in it is a time for the receiver to compare with its own clock: a
+backtrack episode travels as its remaining duration, and a receiver judges a
+message's age by when it received it. ``t_s`` is the sender's own clock, for
+its records and its own pacing only.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Annotated, ClassVar, Literal
 
@@ -16,7 +20,10 @@ from typing_extensions import TypedDict
 
 from coopnav.core.types import NeighbourState
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 1  # the key layout and the world messages
+# The negotiation message's version: 2 sends episodes as remaining durations (1 sent
+# absolute end times, which only a shared clock made meaningful).
+MESSAGE_VERSION = 2
 MAX_MESSAGE_BYTES = 1024
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -36,7 +43,7 @@ class Envelope:
     """A negotiation message: a robot's state with who sent it, when and where.
 
     Buses exchange envelopes. On the network an envelope travels inside the
-    versioned wire message ``{"v": 1, "msg": <envelope>}`` (``encode``,
+    versioned wire message ``{"v": 2, "msg": <envelope>}`` (``encode``,
     ``decode``); the bounds in the annotations, and those of
     ``NeighbourState``, are checked when a message is decoded.
     """
@@ -46,7 +53,7 @@ class Envelope:
     team: TeamName
     incarnation: Annotated[int, Field(ge=0, lt=2**63, description="fresh per process start")]
     seq: Annotated[int, Field(ge=0, lt=2**63)]
-    t_s: Finite
+    t_s: Finite  # the sender's clock, never compared with the receiver's
     state: NeighbourState
     position_m: tuple[Finite, Finite] | None = None
 
@@ -61,18 +68,19 @@ class Envelope:
         message (a non-finite number makes it ``non_finite``)."""
         st = self.state
         parts = [
-            f'{{"v":{PROTOCOL_VERSION},"msg":{{"team":"{self.team}",'
+            f'{{"v":{MESSAGE_VERSION},"msg":{{"team":"{self.team}",'
             f'"incarnation":{self.incarnation},"seq":{self.seq},"t_s":{self.t_s!r},'
             f'"state":{{"robot_id":{st.robot_id},"theta_social_rad":{st.theta_social_rad!r}'
         ]
         if st.d_obs_m is not None:
             parts.append(f',"d_obs_m":{st.d_obs_m!r}')
         parts.append(f',"state":"{st.state.value}"')
-        if st.backtrack_until_s != -math.inf:
-            parts.append(f',"backtrack_until_s":{st.backtrack_until_s!r}')
-        parts.append(
-            f',"backtrack_dir":{st.backtrack_dir},"informed":{"true" if st.informed else "false"}'
-        )
+        if st.backtrack_remaining_s != 0.0:
+            parts.append(f',"backtrack_remaining_s":{st.backtrack_remaining_s!r}')
+        parts.append(f',"backtrack_dir":{st.backtrack_dir},"episode_gen":{st.episode_gen}')
+        if st.episode_origin is not None:
+            parts.append(f',"episode_origin":{st.episode_origin}')
+        parts.append(f',"informed":{"true" if st.informed else "false"}')
         if st.avoid_hops is not None:
             parts.append(f',"avoid_hops":{st.avoid_hops}')
         if self.position_m is None:
@@ -86,11 +94,11 @@ class Envelope:
 
 
 class WireMessage(TypedDict):
-    """The negotiation message on the wire (version 1): the version, then the envelope."""
+    """The negotiation message on the wire (version 2): the version, then the envelope."""
 
     __pydantic_config__ = ConfigDict(extra="forbid")  # type: ignore[misc]
 
-    v: Literal[1]
+    v: Literal[2]
     msg: Envelope
 
 

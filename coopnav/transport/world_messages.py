@@ -87,6 +87,9 @@ class SenseMessage(_Strict):
     team_size: int | None = Field(None, ge=1, le=1024)
     steering_limit_rad: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     max_drive_force_n: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
+    range_reach_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] | None = Field(
+        None, description="how far the range sensor sees"
+    )
 
     @staticmethod
     def of_frame(
@@ -98,6 +101,7 @@ class SenseMessage(_Strict):
         mounting: MountingWire,
         team_size: int | None,
         limits: ActuatorLimits,
+        range_reach_m: float | None = None,
     ) -> SenseMessage:
         """One robot's frame for its agent (built without re-validation: the values are
         the world's own; a range that is not a finite non-negative number goes as None)."""
@@ -120,6 +124,7 @@ class SenseMessage(_Strict):
             team_size=team_size,
             steering_limit_rad=limits.steering_limit_rad,
             max_drive_force_n=limits.max_drive_force_n,
+            range_reach_m=range_reach_m,
         )
 
     def to_frame(self) -> SensorFrame:

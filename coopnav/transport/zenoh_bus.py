@@ -67,6 +67,7 @@ class ZenohBus(NeighbourBus):
         self._inbox: deque[tuple[str, Any]] = deque()
         self._lock = threading.Lock()
         self._closed = False
+        self._now_s = -math.inf  # this robot's clock at the last heard()
         self._key_expr = keys.state_key(team, robot_id)
         # The robot number of each key expression heard (a key is parsed once).
         self._senders: dict[str, int | None] = {}
@@ -155,16 +156,19 @@ class ZenohBus(NeighbourBus):
             self._inbox.append(("depart", who))
 
     # -- the agent's thread -----------------------------------------------
-    def poll(self) -> None:
-        """Take what Zenoh has delivered into the selector and the counters."""
+    def poll(self, now_s: float | None = None) -> None:
+        """Take what Zenoh has delivered into the selector and the counters, as received
+        at ``now_s`` (this robot's clock; default: the last ``heard()``'s)."""
         with self._lock:
+            if now_s is None:
+                now_s = self._now_s
             inbox, sel, dropped = self._inbox, self._selector, self.stats.dropped
             while inbox:
                 kind, item = inbox.popleft()
                 if kind == "msg":
-                    sel.offer(item)
+                    sel.offer(item, now_s)
                 elif kind == "copy":
-                    sel.offer(item, copy=True)
+                    sel.offer(item, now_s, copy=True)
                 elif kind == "drop":
                     dropped[item] += 1
                 else:
@@ -192,7 +196,8 @@ class ZenohBus(NeighbourBus):
         now_s: float,
         centre_m: tuple[float, float] | None = None,
     ) -> list[Envelope]:
-        self.poll()
+        self._now_s = now_s
+        self.poll(now_s)
         with self._lock:
             chosen = [m for _, m in self._selector.select(position_m, now_s, centre_m)]
             if self._beacon_pub is not None and not self._closed:

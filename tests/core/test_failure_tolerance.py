@@ -18,7 +18,9 @@ FRONT_RIGHT = Mounting(0.7, -0.33, 0.7, half_width_m=0.42)
 
 
 def _cfg(**sensing) -> ControllerConfig:
-    return ControllerConfig.model_validate({"sensing": sensing})
+    """The options acting always; footprint clearance off unless given."""
+    sensing = {"footprint_clearance": False, **sensing}
+    return ControllerConfig.model_validate({"failure_tolerant_when": "always", "sensing": sensing})
 
 
 def test_clearance_is_measured_from_the_payload_rectangle() -> None:
@@ -58,7 +60,9 @@ def test_footprint_clearance_needs_the_payload_width() -> None:
 
 
 def _turn_cfg(window_s: float) -> ControllerConfig:
-    return ControllerConfig.model_validate({"backtrack": {"turn_stall_window_s": window_s}})
+    return ControllerConfig.model_validate(
+        {"failure_tolerant_when": "always", "backtrack": {"turn_stall_window_s": window_s}}
+    )
 
 
 def test_a_team_that_cannot_turn_forward_reverses() -> None:
@@ -72,11 +76,12 @@ def test_a_team_that_cannot_turn_forward_reverses() -> None:
         if out.state is MotionState.BACKTRACK and first_reverse is None:
             first_reverse = k / 60
             assert out.message.backtrack_dir == -1 and out.command.drive_force_n < 0.0
-            until = out.message.backtrack_until_s
+            remaining = out.message.backtrack_remaining_s
     assert first_reverse is not None and 0.85 * 3.0 <= first_reverse <= 3.1
-    assert until - first_reverse == pytest.approx(cfg.backtrack.turn_reverse_s)
-    # Off by default (the paper's scheme), and no reversing while the error shrinks.
-    for cfg_, turning in ((ControllerConfig(), False), (cfg, True)):
+    assert remaining == pytest.approx(cfg.backtrack.turn_reverse_s)
+    # Off (the paper's scheme; by default, while every teammate talks), and no reversing
+    # while the error shrinks.
+    for cfg_, turning in ((_turn_cfg(0.0), False), (cfg, True)):
         r = RobotController(
             0, Mounting(0.5, 0.0, 0.5), cfg_, initial_heading_rad=0.0, limits=LIMITS
         )

@@ -34,33 +34,46 @@ def test_influence_is_monotone_in_the_others_proximity():
     assert gated == sorted(gated)
 
 
-def _n(i, theta, d=None, state=MotionState.FORWARD, until=-math.inf, informed=False):
-    return NeighbourState(i, theta, d, state, until, -1, informed)
+def _n(i, theta, d=None, state=MotionState.FORWARD, remaining=0.0, informed=False, gen=0):
+    return NeighbourState(
+        i,
+        theta,
+        d,
+        state,
+        backtrack_remaining_s=remaining,
+        episode_gen=gen,
+        episode_origin=i if remaining > 0.0 else None,
+        informed=informed,
+    )
 
 
 def test_only_max_neighbours_are_used():
     cfg = NegotiationConfig(scheme="average", max_neighbours=2)
     me = _n(0, 0.0)
-    r = mediate(me, [_n(1, 0.3), _n(2, 0.3), _n(3, 3.0)], cfg, 1.5, 0.0)
+    r = mediate(me, [_n(1, 0.3), _n(2, 0.3), _n(3, 3.0)], cfg, 1.5)
     assert r.neighbours_used == (1, 2)
     assert r.theta_social_rad == pytest.approx(circular_mean([0.0, 0.3, 0.3]), abs=1e-12)
 
 
 def test_ferrante_stubborn_keeps_social_follows_stubborn():
     cfg = NegotiationConfig(scheme="ferrante")
-    stubborn = mediate(_n(0, 0.0, informed=True), [_n(1, 1.0, informed=True)], cfg, 1.5, 0.0)
+    stubborn = mediate(_n(0, 0.0, informed=True), [_n(1, 1.0, informed=True)], cfg, 1.5)
     assert stubborn.theta_social_rad == 0.0
-    social = mediate(_n(0, 0.0), [_n(1, 1.0, informed=True), _n(2, -1.0)], cfg, 1.5, 0.0)
+    social = mediate(_n(0, 0.0), [_n(1, 1.0, informed=True), _n(2, -1.0)], cfg, 1.5)
     assert social.theta_social_rad == pytest.approx(1.0)
-    no_info = mediate(_n(0, 0.0), [_n(1, 0.4), _n(2, 0.2)], cfg, 1.5, 0.0)
+    no_info = mediate(_n(0, 0.0), [_n(1, 0.4), _n(2, 0.2)], cfg, 1.5)
     assert no_info.theta_social_rad == pytest.approx(0.3, abs=1e-3)
 
 
 def test_none_scheme_ignores_neighbours_and_backtracks():
     cfg = NegotiationConfig(scheme="none")
-    r = mediate(_n(0, 0.1), [_n(1, 2.0, 0.1, MotionState.BACKTRACK, 5.0)], cfg, 1.5, 0.0)
+    backing = _n(1, 2.0, 0.1, MotionState.BACKTRACK, 5.0, gen=1)
+    r = mediate(_n(0, 0.1), [backing], cfg, 1.5)
     assert r.theta_social_rad == 0.1
-    assert r.state is MotionState.FORWARD
+    robot = Chain(1, ControllerConfig(negotiation=cfg)).robots[0]
+    assert robot.step(perception(), [backing], 0.0).state is MotionState.FORWARD
+    robot = Chain(1, ControllerConfig()).robots[0]
+    assert robot.step(perception(), [backing], 0.0).state is MotionState.BACKTRACK
 
 
 def test_chain_of_three_one_sees_obstacle_biases_heading_toward_its_avoidance():

@@ -18,13 +18,14 @@ import time
 
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
+from coopnav.transport.messages import MESSAGE_VERSION
 from coopnav.transport.zenoh_session import open_session
 
 FORGED_THETA = 3.0
 FORGED_SEQ = 2**40
 
 
-def message(team: str, robot: int, v: int = 1, **over: object) -> bytes:
+def message(team: str, robot: int, v: int = MESSAGE_VERSION, **over: object) -> bytes:
     """A well-formed negotiation message (docs/zenoh.md), with fields of the envelope
     replaced by ``over``."""
     m = {

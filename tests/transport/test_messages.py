@@ -1,6 +1,5 @@
 import dataclasses
 import json
-import math
 
 import pytest
 from hypothesis import given
@@ -22,16 +21,29 @@ finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
     pos=st.none() | st.tuples(finite, finite),
 )
 def test_roundtrip(theta, d, state, seq, t, hops, pos):
+    backing = state is MotionState.BACKTRACK
     ns = NeighbourState(
-        3, theta, d, state, 12.5 if state is MotionState.BACKTRACK else -math.inf, 1, True, hops
+        3,
+        theta,
+        d,
+        state,
+        backtrack_remaining_s=0.75 if backing else 0.0,
+        backtrack_dir=1,
+        episode_gen=seq % 1000,
+        episode_origin=5 if backing else None,
+        informed=True,
+        avoid_hops=hops,
     )
     e = Envelope("team-a", 77, seq, t, ns, pos)
     assert decode(e.encode()) == e
     # The wire message: the version, then the envelope; unset options left out.
     wire = json.loads(e.encode())
-    assert set(wire) == {"v", "msg"} and wire["v"] == 1
+    assert set(wire) == {"v", "msg"} and wire["v"] == 2
     state_fields = dataclasses.asdict(ns) | {"state": state.value}
-    expect = {k: v for k, v in state_fields.items() if v is not None and v != -math.inf}
+    unset = {"backtrack_remaining_s": 0.0}
+    expect = {
+        k: v for k, v in state_fields.items() if v is not None and unset.get(k, object()) != v
+    }
     assert wire["msg"]["state"] == expect
     assert wire["msg"].get("position_m") == (list(pos) if pos is not None else None)
 
@@ -39,17 +51,21 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
 def _wire(**state: object) -> bytes:
     st = {"robot_id": 0, "theta_social_rad": 0.0} | state
     msg = {"team": "t", "incarnation": 1, "seq": 1, "t_s": 0.0, "state": st}
-    return json.dumps({"v": 1, "msg": msg}).encode()
+    return json.dumps({"v": 2, "msg": msg}).encode()
 
 
 @pytest.mark.parametrize(
     ("payload", "reason"),
     [
         (b"not json", "malformed"),
-        (_wire().replace(b'"v": 1', b'"v": 2'), "wrong_version"),
-        (_wire().replace(b'{"v": 1, ', b"{"), "wrong_version"),  # no version at all
+        (_wire().replace(b'"v": 2', b'"v": 1'), "wrong_version"),  # absolute end times
+        (_wire().replace(b'{"v": 2, ', b"{"), "wrong_version"),  # no version at all
         (_wire(theta_social_rad=float("nan")), "non_finite"),
-        (_wire(backtrack_until_s=float("-inf")), "non_finite"),
+        (_wire(backtrack_remaining_s=float("inf")), "non_finite"),
+        (_wire(backtrack_remaining_s=-0.5), "malformed"),
+        (_wire(backtrack_remaining_s=61.0), "malformed"),
+        (_wire(backtrack_until_s=12.5), "malformed"),  # version 1's field
+        (_wire(episode_gen=-1), "malformed"),
         (_wire(d_obs_m=-1), "malformed"),
         (_wire(state="dance"), "malformed"),
         (_wire(backtrack_dir=0), "malformed"),
@@ -57,7 +73,7 @@ def _wire(**state: object) -> bytes:
         (_wire(extra=1), "malformed"),  # unknown fields are rejected
         (_wire().replace(b'"team": "t"', b'"team": "a b"'), "malformed"),
         (_wire().replace(b'"seq": 1', b'"seq": -1'), "malformed"),
-        (b'{"v": 1, "msg": [1, 2]}', "malformed"),
+        (b'{"v": 2, "msg": [1, 2]}', "malformed"),
         (b"x" * (MAX_MESSAGE_BYTES + 1), "oversized"),
     ],
 )

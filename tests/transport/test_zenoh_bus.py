@@ -37,31 +37,53 @@ def sessions(tmp_path: Path) -> Iterator[tuple[object, object]]:
     b.close()
 
 
-def wait_heard(bus: ZenohBus, n: int, now_s: float = 0.0) -> list[Envelope]:
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end:
-        got = bus.heard((0.0, 0.0), now_s)
-        if len(got) >= n:
-            return got
-        time.sleep(0.02)
-    return bus.heard((0.0, 0.0), now_s)
+def wait_until(condition, timeout_s: float = 5.0, every=None) -> bool:
+    """Poll ``condition`` (calling ``every`` before each try) until it holds or the
+    deadline passes; whether it held."""
+    end = time.monotonic() + timeout_s
+    while True:
+        if every is not None:
+            every()
+        if condition():
+            return True
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+
+
+def wait_heard(bus: ZenohBus, n: int, now_s: float = 0.0, resend=None) -> list[Envelope]:
+    got: list[Envelope] = []
+
+    def enough() -> bool:
+        got[:] = bus.heard((0.0, 0.0), now_s)
+        return len(got) >= n
+
+    wait_until(enough, every=resend)
+    return got
+
+
+def wait_route(session, bus: ZenohBus, key_of) -> None:
+    """Publish a probe (robot 2) from ``session`` until ``bus`` has taken it: the
+    sessions have found each other and the bus's subscription is in place."""
+    probe = env(2, 1).encode()
+    key = key_of("t", 2)
+    assert wait_until(
+        lambda: bus.stats.received >= 1,
+        every=lambda: (session.put(key, seal(KEY, key, probe)), bus.poll(0.0)),
+    ), "the sessions did not find each other"
 
 
 def test_two_sessions_negotiate_and_presence_is_tracked(sessions) -> None:
     sa, sb = sessions
     a = ZenohBus(sa, "t", 0, 11, key=KEY)
     b = ZenohBus(sb, "t", 1, 22, key=KEY)
-    time.sleep(0.3)  # discovery
-    a.publish(env(0, 1, inc=11))
-    got = wait_heard(b, 1)
+    # Until the sessions find each other a message goes nowhere: resend it.
+    got = wait_heard(b, 1, resend=lambda: a.publish(env(0, 1, inc=11)))
     assert [(m.robot_id, m.seq, m.state.theta_social_rad) for m in got] == [(0, 1, 0.25)]
-    assert a.stats.sent == 1 and b.stats.received == 1
+    assert a.stats.sent >= 1 and b.stats.received == 1
     assert b.teammates_heard() == 1 and a.teammates_heard() == 0
     a.close()  # undeclares its presence token: b forgets robot 0 at once
-    end = time.monotonic() + 5.0
-    while b.heard((0.0, 0.0), 0.0) and time.monotonic() < end:
-        time.sleep(0.02)
-    assert b.heard((0.0, 0.0), 0.0) == []
+    assert wait_until(lambda: b.heard((0.0, 0.0), 0.0) == [])
     assert b.teammates_heard() == 0  # a departed teammate no longer counts
     assert b.stats.dropped["departed"] == 1
     b.close()
@@ -72,26 +94,24 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions, beacon_period_s) 
     # Without beacons a robot hears every state key; with them, every beacon key.
     sa, sb = sessions
     b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=beacon_period_s), key=KEY)
-    time.sleep(0.3)
     key_of = keys.beacon_key if beacon_period_s else keys.state_key
+    wait_route(sa, b, key_of)
     k0 = key_of("t", 0)
     good = env(0, 5).encode()
     cases = {
         "unauthenticated": (k0, good + b"\0" * 16, False),
         "malformed": (k0, b"{not json", None),
-        "wrong_version": (k0, good.replace(b'"v":1', b'"v":2'), None),
+        "wrong_version": (k0, good.replace(b'"v":2', b'"v":1'), None),
         "non_finite": (k0, good.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
         "oversized": (k0, b" " * 5000, False),
         "key_mismatch": (key_of("t", 3), good, None),
     }
     for reason, (key_expr, data, sign) in cases.items():
         sa.put(key_expr, seal(KEY, key_expr, data) if sign is None else data)
-        deadline = time.monotonic() + 5.0
-        while b.stats.dropped[reason] == 0 and time.monotonic() < deadline:
-            b.poll()
-            time.sleep(0.01)
+        wait_until(lambda: b.stats.dropped[reason] > 0, every=b.poll)  # noqa: B023
         assert b.stats.dropped[reason] == 1, (reason, b.stats.as_dict())
-    assert b.heard((0.0, 0.0), 0.0) == [] and b.stats.received == 0
+    # Only the probe was taken.
+    assert [m.robot_id for m in b.heard((0.0, 0.0), 0.0)] == [2] and b.stats.received == 1
     b.close()
 
 
@@ -107,11 +127,11 @@ def test_accept_checks_without_a_network(sessions) -> None:
 def test_selector_rejects_replays_and_forgets_departed_robots() -> None:
     stats = BusStats()
     sel = NeighbourSelector(9, "t", BusConfig(), stats)
-    assert sel.offer(env(0, 5, inc=100))
-    assert not sel.offer(env(0, 5, inc=100))  # same message again
-    assert not sel.offer(env(0, 9, inc=50))  # an older incarnation: a replay
-    assert sel.offer(env(0, 1, inc=200))  # a restart: a newer incarnation, seq from 1
-    assert not sel.offer(env(0, 3, team="u", inc=300))
+    assert sel.offer(env(0, 5, inc=100), 0.0)
+    assert not sel.offer(env(0, 5, inc=100), 0.0)  # same message again
+    assert not sel.offer(env(0, 9, inc=50), 0.0)  # an older incarnation: a replay
+    assert sel.offer(env(0, 1, inc=200), 0.0)  # a restart: a newer incarnation, seq from 1
+    assert not sel.offer(env(0, 3, team="u", inc=300), 0.0)
     assert dict(stats.dropped) == {"out_of_order": 1, "replayed": 1, "foreign_team": 1}
     sel.depart(0, 100)  # an old incarnation's token going does not drop the new one
     assert 0 in sel.latest
@@ -125,13 +145,13 @@ def test_a_beacon_overtaking_the_state_message_is_not_a_drop() -> None:
     stats = BusStats()
     sel = NeighbourSelector(9, "t", BusConfig(), stats)
     sel.copies = True
-    assert sel.offer(env(0, 6), copy=True)  # the beacon of seq 6 comes first
-    assert not sel.offer(env(0, 5))  # then the state message of seq 5: superseded
-    assert not sel.offer(env(0, 6))  # and seq 6's own copy on the state key
-    assert sel.offer(env(0, 7))
-    assert not sel.offer(env(0, 7), copy=True)
+    assert sel.offer(env(0, 6), 0.0, copy=True)  # the beacon of seq 6 comes first
+    assert not sel.offer(env(0, 5), 0.0)  # then the state message of seq 5: superseded
+    assert not sel.offer(env(0, 6), 0.0)  # and seq 6's own copy on the state key
+    assert sel.offer(env(0, 7), 0.0)
+    assert not sel.offer(env(0, 7), 0.0, copy=True)
     assert dict(stats.dropped) == {}
-    assert not sel.offer(env(0, 4))  # older on the same path as the latest: out of order
+    assert not sel.offer(env(0, 4), 0.0)  # older on the same path as the latest: out of order
     assert dict(stats.dropped) == {"out_of_order": 1}
 
 
@@ -207,8 +227,7 @@ def test_full_rate_messages_come_only_from_the_robots_a_bus_may_use(tmp_path: Pa
     ]
     x_m = [0.0, 1.0, 2.0, 6.0]
     try:
-        time.sleep(0.5)  # discovery
-        used = []
+        used: list[list[int]] = []
 
         def tick(seq: int) -> None:
             t = seq / 60.0
@@ -217,7 +236,12 @@ def test_full_rate_messages_come_only_from_the_robots_a_bus_may_use(tmp_path: Pa
             used.append([m.robot_id for m in buses[0].heard((0.0, 0.0), t)])
             time.sleep(1.0 / 60.0)
 
-        for seq in range(1, 121):
+        # Until robot 0 hears all three others (the sessions have found each other).
+        warmup = iter(range(1, 10**6))
+        assert wait_until(lambda: buses[0].teammates_heard() == 3, every=lambda: tick(next(warmup)))
+        first = next(warmup)
+        got.clear()
+        for seq in range(first, first + 120):
             tick(seq)
         assert buses[0].subscribed() == [1, 2]
         assert used[-1] == [1]
@@ -226,7 +250,7 @@ def test_full_rate_messages_come_only_from_the_robots_a_bus_may_use(tmp_path: Pa
         assert got[1] > 90, got  # nearly every one of robot 1's 120 messages (+ beacons)
         # Robot 1 moves out of range: robot 0 uses robot 2 and lets robot 1's messages go.
         x_m[1] = 10.0
-        for seq in range(121, 181):
+        for seq in range(first + 120, first + 180):
             tick(seq)
         assert buses[0].subscribed() == [2]
         assert used[-1] == [2]

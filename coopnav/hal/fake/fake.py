@@ -45,7 +45,8 @@ class FakeHAL(RobotHAL):
     def __init__(self, config: FakeHALConfig | None = None) -> None:
         cfg = config or FakeHALConfig()
         super().__init__(
-            ActuatorLimits(math.radians(cfg.steering_limit_deg), cfg.max_drive_force_n)
+            ActuatorLimits(math.radians(cfg.steering_limit_deg), cfg.max_drive_force_n),
+            cfg.range_m,
         )
         self.cfg = cfg
         self.faults = FakeFaults()

@@ -69,3 +69,16 @@ class SimHALConfig(BaseModel):
     frame_timeout_s: float = Field(
         5.0, gt=0.0, description="remote port: a world server silent this long is lost"
     )
+    clock_offset_s: float = Field(
+        0.0,
+        ge=-1e9,
+        le=1e9,
+        description="this robot's clock reads sim time plus this (a robot booted at another "
+        "moment)",
+    )
+    clock_drift_ppm: float = Field(
+        0.0,
+        ge=-1000.0,
+        le=1000.0,
+        description="this robot's clock runs this many parts per million fast (negative: slow)",
+    )

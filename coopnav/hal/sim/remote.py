@@ -88,6 +88,7 @@ class WorldLink:
             ),
         ]
         self.limits: ActuatorLimits | None = None  # the world's, from its first frame
+        self.range_reach_m: float | None = None
         self.mounting: Mounting | None = None
         self.team_size: int | None = None  # as the world server says
         self.first: SenseMessage | None = None
@@ -170,6 +171,7 @@ class WorldLink:
         self.mounting = msg.mounting.to_mounting()
         self.team_size = msg.team_size
         self.limits = msg.limits
+        self.range_reach_m = msg.range_reach_m
         self._t_s = msg.t_s
         return msg
 
