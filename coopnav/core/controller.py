@@ -41,6 +41,9 @@ from coopnav.core.types import (
 
 log = logging.getLogger(__name__)
 
+# An obstacle within 60 degrees of the direction a backtrack episode drives is in its way.
+IN_THE_WAY = math.cos(math.radians(60.0))
+
 
 class NotConfiguredError(RuntimeError):
     """``step`` before ``configure``: the controller needs the platform's limits."""
@@ -199,15 +202,22 @@ class RobotController:
         now_s: float,
         tolerant: bool,
     ) -> None:
-        """Avoid obstacle: too close starts an episode of this robot's own, unless the
-        episode it is in (its own or adopted) already drives away from the obstacle.
-        Outside an episode, so do the stall checks."""
-        active = self.episodes.active(now_s)
+        """Avoid obstacle: too close starts an episode of this robot's own. During an
+        episode (its own or adopted) only an obstacle in the way of it does: one within
+        60 degrees of the direction the episode drives starts an episode the other way
+        (the next generation, so the team turns round with it). Outside an episode, so
+        do the stall checks."""
+        episodes = self.episodes
+        active = episodes.active(now_s)
         if obstacle is not None and obstacle.too_close:
             assert seen is not None
-            direction = self._backtrack_direction(seen, team_yaw)
-            if not active or direction != self.episodes.direction:
-                self._start_backtrack(now_s, direction)
+            if not active:
+                self._start_backtrack(now_s, self._backtrack_direction(seen, team_yaw))
+            elif (
+                self.cfg.backtrack.direction != "reverse"
+                and episodes.direction * math.cos(seen.theta_obs_rad - team_yaw) > IN_THE_WAY
+            ):
+                self._start_backtrack(now_s, -episodes.direction)
             return
         if active:
             return
