@@ -48,6 +48,29 @@ def short_arena(path: Path, goal_x_m: float = 8.5) -> Path:
     return path
 
 
+def facing_obstacle_arena(path: Path) -> Path:
+    """A short course whose team meets an obstacle close enough to backtrack from it."""
+    path.write_text(
+        json.dumps(
+            {
+                "name": "facing",
+                "size_m": [14.0, 8.0],
+                "obstacles": [{"x_m": 4.0, "y_m": 4.2, "radius_m": 0.9}],
+                "start": {"x_m": 2.0, "y_m": 4.0, "yaw_deg": 0.0},
+                "goals": [{"x_m": 10.0, "y_m": 4.0}],
+                "goal_radius_m": 1.0,
+            }
+        )
+    )
+    return path
+
+
+def backtracking_ticks(record: dict[str, Any]) -> tuple[int, int]:
+    """(ticks in which some robot backtracks, ticks in which the robots disagree)."""
+    states = [{r["state"] for r in m["robots"]} for m in record["/robots"]]
+    return sum("backtrack" in s for s in states), sum(len(s) > 1 for s in states)
+
+
 @dataclass
 class Team:
     """The Zenoh configurations, key and processes of one team under test."""

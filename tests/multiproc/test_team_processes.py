@@ -13,7 +13,14 @@ import pytest
 from sim_harness.record import load_record
 from sim_harness.replay import replay
 from tests.multiproc import intruder
-from tests.multiproc.team import ROOT, Team, last_json, short_arena
+from tests.multiproc.team import (
+    ROOT,
+    Team,
+    backtracking_ticks,
+    facing_obstacle_arena,
+    last_json,
+    short_arena,
+)
 
 RUN_TIMEOUT_S = 120
 
@@ -62,6 +69,32 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
     # follows the recorded path exactly.
     assert replay(rec).max_deviation_m == 0.0
     assert (team.dir / "out" / "trajectory.png").stat().st_size > 10_000
+
+
+def test_agents_whose_clocks_differ_backtrack_together(team: Team) -> None:
+    """Each agent's HAL clock is its own: offset by 0, +1000 and -37 s and drifting by 0,
+    +100 and -100 ppm. Nothing a robot sends is compared with another's clock, so the
+    team negotiates, backtracks from the obstacle as one, and arrives."""
+    arena = facing_obstacle_arena(team.dir / "arena.json")
+    world = team.world("--arena", str(arena), "--lockstep")
+    clocks = [("0", "0"), ("1000", "100"), ("-37", "-100")]
+    agents = [
+        team.agent(k, "--clock-offset-s", off, "--clock-drift-ppm", ppm)
+        for k, (off, ppm) in enumerate(clocks)
+    ]
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"], result
+    assert result["collisions"]["major"] == 0
+    for s in _check_agents_ended(agents):
+        assert s["heard_from"] == sorted({0, 1, 2} - {s["robot"]})
+        dropped = {r: n for r, n in s["bus"]["dropped"].items() if r != "departed"}
+        assert s["bus"]["received"] > 100 and dropped == {}, s  # nothing judged stale
+    rec = load_record(team.dir / "out" / "record.mcap")
+    backing, disagreeing = backtracking_ticks(rec)
+    # One episode (or more), the whole team in it: the robots disagree only while the
+    # news crosses the team, a tick or two per hop.
+    assert backing >= 55, backing
+    assert disagreeing <= 12, (backing, disagreeing)
 
 
 def test_realtime_team_of_processes_reaches_the_goal(team: Team) -> None:
