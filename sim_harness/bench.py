@@ -139,8 +139,8 @@ def plan(
 
     if repeats is not None and repeats < 1:
         raise ValueError(f"repeats must be at least 1, got {repeats}")
-    if sizes is not None and (not sizes or any(not 1 <= n <= 64 for n in sizes)):
-        raise ValueError(f"team sizes must be between 1 and 64, got {list(sizes or ())}")
+    if sizes is not None and (not sizes or any(not 2 <= n <= 64 for n in sizes)):
+        raise ValueError(f"team sizes must be between 2 and 64, got {list(sizes or ())}")
     return [
         dataclasses.replace(j, config=config, selection=selection)
         for j in _plan(bench, scheme, seed, quick, repeats, sizes)

@@ -68,8 +68,12 @@ def _team_spec(args: argparse.Namespace, **extra: Any):  # -> RunSpec (imported 
 
     arena = _load_arena(args)
     arena.goal(args.goal)  # validates the goal number
-    if not 1 <= args.robots <= 64:
-        raise UserError(f"--robots must be between 1 and 64, got {args.robots}")
+    from sim_harness.team import LONE_ROBOT, MIN_TEAM
+
+    if args.robots == 1:
+        raise UserError(f"--robots 1: a team needs at least {MIN_TEAM} robots; {LONE_ROBOT}")
+    if not MIN_TEAM <= args.robots <= 64:
+        raise UserError(f"--robots must be between {MIN_TEAM} and 64, got {args.robots}")
     if args.max_time_s is not None and args.max_time_s <= 0:
         raise UserError(f"--max-time-s must be positive, got {args.max_time_s}")
     return RunSpec(
@@ -335,9 +339,11 @@ def _sizes(text: str | None) -> tuple[int, ...] | None:
         raise UserError(
             f"--sizes: give team sizes as comma-separated integers, got {text!r}"
         ) from None
-    bad = [n for n in sizes if not 1 <= n <= 64]
+    from sim_harness.team import MIN_TEAM
+
+    bad = [n for n in sizes if not MIN_TEAM <= n <= 64]
     if not sizes or bad:
-        raise UserError(f"--sizes: team sizes must be between 1 and 64, got {text!r}")
+        raise UserError(f"--sizes: team sizes must be between {MIN_TEAM} and 64, got {text!r}")
     return sizes
 
 

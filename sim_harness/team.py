@@ -78,9 +78,16 @@ def _side_positions(n: int, half_length: float, reverse: bool) -> list[float]:
     return xs[::-1] if reverse else xs
 
 
+MIN_TEAM = 2
+LONE_ROBOT = (
+    "the payload rests on the robots that carry it, and a lone robot at one edge leaves "
+    "the rest of it dragging on the ground: the robot does not move it"
+)
+
+
 def team_layout(n: int) -> TeamLayout:
-    if n < 1:
-        raise ValueError(f"a team needs at least one robot, got {n}")
+    if n < MIN_TEAM:
+        raise ValueError(f"a team needs at least {MIN_TEAM} robots, got {n}: {LONE_ROBOT}")
     scale = math.sqrt(max(1.0, n / 3.0))
     length, width = BASE_PAYLOAD_M[0] * scale, BASE_PAYLOAD_M[1] * scale
     hl, hw = length / 2, width / 2

@@ -35,6 +35,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from coopnav.agent.runtime import Agent, AgentFault
 from coopnav.core import RobotController
+from coopnav.core.controller import SensorReachError
 from coopnav.core.config import ConfigError, load_config, validate_model
 from coopnav.transport.auth import TeamKey, TeamKeyError
 from coopnav.transport.bus import BusConfig
@@ -184,7 +185,10 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:  # the configuration does not fit this robot
             raise ConfigError(f"--config: {exc}") from None
         agent = Agent(args.robot, args.team, robot.hal, bus, ctrl, incarnation=incarnation)
-        agent.start()
+        try:
+            agent.start()
+        except SensorReachError as exc:  # the configuration does not fit this robot
+            raise ConfigError(f"--config: {exc}") from None
         log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
         _loop(agent, robot, seen)
     except Shutdown as exc:

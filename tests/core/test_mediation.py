@@ -153,9 +153,17 @@ def test_conflicting_goal_bearings_settle_between_them():
 
 
 def test_headings_converge_across_the_wrap():
+    # 170, -170 and 178 deg: 20 deg apart across +-180. The negotiation brings them
+    # together there (a mean through 0 deg would be the wrong way round).
     starts = [math.radians(170), math.radians(-170), math.radians(178)]
     chain = Chain(3, ControllerConfig(), initial_headings=starts)
     for _ in range(200):
         chain.round([perception()] * 3)
+    assert circular_std(chain.headings) < math.radians(0.5)
     for h in chain.headings:
         assert abs(angle_diff(h, math.pi)) < math.radians(10)
+    # Without negotiation the spread stays what it was.
+    alone = Chain(3, ControllerConfig(negotiation=NegotiationConfig(scheme="none")), starts)
+    for _ in range(200):
+        alone.round([perception()] * 3)
+    assert circular_std(alone.headings) > math.radians(8)

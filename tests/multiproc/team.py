@@ -167,20 +167,24 @@ class Team:
             )
         return now[0]
 
-    def wait_publishing(self, robots: int, timeout_s: float) -> None:
-        """Block until robots 0..robots-1 have each published a negotiation message."""
-        heard: set[int] = set()
+    def wait_publishing(self, robots: int, timeout_s: float, messages: int = 1) -> None:
+        """Block until robots 0..robots-1 have each published ``messages`` negotiation
+        messages (counted from when this starts listening)."""
+        counts: dict[int, int] = {}
         every = threading.Event()
 
         def on_state(sample: Any) -> None:
             rid = keys.robot_id_of(str(sample.key_expr))
             if rid is not None:
-                heard.add(rid)
-            if heard >= set(range(robots)):
+                counts[rid] = counts.get(rid, 0) + 1
+            if all(counts.get(k, 0) >= messages for k in range(robots)):
                 every.set()
 
         if not self._wait_for(keys.state_wildcard(self.name), on_state, every, timeout_s):
-            raise AssertionError(f"only robots {sorted(heard)} published in {timeout_s} s")
+            raise AssertionError(
+                f"messages per robot in {timeout_s} s: {dict(sorted(counts.items()))}, "
+                f"needed {messages} from each of robots 0..{robots - 1}"
+            )
 
     def stop_all(self) -> None:
         for p in self.procs:

@@ -35,6 +35,17 @@ def test_agent_option_errors(argv, message, capsys) -> None:
     assert err.startswith("error: ") and message in err and "Traceback" not in err
 
 
+def test_agent_refuses_to_look_beyond_its_range_sensor(tmp_path: Path, capsys) -> None:
+    # The fake robot's range sensor reaches 1.0 m; the controller is asked for 1.5 m.
+    f = tmp_path / "fake.json"
+    f.write_text('{"range_m": 1.0}')
+    argv = ["--hal", "fake", "--team", "t", "--robot", "0", "--hal-config", str(f)]
+    assert agent_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "sensing.d_max_m (1.5 m) is beyond the reach of robot 0's range sensor (1 m" in err
+    assert "Traceback" not in err
+
+
 def test_agent_fake_config_errors_name_the_field(tmp_path: Path, capsys) -> None:
     f = tmp_path / "fake.json"
     f.write_text('{"rays": 0}')

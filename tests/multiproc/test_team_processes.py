@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -240,7 +239,8 @@ def test_each_robot_hears_only_its_neighbours_within_range(team: Team) -> None:
         args = ["--fake-config", str(cfg), "--comm-range-m", "3", "--zenoh-config", str(conf)]
         agents.append(team.agent(k, *args, hal="fake"))
     team.wait_publishing(5, 60)
-    time.sleep(2.0)  # every robot hears its neighbours for a while
+    # Every robot hears its neighbours for a while: 2 s of messages (at 60 Hz) from each.
+    team.wait_publishing(5, 60, messages=120)
     for a in agents:
         assert a.poll() is None, "an agent exited early"
         a.send_signal(signal.SIGTERM)

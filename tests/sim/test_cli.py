@@ -65,6 +65,17 @@ def test_user_errors_exit_2_without_traceback(tmp_path):
     assert p.returncode == 2 and "sensing.d_max_m" in p.stderr and "Traceback" not in p.stderr
     p = sim("run", "--arena-seed", "1", "--goal", "7")
     assert p.returncode == 2 and "goal 7 does not exist" in p.stderr
+    # A lone robot cannot move the payload: refused, with the reason.
+    p = sim("run", "--robots", "1")
+    assert p.returncode == 2 and "at least 2 robots" in p.stderr and "dragging" in p.stderr
+    for sizes in ("1,3", "three"):
+        p = sim("bench", "scalability", "--sizes", sizes, "--out", str(tmp_path / "b"))
+        assert p.returncode == 2 and "--sizes" in p.stderr and "Traceback" not in p.stderr
+    # The controller is told the range sensor's reach (1.5 m) and refuses to look further.
+    cfg.write_text("[sensing]\nd_max_m = 2.5\n")
+    p = sim("run", "--arena-seed", "1", "--config", str(cfg), "--max-time-s", "1")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "sensing.d_max_m (2.5 m) is beyond the reach" in p.stderr and "1.5 m" in p.stderr
 
 
 def test_arena_command_writes_an_editable_file(tmp_path):
