@@ -59,13 +59,20 @@ def test_an_option_of_another_backend_is_a_user_error(capsys) -> None:
 def test_make_hal_builds_the_backend_its_config_names() -> None:
     class Port:
         limits = ActuatorLimits(0.5, 7.0)
+        range_reach_m = 2.0
+        t_s = 10.0
 
         def clock(self) -> float:
-            return 0.0
+            return self.t_s
 
     hal = make_hal(SimHALConfig(robot_id=2), port=Port())
     assert isinstance(hal, SimHAL) and hal.index == 2
-    assert isinstance(make_hal(FakeHALConfig()), FakeHAL)
+    assert hal.range_reach_m == 2.0 and hal.now_s() == 10.0
+    # Its own clock: started 1000 s earlier than the world's and 100 ppm fast.
+    own = make_hal(SimHALConfig(clock_offset_s=1000.0, clock_drift_ppm=100.0), port=Port())
+    assert own.now_s() == pytest.approx(1000.0 + 10.0 * 1.0001, abs=1e-12)
+    fake = make_hal(FakeHALConfig(range_m=1.2))
+    assert isinstance(fake, FakeHAL) and fake.range_reach_m == 1.2
 
 
 def test_fake_opener_reads_the_mounting() -> None:

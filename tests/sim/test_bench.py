@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from sim_harness.bench import BENCHES, execute, plan, summarise
+from sim_harness.bench import BENCHES, PAPER_CONFIG, execute, plan, summarise
 
 
 @pytest.fixture(scope="module")
@@ -64,11 +64,18 @@ def test_summary_json_has_the_documented_keys_and_sane_rates(quick_all):
 
 def test_every_planned_run_is_accounted_for(quick_all):
     out, s = quick_all
-    planned = {j.key for b in BENCHES for j in plan(b, "paper", 1, quick=True)}
+    # Two columns by default: the paper's scheme only (configs/paper.toml), the defaults.
+    planned = {
+        j.key
+        for config in (str(PAPER_CONFIG), "")
+        for b in BENCHES
+        for j in plan(b, "paper", 1, quick=True, config=config)
+    }
     results = json.loads((out / "results.json").read_text())
     assert {r["key"] for r in results["runs"]} == planned
     assert s["meta"]["runs"] == len(planned)
-    assert sum(s[b]["runs"] for b in BENCHES) == len(planned)
+    assert sum(s[b]["runs"] for b in BENCHES) == len(planned) // 2  # the defaults' column
+    assert set(s["by_column"]) == {"configs/paper.toml", "defaults"}
     lines = (out / "runs.jsonl").read_text().splitlines()
     assert len(lines) == len(planned)
 
@@ -76,6 +83,7 @@ def test_every_planned_run_is_accounted_for(quick_all):
 def test_outputs_markdown_and_figures(quick_all):
     out, _ = quick_all
     md = (out / "summary.md").read_text()
+    assert "| figure | paper (published) | configs/paper.toml | defaults |" in md
     assert "| success: runs without collision | 88% |" in md
     assert "degree of cooperation" in md
     for fig in (
@@ -136,6 +144,8 @@ def test_baselines_run_on_the_same_courses(tmp_path):
             "--quick",
             "--negotiation",
             "paper,none",
+            "--config",
+            "defaults",
             "--out",
             str(tmp_path),
             "--json",
@@ -146,9 +156,18 @@ def test_baselines_run_on_the_same_courses(tmp_path):
     )
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads(p.stdout.strip().splitlines()[-1])
-    assert set(s["by_scheme"]) == {"paper", "none"}
+    assert set(s["by_column"]) == {"defaults, paper", "defaults, none"}
     md = (tmp_path / "summary.md").read_text()
-    assert "| figure | paper | paper | none |" in md
+    assert "| figure | paper (published) | defaults, paper | defaults, none |" in md
+
+
+def test_team_sizes_and_repeats_beyond_the_papers() -> None:
+    jobs = plan("scalability", "paper", 1, quick=False, sizes=(20, 30), repeats=1)
+    assert [(j.robots, j.arena) for j in jobs] == [(20, "scalability"), (30, "scalability")]
+    assert len(plan("scalability", "paper", 1, quick=False)) == 15  # 3..15, three each
+    assert len(plan("success", "paper", 1, quick=False, repeats=1)) == 25
+    with pytest.raises(ValueError, match="team sizes"):
+        plan("scalability", "paper", 1, quick=False, sizes=(1,))
 
 
 def test_unknown_scheme_is_a_user_error(tmp_path):
