@@ -107,15 +107,11 @@ def test_ring_selection_connects_a_large_team_in_a_real_run(
     """Who actually heard whom, read back from the record of a 9-robot run."""
     import networkx as nx
 
-    from coopnav.transport.bus import BusConfig
+    from coopnav.core import ControllerConfig
 
-    _, rec = run(
-        tmp_path,
-        make_arena(goal=(12.0, 5.0)),
-        robots=9,
-        max_time_s=2.0,
-        bus=BusConfig(selection=selection),
-    )
+    # Who a robot negotiates with is its controller's choice; its bus picks them.
+    cfg = ControllerConfig.model_validate({"negotiation": {"neighbour_selection": selection}})
+    _, rec = run(tmp_path, make_arena(goal=(12.0, 5.0)), robots=9, max_time_s=2.0, config=cfg)
     g = nx.DiGraph()
     g.add_nodes_from(range(9))
     for m in rec["/neighbours"][-10:]:
