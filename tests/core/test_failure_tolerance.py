@@ -93,6 +93,7 @@ def test_a_team_that_cannot_turn_forward_reverses() -> None:
 
 def test_the_shipped_failure_tolerant_configuration_turns_both_on() -> None:
     cfg = load_config("configs/failure_tolerant.toml")
+    assert cfg.failure_tolerant_when == "always"
     assert cfg.sensing.footprint_clearance
     assert cfg.backtrack.turn_stall_window_s > 0.0
 
@@ -125,3 +126,18 @@ def test_when_teammate_silent_the_options_wait_for_a_missing_teammate() -> None:
     shipped = load_config("configs/failure_tolerant_when_silent.toml")
     assert shipped.failure_tolerant_when == "teammate_silent"
     assert shipped.sensing.footprint_clearance and shipped.backtrack.turn_stall_window_s > 0.0
+
+
+def test_by_default_the_options_act_where_they_can() -> None:
+    # The defaults have both options on, acting once a teammate is silent. A robot that
+    # is not told the team's size cannot tell, and one whose mounting lacks the payload's
+    # width cannot judge the footprint: neither is an error, the options just do not act.
+    bearing = math.atan2(0.75, -0.2)
+    p = perception(obstacle_rel=bearing, d_obs=0.78)
+    for mounting in (FRONT_RIGHT, Mounting(0.7, -0.33, 0.7)):
+        r = RobotController(0, mounting, ControllerConfig(), 0.0, limits=LIMITS)
+        out = r.step(p, [], 0.0, teammates_heard=2)
+        assert out.state is MotionState.FORWARD and out.obstacle.d_obs_m == pytest.approx(0.78)
+    told = ControllerConfig(team_size=6)
+    r = RobotController(0, FRONT_RIGHT, told, 0.0, limits=LIMITS)
+    assert r.step(p, [], 0.0, teammates_heard=4).state is MotionState.BACKTRACK
