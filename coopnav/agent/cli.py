@@ -35,8 +35,8 @@ from pydantic import TypeAdapter, ValidationError
 
 from coopnav.agent.runtime import Agent, AgentFault
 from coopnav.core import RobotController
-from coopnav.core.controller import SensorReachError
 from coopnav.core.config import ConfigError, load_config, validate_model
+from coopnav.core.controller import SensorReachError
 from coopnav.transport.auth import TeamKey, TeamKeyError
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import TeamName
