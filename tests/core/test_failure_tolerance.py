@@ -79,7 +79,7 @@ def test_a_team_that_cannot_turn_forward_reverses() -> None:
             remaining = out.message.backtrack_remaining_s
     assert first_reverse is not None and 0.85 * 3.0 <= first_reverse <= 3.1
     assert remaining == pytest.approx(cfg.backtrack.turn_reverse_s)
-    # Off (the paper's scheme; by default, while every teammate talks), and no reversing
+    # Off (configs/paper.toml; by default, while every teammate talks), and no reversing
     # while the error shrinks.
     for cfg_, turning in ((_turn_cfg(0.0), False), (cfg, True)):
         r = RobotController(
@@ -109,7 +109,7 @@ def test_when_teammate_silent_the_options_wait_for_a_missing_teammate() -> None:
         }
     )
     healthy = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0, limits=LIMITS)
-    out = healthy.step(p, [], 0.0, teammates_heard=5)  # everyone talks: the paper's scheme
+    out = healthy.step(p, [], 0.0, teammates_heard=5)  # everyone talks: the options wait
     assert out.state is MotionState.FORWARD and out.obstacle is not None
     assert out.obstacle.d_obs_m == pytest.approx(0.78)
     degraded = RobotController(0, FRONT_RIGHT, cfg, initial_heading_rad=0.0, limits=LIMITS)
