@@ -41,8 +41,10 @@ from coopnav.core.types import (
 
 log = logging.getLogger(__name__)
 
-# An obstacle within 60 degrees of the direction a backtrack episode drives is in its way.
+# An obstacle within 60 degrees of the direction a backtrack episode drives is in its way;
+# closer than this fraction of d_safe_m, it is about to be hit.
 IN_THE_WAY = math.cos(math.radians(60.0))
+IMMINENT = 0.5
 
 
 class NotConfiguredError(RuntimeError):
@@ -203,10 +205,12 @@ class RobotController:
         tolerant: bool,
     ) -> None:
         """Avoid obstacle: too close starts an episode of this robot's own. During an
-        episode (its own or adopted) only an obstacle in the way of it does: one within
-        60 degrees of the direction the episode drives starts an episode the other way
-        (the next generation, so the team turns round with it). Outside an episode, so
-        do the stall checks."""
+        episode adopted from a neighbour, only an obstacle in its way does, and only one
+        about to be hit (closer than half of ``d_safe_m``, within 60 degrees of the
+        direction the episode drives): it starts an episode the other way, the next
+        generation, so the team turns round with it. (Acting on every reading in the way
+        made teams between two obstacles turn round and back every few rounds.) Outside
+        an episode, so do the stall checks."""
         episodes = self.episodes
         active = episodes.active(now_s)
         if obstacle is not None and obstacle.too_close:
@@ -214,7 +218,9 @@ class RobotController:
             if not active:
                 self._start_backtrack(now_s, self._backtrack_direction(seen, team_yaw))
             elif (
-                self.cfg.backtrack.direction != "reverse"
+                not episodes.own
+                and self.cfg.backtrack.direction != "reverse"
+                and obstacle.d_obs_m < IMMINENT * self.cfg.sensing.d_safe_m
                 and episodes.direction * math.cos(seen.theta_obs_rad - team_yaw) > IN_THE_WAY
             ):
                 self._start_backtrack(now_s, -episodes.direction)
