@@ -120,6 +120,23 @@ def test_an_obstacle_in_the_way_during_an_adopted_episode_turns_the_team_round()
     assert _dirs(chain) == [1, 1, 1]
 
 
+def test_a_team_between_two_obstacles_does_not_turn_round_at_every_reading() -> None:
+    # The front robot backs off an obstacle ahead; the rear one sees another 0.2 m behind
+    # (too close, but not about to be hit): the team goes on with the episode rather
+    # than turning round and back every few rounds.
+    chain = Chain(3)
+    chain.round([FREE] * 3)
+    chain.round([AHEAD_CLOSE, FREE, FREE])
+    behind = _p(math.pi, 0.2)
+    seen = []
+    for _ in range(150):  # both readings stay: 2.5 s, episodes come and go
+        chain.round([AHEAD_CLOSE, FREE, behind])
+        seen.append(_dirs(chain))
+    # The rear robot's own concurrent episode (forward) loses to the reversing one
+    # within the two hops the news takes; from then on the team reverses as one.
+    assert all(d == [-1, -1, -1] for d in seen[3:]), seen[:6]
+
+
 def test_adopting_an_episode_starts_the_stall_watch_over() -> None:
     # Case 3: robot 1 drives but does not move (pinned) and hears robot 0's episode 2.5 s
     # in. Its position history from before the episode must not make it start a reverse
