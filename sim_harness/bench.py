@@ -208,7 +208,7 @@ def run_job(job: Job) -> dict[str, Any]:
     negotiation = {"scheme": job.scheme}
     if job.selection:
         negotiation["neighbour_selection"] = job.selection
-    cfg = cfg.model_copy(update={"negotiation": cfg.negotiation.model_copy(update=negotiation)})
+    cfg = cfg.with_negotiation(**negotiation)
     arena = arena_for(job.arena)
     row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
     with tempfile.TemporaryDirectory(prefix="coopnav-bench-") as d:

@@ -105,15 +105,12 @@ def _with_progress(
 
 def _controller_config(args: argparse.Namespace) -> ControllerConfig:
     """``--config`` with the ``--negotiation`` and ``--neighbour-selection`` overrides."""
-    cfg = load_config(args.config)
     update = {}
     if args.negotiation is not None:
         update["scheme"] = args.negotiation
     if args.neighbour_selection is not None:
         update["neighbour_selection"] = args.neighbour_selection
-    if update:
-        cfg = cfg.model_copy(update={"negotiation": cfg.negotiation.model_copy(update=update)})
-    return cfg
+    return load_config(args.config).with_negotiation(**update)
 
 
 def _run(args: argparse.Namespace, quiet: bool) -> dict[str, Any]:

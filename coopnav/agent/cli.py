@@ -150,13 +150,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--robot must be >= 0, got {args.robot}")
     cfg = load_config(args.config)
     if args.neighbour_selection is not None:
-        cfg = cfg.model_copy(
-            update={
-                "negotiation": cfg.negotiation.model_copy(
-                    update={"neighbour_selection": args.neighbour_selection}
-                )
-            }
-        )
+        cfg = cfg.with_negotiation(neighbour_selection=args.neighbour_selection)
     bus_cfg = _bus_config(args, cfg.negotiation.neighbour_selection)
     key = TeamKey.from_file(args.team_key) if args.team_key else None
     hal_cfg = _backend_config(args)

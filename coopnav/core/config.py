@@ -460,6 +460,13 @@ class ControllerConfig(_Model):
     def control_period_s(self) -> float:
         return 1.0 / self.control_rate_hz
 
+    def with_negotiation(self, **fields: Any) -> ControllerConfig:
+        """This configuration with ``negotiation`` fields replaced (command-line
+        overrides: the scheme, the neighbour selection)."""
+        if not fields:
+            return self
+        return self.model_copy(update={"negotiation": self.negotiation.model_copy(update=fields)})
+
 
 # The cooperative-transport section's former name (``coopnav.transport`` is the network).
 DEPRECATED_SECTION = "transport"
