@@ -19,16 +19,16 @@ other), so an episode is a thing with an identity, a direction and a length:
   still lasts; the receiver ends it that long after it received the message,
   on its own clock. No robot compares another's clock with its own.
 
-A robot's own too-close reading during an episode that drives toward the
-obstacle starts an episode of its own (the next generation, so it wins); one
-that already drives away from it changes nothing.
+During an episode adopted from a neighbour, a robot's own reading of an
+obstacle about to be hit in the direction the episode drives starts an
+episode of its own the other way (the next generation, so it wins;
+``RobotController`` decides when).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from coopnav.core.types import MotionState, NeighbourState
 
@@ -38,16 +38,6 @@ _NO_ORIGIN = 1 << 20  # ranks below every robot number
 def rank(gen: int, direction: int, origin: int | None) -> tuple[int, bool, int]:
     """The order of episodes: generation, then reversing first, then the lower origin."""
     return (gen, direction < 0, -(_NO_ORIGIN if origin is None else origin))
-
-
-@dataclass(frozen=True, slots=True)
-class Adoption:
-    """A neighbour's episode this robot now backtracks in."""
-
-    remaining_s: float
-    direction: int
-    gen: int
-    origin: int
 
 
 class Backtracking:
@@ -83,11 +73,11 @@ class Backtracking:
         self.direction = direction
         self.until_s = now_s + duration_s
 
-    def hear(self, neighbours: Sequence[NeighbourState], now_s: float) -> Adoption | None:
+    def hear(self, neighbours: Sequence[NeighbourState], now_s: float) -> bool:
         """Learn the neighbours' generations and adopt the best-ranked active episode
-        among them if it ranks above this robot's; returns it when adopted."""
+        among them if it ranks above this robot's; whether it adopted one."""
         best: NeighbourState | None = None
-        mine = self.rank()
+        best_rank = self.rank()
         for n in neighbours:
             if n.episode_gen > self.known_gen:
                 self.known_gen = n.episode_gen
@@ -97,16 +87,12 @@ class Backtracking:
                 and n.episode_origin is not None
             ):
                 r = rank(n.episode_gen, n.backtrack_dir, n.episode_origin)
-                if r > mine and (
-                    best is None
-                    or r > rank(best.episode_gen, best.backtrack_dir, best.episode_origin)
-                ):
-                    best = n
+                if r > best_rank:
+                    best, best_rank = n, r
         if best is None:
-            return None
-        assert best.episode_origin is not None
+            return False
         self.gen = best.episode_gen
         self.origin = best.episode_origin
         self.direction = best.backtrack_dir
         self.until_s = now_s + best.backtrack_remaining_s
-        return Adoption(best.backtrack_remaining_s, best.backtrack_dir, self.gen, self.origin)
+        return True

@@ -124,15 +124,6 @@ class RobotController:
     def team_yaw(self, robot_yaw_rad: float) -> float:
         return wrap(robot_yaw_rad - self.mounting.yaw_rad)
 
-    @property
-    def backtrack_until_s(self) -> float:
-        """When this robot's current (or last) episode ends, on its own clock."""
-        return self.episodes.until_s
-
-    @property
-    def backtrack_dir(self) -> int:
-        return self.episodes.direction
-
     def _backtrack_direction(self, obstacle: ObstacleEstimate, team_yaw_rad: float) -> int:
         """Drive away from the obstacle: reverse (-1) when it is ahead of the payload
         centre, forward (+1) when it is behind (``backtrack.direction``; the paper's
@@ -264,7 +255,7 @@ class RobotController:
         # episode heard (its stall watch starts over: the robot is about to move), then
         # this robot's own reasons to start one.
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
-        if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s) is not None:
+        if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s):
             self.stall.reset()
         self._own_backtrack(seen, obstacle, perception, team_yaw, now_s, tolerant)
         episodes = self.episodes

@@ -91,12 +91,12 @@ def test_the_rule_is_the_same_whoever_computes_it() -> None:
     ]
     for order in (heard, heard[::-1]):
         b = Backtracking(2)
-        got = b.hear(order, now_s=10.0)
-        assert got is not None and (got.origin, got.direction) == (1, -1)
+        assert b.hear(order, now_s=10.0)
+        assert (b.origin, b.direction, b.gen) == (1, -1, 3)
         assert b.until_s == pytest.approx(10.9)  # the remaining duration, from receipt
     # The episode it is in is never adopted again (no ping-pong between neighbours).
-    assert mine.hear(heard, 0.0) is not None
-    assert mine.hear(heard, 0.5) is None
+    assert mine.hear(heard, 0.0)
+    assert not mine.hear(heard, 0.5)
 
 
 def test_an_obstacle_in_the_way_during_an_adopted_episode_turns_the_team_round() -> None:
@@ -174,5 +174,5 @@ def test_an_episode_is_heard_as_remaining_duration_not_as_a_time() -> None:
         episode_gen=1,
         episode_origin=0,
     )
-    assert b.hear([n], now_s=-1000.0) is not None
+    assert b.hear([n], now_s=-1000.0)
     assert b.active(-999.3) and not b.active(-999.2 + 1e-9)

@@ -124,7 +124,7 @@ def test_backtrack_reaches_every_robot_of_a_chain_of_15(scheme):
         outs = chain.round([free] * 15)
     assert all(o.state is MotionState.FORWARD for o in outs)
     # Everyone drives the same way as the robot that saw the obstacle (away from it).
-    assert {r.backtrack_dir for r in chain.robots} == {-1}
+    assert {r.episodes.direction for r in chain.robots} == {-1}
 
 
 def test_no_obstacle_conflicting_goals_converge_to_their_mean():
