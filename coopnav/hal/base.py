@@ -30,7 +30,7 @@ from types import TracebackType
 
 import numpy as np
 
-from coopnav.core.types import ActuatorCommand, ActuatorLimits, RangeScan, SensorFrame
+from coopnav.core.types import ActuatorCommand, ActuatorLimits, Mounting, RangeScan, SensorFrame
 
 # The reference robot's platform limits (the simulated robot's and the fake's defaults):
 # front wheels steer 35° either side, drive force up to 20 N.
@@ -177,3 +177,28 @@ def validate_frame(frame: SensorFrame, checked_scan: RangeScan | None = None) ->
     if scan is not checked_scan and scan.ranges_m.size and np.all(np.isnan(scan.ranges_m)):
         raise ReadError("every range reading is NaN")
     return frame
+
+
+def mounting_numbers(v: object) -> object:
+    """A pydantic ``before`` validator's body for a mounting given as numbers: a list, or
+    the same numbers comma-separated (x_m, y_m, half_length_m[, yaw_deg[, half_width_m]])."""
+    if isinstance(v, str):
+        try:
+            v = tuple(float(x) for x in v.split(","))
+        except ValueError:
+            raise ValueError("need 3, 4 or 5 comma-separated numbers") from None
+    if isinstance(v, list | tuple) and len(v) not in (3, 4, 5):
+        raise ValueError(f"need 3, 4 or 5 numbers, got {len(v)}")
+    return v
+
+
+def mounting_of(v: tuple[float, ...], given_by: str) -> Mounting:
+    """The ``Mounting`` of x_m, y_m, half_length_m[, yaw_deg[, half_width_m]]; a
+    ``ConfigError`` naming ``given_by`` when the numbers make no mounting."""
+    from coopnav.core.config import ConfigError
+
+    try:
+        yaw = math.radians(v[3]) if len(v) >= 4 else 0.0
+        return Mounting(v[0], v[1], v[2], yaw, v[4] if len(v) == 5 else None)
+    except (ValueError, IndexError) as exc:
+        raise ConfigError(f"{given_by} {','.join(f'{x:g}' for x in v)}: {exc}") from None

@@ -64,7 +64,9 @@ class OpenRobot:
     ``paced``: ``read()`` waits for the next control period (a world server's
     frame, a robot's sensor stream); otherwise the caller paces the loop.
     ``after_tick(record, bus_counters)`` is told what each tick did;
-    ``counters()`` adds the link's own counters to the agent's status."""
+    ``counters()`` adds the link's own counters to the agent's status; ``report(tick
+    report, bus counters)`` is there when the backend tells its world what the robot's
+    controller did (the sim backend; ``firmware_bridge`` relays its agent's)."""
 
     hal: RobotHAL
     mounting: Mounting
@@ -75,6 +77,7 @@ class OpenRobot:
     after_tick: Callable[[Any, dict[str, Any]], None] | None = None
     counters: Callable[[], dict[str, Any]] = dict
     close: Callable[[], None] = lambda: None
+    report: Callable[[Any, dict[str, Any] | None], None] | None = None
 
 
 _BACKENDS: dict[str, Backend] = {}
@@ -205,6 +208,41 @@ register_backend(
                 "clock_drift_ppm",
                 float,
                 "this robot's clock runs this many parts per million fast (--hal sim)",
+            ),
+        ),
+    )
+)
+register_backend(
+    Backend(
+        name="mavlink",
+        summary="a robot's firmware (or firmware-bridge) over a MAVLink 2 link (pymavlink; "
+        "the [mavlink] extra)",
+        hal="coopnav.hal.mavlink.mavlink:MavlinkHAL",
+        config="coopnav.hal.mavlink.config_mavlink:MavlinkHALConfig",
+        opener="coopnav.hal.mavlink.mavlink:open_robot",
+        options=(
+            Option(
+                "--device",
+                "device",
+                str,
+                "the robot's link (--hal mavlink): /dev/ttyUSB0, udpin:HOST:PORT, "
+                "udpout:HOST:PORT, tcp:HOST:PORT, or a .tlog to replay",
+            ),
+            Option("--baud", "baud", int, "serial baud rate (--hal mavlink; default 57600)"),
+            Option(
+                "--signing-key",
+                "signing_key",
+                str,
+                "MAVLink 2 signing key file, 64 hex digits (--hal mavlink)",
+            ),
+            Option(
+                "--robot-sysid",
+                "robot_sysid",
+                int,
+                "the robot's MAVLink system id (--hal mavlink; default robot number + 1)",
+            ),
+            Option(
+                "--tlog", "tlog", str, "record the link's packets to this .tlog (--hal mavlink)"
             ),
         ),
     )

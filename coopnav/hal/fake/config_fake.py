@@ -6,7 +6,11 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from coopnav.hal.base import REFERENCE_MAX_DRIVE_FORCE_N, REFERENCE_STEERING_LIMIT_DEG
+from coopnav.hal.base import (
+    REFERENCE_MAX_DRIVE_FORCE_N,
+    REFERENCE_STEERING_LIMIT_DEG,
+    mounting_numbers,
+)
 
 
 class FakeObstacle(BaseModel):
@@ -49,14 +53,4 @@ class FakeHALConfig(BaseModel):
         "[, yaw_deg [, half_width_m]] (a list, or the same numbers comma-separated)",
     )
 
-    @field_validator("mounting", mode="before")
-    @classmethod
-    def _mounting_numbers(cls, v: object) -> object:
-        if isinstance(v, str):
-            try:
-                v = tuple(float(x) for x in v.split(","))
-            except ValueError:
-                raise ValueError("need 3, 4 or 5 comma-separated numbers") from None
-        if isinstance(v, list | tuple) and len(v) not in (3, 4, 5):
-            raise ValueError(f"need 3, 4 or 5 numbers, got {len(v)}")
-        return v
+    _mounting_numbers = field_validator("mounting", mode="before")(mounting_numbers)

@@ -15,9 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coopnav.core.config import ConfigError
 from coopnav.core.geometry import wrap
-from coopnav.core.types import LightReading, Mounting, RangeScan
+from coopnav.core.types import LightReading, RangeScan
 from coopnav.hal.base import (
     ActuatorCommand,
     ActuatorLimits,
@@ -25,6 +24,7 @@ from coopnav.hal.base import (
     ReadError,
     RobotHAL,
     SensorFrame,
+    mounting_of,
 )
 from coopnav.hal.fake.config_fake import FakeHALConfig
 from coopnav.hal.registry import OpenRobot, RobotContext
@@ -136,12 +136,7 @@ class FakeHAL(RobotHAL):
 
 def open_robot(cfg: FakeHALConfig, ctx: RobotContext) -> OpenRobot:
     """The fake robot for one agent process, ticked by the agent at ``period_s``."""
-    v = cfg.mounting
-    try:
-        yaw = math.radians(v[3]) if len(v) >= 4 else 0.0
-        mounting = Mounting(v[0], v[1], v[2], yaw, v[4] if len(v) == 5 else None)
-    except ValueError as exc:
-        raise ConfigError(f"--mounting {','.join(f'{x:g}' for x in v)}: {exc}") from None
+    mounting = mounting_of(cfg.mounting, "--mounting")
     hal = FakeHAL(cfg)
     hal.configure()
     return OpenRobot(

@@ -252,4 +252,5 @@ def open_robot(cfg: SimHALConfig, ctx: RobotContext) -> OpenRobot:
         after_tick=after_tick,
         counters=lambda: {"link_dropped": dict(link.dropped)},
         close=link.close,
+        report=link.report,
     )

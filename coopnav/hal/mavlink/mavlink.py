@@ -1,0 +1,547 @@
+"""The ``mavlink`` HAL backend: a robot reached over a MAVLink 2 link (pymavlink).
+
+The agent's end of the contract in docs/mavlink.md. ``configure()`` opens the
+link, waits for the robot's heartbeat (a ground rover), reads its parameters
+(its place on the payload, limits, range reach, team size) and its first
+sensor frame. ``activate()`` arms the robot. ``read()`` waits for the robot's
+next ATTITUDE (the frame marker) and returns it with the latest range scan
+(OBSTACLE_DISTANCE, or the DISTANCE_SENSOR of each fixed ranger), light and
+position; ``write()`` sends MANUAL_CONTROL. Heartbeats go out at 1 Hz from the
+control loop, so a controller that hangs stops its robot's heartbeat too.
+
+Link loss: no frame for ``link_timeout_s`` (a serial port that vanished is
+reopened meanwhile) or no heartbeat for ``heartbeat_timeout_s`` raises
+``LinkLostError``; the robot's own deadman stops it long before. A recorded
+``.tlog`` given as the device replays the robot's side of the link as fast as
+it is read, on the log's clock; commands go nowhere.
+
+Single-threaded: every packet is read in the caller's thread, inside ``read()``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import select
+import time
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from coopnav.core.types import LightReading, Mounting, RangeScan
+from coopnav.hal.base import (
+    REFERENCE_LIMITS,
+    ActuatorCommand,
+    ActuatorLimits,
+    EndOfRun,
+    HalError,
+    LinkLostError,
+    ReadError,
+    RobotHAL,
+    SensorFrame,
+    mounting_of,
+)
+from coopnav.hal.mavlink import contract as c
+from coopnav.hal.mavlink.config_mavlink import MavlinkHALConfig
+from coopnav.hal.mavlink.tlog import Tlog
+from coopnav.hal.registry import OpenRobot, RobotContext
+
+log = logging.getLogger(__name__)
+M = c.M
+
+FRESH_S = 1.0  # a light or position reading older than this is not used
+RANGER_FRESH_S = 0.5  # a fixed ranger silent this long reads NaN
+
+
+class LogEnded(EndOfRun):
+    """A replayed log has no more frames."""
+
+
+class MavlinkHAL(RobotHAL):
+    def __init__(self, config: MavlinkHALConfig, robot_id: int = 0) -> None:
+        super().__init__(REFERENCE_LIMITS, None)
+        self.cfg = config
+        self.robot_id = robot_id
+        self.target = config.robot_sysid or c.robot_sysid(robot_id)
+        self.replay = c.is_log(config.device)
+        self.key = c.read_signing_key(config.signing_key) if config.signing_key else None
+        self.signing = c.SigningCounters() if self.key else None
+        self.dropped: Counter[str] = Counter()
+        self.params: dict[str, float] = {}
+        self.param_count: int | None = None
+        self._param_indices: set[int] = set()
+        self.conn: Any = None
+        self.tlog = Tlog(config.tlog) if config.tlog else None
+        self.frames = 0
+        self.reconnects = 0
+        self._attitude: Any = None
+        self._new_attitude = False
+        self._scan: RangeScan | None = None
+        self._scan_t = -math.inf
+        self._rangers: dict[int, tuple[float, float, float, float]] = {}  # id → (a, r, t, reach)
+        self._light: tuple[LightReading | None, float] = (None, -math.inf)
+        self._position: tuple[tuple[float, float] | None, float] = (None, -math.inf)
+        self._robot_hb_t = -math.inf
+        self._robot_hb: Any = None
+        self._other_vehicle: Any = None
+        self._next_hb = 0.0
+        self._next_arm = 0.0
+        self._next_telemetry = 0.0
+        self._acks: dict[int, int] = {}
+        self._clock = 0.0  # the log's clock, in replay
+
+    # -- clock ---------------------------------------------------------------
+    def now_s(self) -> float:
+        return self._clock if self.replay else time.monotonic()
+
+    # -- link ----------------------------------------------------------------
+    def _open(self) -> None:
+        self.conn = c.open_connection(
+            self.cfg.device,
+            baud=self.cfg.baud,
+            source_system=self.cfg.sysid,
+            source_component=c.AGENT_COMPONENT,
+        )
+        if self.key is not None and not self.replay:
+            assert self.signing is not None
+            c.harden_signing(self.conn, self.key, self.signing)
+
+    def _send(self, msg: Any) -> None:
+        if self.replay or self.conn is None:
+            return
+        try:
+            self.conn.mav.send(msg)
+        except OSError as exc:
+            self.dropped["send_failed"] += 1
+            raise LinkLostError(f"{c.describe(self.cfg.device)}: cannot send: {exc}") from exc
+        if self.tlog is not None:
+            self.tlog.write(msg.get_msgbuf())
+
+    def _heartbeat_if_due(self) -> None:
+        now = time.monotonic()
+        if self.replay or now < self._next_hb:
+            return
+        self._next_hb = now + c.HEARTBEAT_PERIOD_S
+        active = self.state.value == "active"
+        self._send(
+            M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_ONBOARD_CONTROLLER,
+                M.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                M.MAV_STATE_ACTIVE if active else M.MAV_STATE_STANDBY,
+                3,
+            )
+        )
+
+    def _recv(self, timeout_s: float) -> Any:
+        """One packet, or None when nothing came within ``timeout_s``."""
+        conn = self.conn
+        if self.replay:
+            msg = conn.recv_msg()
+            if msg is None:
+                raise LogEnded(f"{self.cfg.device}: end of the recorded log")
+            self._clock = getattr(msg, "_timestamp", self._clock)
+            return msg
+        try:
+            msg = conn.recv_msg()
+            if msg is None:
+                fd = conn.fd if conn.fd is not None else conn.port.fileno()
+                select.select([fd], [], [], max(0.0, timeout_s))
+                msg = conn.recv_msg()
+        except (OSError, ValueError) as exc:  # a serial port that vanished
+            self._reopen(exc)
+            return None
+        return msg
+
+    def _reopen(self, exc: BaseException) -> None:
+        log.warning("%s: %s; reopening", c.describe(self.cfg.device), exc)
+        with contextlib.suppress(Exception):
+            self.conn.close()
+        time.sleep(0.2)
+        try:
+            self._open()
+            self.reconnects += 1
+        except c.NoSuchDeviceError:
+            pass
+
+    def _pump(self, deadline: float, done: Any) -> bool:
+        """Take packets until ``done()`` or the monotonic clock reaches ``deadline``
+        (in replay: until ``done()`` or the log ends)."""
+        while not done():
+            self._heartbeat_if_due()
+            left = deadline - time.monotonic()
+            if left <= 0 and not self.replay:
+                return False
+            msg = self._recv(min(left, 0.1))
+            if msg is not None:
+                self._take(msg)
+        return True
+
+    def _take(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.dropped["bad_data"] += 1
+            return
+        if self.tlog is not None:
+            self.tlog.write(msg.get_msgbuf())
+        src = msg.get_srcSystem()
+        if src != self.target:
+            if kind == "HEARTBEAT" and msg.type != M.MAV_TYPE_GCS:
+                self._other_vehicle = msg
+            self.dropped["other_system"] += 1
+            return
+        now = self.now_s()
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() == c.ROBOT_COMPONENT:
+                self._robot_hb, self._robot_hb_t = msg, time.monotonic()
+        elif kind == "ATTITUDE":
+            self._attitude, self._new_attitude = msg, True
+        elif kind == "OBSTACLE_DISTANCE":
+            got = c.decode_obstacle_distance(msg)
+            if got is None:
+                self.dropped["unsupported_frame"] += 1
+                return
+            self._scan, reach = got
+            self._scan_t = now
+            self.range_reach_m = reach
+        elif kind == "DISTANCE_SENSOR":
+            got = c.distance_sensor_reading(msg)
+            if got is None:
+                self.dropped["not_a_yaw_ranger"] += 1
+                return
+            a, r, reach = got
+            self._rangers[msg.id] = (a, r, now, reach)
+            self.range_reach_m = max(v[3] for v in self._rangers.values())
+        elif kind == "DEBUG_VECT" and c.debug_name(msg) == c.LIGHT_NAME:
+            self._light = (c.decode_light(msg), now)
+        elif kind == "LOCAL_POSITION_NED":
+            if math.isfinite(msg.x) and math.isfinite(msg.y):
+                self._position = ((float(msg.y), float(msg.x)), now)
+        elif kind == "PARAM_VALUE":
+            self.params[c.param_id(msg)] = float(msg.param_value)
+            self.param_count = msg.param_count
+            if 0 <= msg.param_index < msg.param_count:
+                self._param_indices.add(msg.param_index)
+        elif kind == "COMMAND_ACK":
+            self._acks[msg.command] = msg.result
+
+    # -- lifecycle -------------------------------------------------------------
+    def _configure(self) -> None:
+        cfg = self.cfg
+        self._open()
+        try:
+            self._connect(cfg)
+        except BaseException:
+            self._close()
+            raise
+
+    def _connect(self, cfg: MavlinkHALConfig) -> None:
+        where = c.describe(cfg.device)
+        end = time.monotonic() + cfg.connect_timeout_s
+        self._pump(end, lambda: self._robot_hb is not None)
+        if self._robot_hb is None:
+            raise self._no_heartbeat(where, cfg.connect_timeout_s)
+        hb = self._robot_hb
+        if hb.type != M.MAV_TYPE_GROUND_ROVER:
+            raise c.WrongVehicleError(
+                f"{where}: system {self.target} is MAV_TYPE {hb.type}, not a ground rover "
+                f"(MAV_TYPE_GROUND_ROVER = {M.MAV_TYPE_GROUND_ROVER})"
+            )
+        self._fetch_params(end, where)
+        self._pump(end, lambda: self._attitude is not None and self._has_scan())
+        if self._attitude is None or not self._has_scan():
+            raise c.NoHeartbeatError(
+                f"{where}: robot {self.target} sends heartbeats but no "
+                f"{'ATTITUDE' if self._attitude is None else 'range sensor'} stream within "
+                f"{cfg.connect_timeout_s:g} s"
+            )
+        self._new_attitude = True  # the first frame is read by the first read()
+        p = self.params
+        steer, drive = p.get("STEER_LIM_DEG", 0.0), p.get("DRIVE_MAX_N", 0.0)
+        if steer > 0 and drive > 0:
+            self.limits = ActuatorLimits(math.radians(steer), drive)
+        if p.get("RNG_MAX_M", 0.0) > 0:
+            self.range_reach_m = p["RNG_MAX_M"]
+
+    def _no_heartbeat(self, where: str, timeout_s: float) -> c.MavlinkError:
+        s = self.signing
+        if s is not None and (s.forged or s.replayed or s.stale_stream):
+            return c.SignatureRejectedError(
+                f"{where}: {s.forged + s.replayed + s.stale_stream} packets arrived whose "
+                "MAVLink 2 signature does not verify with --signing-key: do both ends use "
+                "the same key?"
+            )
+        if s is not None and s.unsigned:
+            return c.SignatureRejectedError(
+                f"{where}: {s.unsigned} unsigned packets arrived and were refused: the robot "
+                "does not sign (give it the same --signing-key)"
+            )
+        other = self._other_vehicle
+        if other is not None:
+            return c.WrongVehicleError(
+                f"{where}: system {other.get_srcSystem()} (MAV_TYPE {other.type}) answers, "
+                f"not robot system {self.target}: check --robot or --robot-sysid"
+            )
+        return c.NoHeartbeatError(
+            f"{where}: no heartbeat from robot system {self.target} within {timeout_s:g} s "
+            "(is the robot powered, the port and baud right, its firmware sending MAVLink 2?)"
+        )
+
+    def _fetch_params(self, end: float, where: str) -> None:
+        """Every parameter the robot has: the list, then what went missing by index."""
+        if self.replay:
+            return  # the log's PARAM_VALUEs are taken as they come
+        self._send(M.MAVLink_param_request_list_message(self.target, c.ROBOT_COMPONENT))
+
+        def complete() -> bool:
+            return self.param_count is not None and len(self._param_indices) >= self.param_count
+
+        self._pump(min(end, time.monotonic() + 2.0), complete)
+        for _attempt in range(3):
+            if complete() or self.param_count is None:
+                break
+            for i in sorted(set(range(self.param_count)) - self._param_indices):
+                self._send(
+                    M.MAVLink_param_request_read_message(self.target, c.ROBOT_COMPONENT, b"", i)
+                )
+            self._pump(min(end, time.monotonic() + 1.0), complete)
+        if self.param_count is None:
+            log.info("%s: the robot answered no PARAM_REQUEST_LIST", where)
+        elif not complete():
+            log.warning(
+                "%s: %d of %d parameters read", where, len(self._param_indices), self.param_count
+            )
+
+    def _has_scan(self) -> bool:
+        return self._scan is not None or bool(self._rangers)
+
+    def activate(self) -> None:
+        if not self.replay and self.state.value == "inactive":
+            self._arm(True)
+        super().activate()
+
+    def _arm(self, arm: bool, wait_s: float = 1.0) -> None:
+        where = c.describe(self.cfg.device)
+        cmd = M.MAV_CMD_COMPONENT_ARM_DISARM
+        for _attempt in range(3):
+            self._acks.pop(cmd, None)
+            self._send(
+                M.MAVLink_command_long_message(
+                    self.target, c.ROBOT_COMPONENT, cmd, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0
+                )
+            )
+            self._pump(time.monotonic() + wait_s, lambda: cmd in self._acks)
+            result = self._acks.get(cmd)
+            if result is None:
+                continue
+            if result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED):
+                return
+            if arm:
+                raise c.MavlinkError(
+                    f"{where}: robot {self.target} refused to arm (result {result})"
+                )
+            return
+        if arm:
+            raise c.NoHeartbeatError(f"{where}: robot {self.target} did not answer the arm command")
+
+    def _close(self) -> None:
+        if self.conn is None:
+            return
+        try:
+            if not self.replay and self.state.value != "unconfigured":
+                self._send(
+                    M.MAVLink_command_long_message(
+                        self.target,
+                        c.ROBOT_COMPONENT,
+                        M.MAV_CMD_COMPONENT_ARM_DISARM,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                    )
+                )
+        except HalError:
+            pass
+        finally:
+            try:
+                self.conn.close()
+            finally:
+                self.conn = None
+                if self.tlog is not None:
+                    self.tlog.close()
+
+    # -- I/O -------------------------------------------------------------------
+    def _read(self) -> SensorFrame:
+        cfg = self.cfg
+        deadline = time.monotonic() + cfg.link_timeout_s
+        got = self._pump(deadline, lambda: self._new_attitude)
+        if not got:
+            raise LinkLostError(
+                f"{c.describe(cfg.device)}: no sensor frame from robot {self.target} in "
+                f"{cfg.link_timeout_s:g} s"
+            )
+        if not self.replay and time.monotonic() - self._robot_hb_t > cfg.heartbeat_timeout_s:
+            raise LinkLostError(
+                f"{c.describe(cfg.device)}: no heartbeat from robot {self.target} in "
+                f"{cfg.heartbeat_timeout_s:g} s"
+            )
+        self._new_attitude = False
+        self.frames += 1
+        now = self.now_s()
+        att = self._attitude
+        light, t_light = self._light
+        pos, t_pos = self._position
+        self._rearm_if_needed()
+        return SensorFrame(
+            now,
+            self._current_scan(now),
+            light if now - t_light <= FRESH_S else None,
+            c.yaw_from_ned(att.yaw),
+            pos if now - t_pos <= FRESH_S else None,
+        )
+
+    def _current_scan(self, now: float) -> RangeScan:
+        if self._scan is not None and now - self._scan_t <= FRESH_S:
+            return self._scan
+        if self._rangers:
+            items = sorted(self._rangers.values())
+            return RangeScan(
+                np.array([a for a, *_ in items]),
+                np.array([r if now - t <= RANGER_FRESH_S else math.nan for _, r, t, _ in items]),
+            )
+        if self._scan is not None:  # a scanning sensor gone silent: nothing usable
+            return RangeScan(self._scan.angles_rad, np.full(self._scan.ranges_m.shape, np.nan))
+        raise ReadError("no range sensor reading")
+
+    def _rearm_if_needed(self) -> None:
+        hb = self._robot_hb
+        if self.replay or hb is None or self.state.value != "active":
+            return
+        if hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
+            return
+        now = time.monotonic()
+        if now >= self._next_arm:  # disarmed by a failsafe: ask again, once a second
+            self._next_arm = now + 1.0
+            self._send(
+                M.MAVLink_command_long_message(
+                    self.target,
+                    c.ROBOT_COMPONENT,
+                    M.MAV_CMD_COMPONENT_ARM_DISARM,
+                    0,
+                    1.0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+
+    def _write(self, cmd: ActuatorCommand) -> None:
+        if self.conn is None:
+            raise LinkLostError("the link is closed")
+        y, z = c.steering_to_manual(cmd, self.limits)
+        self._send(M.MAVLink_manual_control_message(self.target, 0, y, z, 0, 0))
+        self._heartbeat_if_due()
+
+    def telemetry(self, output: Any) -> None:
+        """The controller's state, for the robot's log and a ground station (rate-limited)."""
+        if self.replay or self.cfg.telemetry_hz <= 0 or self.conn is None:
+            return
+        now = time.monotonic()
+        if now < self._next_telemetry:
+            return
+        self._next_telemetry = now + 1.0 / self.cfg.telemetry_hz
+        t_us = int(now * 1e6)
+        err = output.heading_error_rad
+        obs = output.obstacle
+        state = c.STATE_CODES.index(str(output.state)) if str(output.state) in c.STATE_CODES else 0
+        self._send(
+            M.MAVLink_debug_vect_message(
+                c.CTRL_NAME.encode(),
+                t_us,
+                c.yaw_to_ned(output.theta_social_rad),
+                err if err is not None and math.isfinite(err) else math.nan,
+                float(state),
+            )
+        )
+        self._send(
+            M.MAVLink_debug_vect_message(
+                c.OBS_NAME.encode(),
+                t_us,
+                math.nan if obs is None else obs.d_obs_m,
+                math.nan if obs is None else c.yaw_to_ned(obs.theta_obs_rad),
+                float(output.message.backtrack_dir),
+            )
+        )
+
+    def counters(self) -> dict[str, Any]:
+        if self.conn is None and not self.frames:
+            return {"mavlink": {"frames": 0}}
+        out: dict[str, Any] = {"frames": self.frames, "reconnects": self.reconnects}
+        if self.conn is not None:
+            out |= c.link_counters(self.conn, self.dropped, self.signing)
+        else:
+            out |= self._last_counters
+        return {"mavlink": out}
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self._last_counters = c.link_counters(self.conn, self.dropped, self.signing)
+        super().close()
+
+    _last_counters: dict[str, Any] = {}  # noqa: RUF012 - replaced per instance at close
+
+
+def open_robot(cfg: MavlinkHALConfig, ctx: RobotContext) -> OpenRobot:
+    """Robot ``ctx.robot_id`` over its MAVLink link: connected, its parameters read."""
+    hal = MavlinkHAL(cfg, ctx.robot_id)
+    hal.configure()
+    try:
+        mounting = _mounting(cfg, hal)
+    except BaseException:
+        hal.close()
+        raise
+    p = hal.params
+    team_size = cfg.team_size or (int(p["TEAM_SIZE"]) if p.get("TEAM_SIZE", 0) >= 1 else None)
+    yaw0 = c.yaw_from_ned(hal._attitude.yaw)
+
+    def after_tick(rec: Any, _bus: dict[str, Any]) -> None:
+        hal.telemetry(rec.output)
+
+    return OpenRobot(
+        hal=hal,
+        mounting=mounting,
+        initial_heading_rad=yaw0 - mounting.yaw_rad,
+        team_size=team_size,
+        paced=True,
+        period_s=1.0 / max(1.0, p.get("SR_ATT_HZ", 20.0)),
+        after_tick=after_tick,
+        counters=hal.counters,
+    )
+
+
+def _mounting(cfg: MavlinkHALConfig, hal: MavlinkHAL) -> Mounting:
+    if cfg.mounting is not None:
+        return mounting_of(cfg.mounting, "mounting")
+    p = hal.params
+    if p.get("MNT_HLEN_M", 0.0) <= 0.0:
+        raise c.MavlinkError(
+            f"{c.describe(cfg.device)}: robot {hal.target} has no MNT_HLEN_M parameter (its "
+            "place on the payload); give mounting = [x_m, y_m, half_length_m, ...] in "
+            "--hal-config"
+        )
+    hw = p.get("MNT_HWID_M", 0.0)
+    return mounting_of(
+        (p["MNT_X_M"], p["MNT_Y_M"], p["MNT_HLEN_M"], p.get("MNT_YAW_DEG", 0.0))
+        + ((hw,) if hw > 0 else ()),
+        "the robot's MNT_* parameters",
+    )
