@@ -23,6 +23,7 @@ import logging
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -406,6 +407,77 @@ def cmd_world(args: argparse.Namespace) -> int:
     return _print_result(args, result)
 
 
+def cmd_hil(args: argparse.Namespace) -> int:
+    from sim_harness.hil import HilSpec, run_hil
+
+    spec = _team_spec(args)  # the team run's options are checked before anything starts
+    if args.signing_key is not None:
+        from coopnav.hal.mavlink.contract import SigningKeyError, read_signing_key
+
+        try:
+            read_signing_key(args.signing_key)
+        except SigningKeyError as exc:
+            raise UserError(str(exc)) from None
+    if args.config is not None and not args.config.is_file():
+        raise UserError(f"--config {args.config}: no such file")
+    world_args = ["--goal", str(args.goal), "--fail", str(args.fail), "--seed", str(args.seed)]
+    if args.arena is not None:
+        world_args += ["--arena", str(args.arena)]
+    elif args.arena_seed is not None:
+        world_args += ["--arena-seed", str(args.arena_seed)]
+    if args.max_time_s is not None:
+        world_args += ["--max-time-s", str(args.max_time_s)]
+    hil = HilSpec(
+        team=args.team,
+        robots=spec.robots,
+        world_args=world_args,
+        agent_args=["--config", str(args.config)] if args.config is not None else [],
+        serial=args.serial,
+        baud=args.baud,
+        signing_key=args.signing_key,
+        out=args.out,
+        join_timeout_s=args.join_timeout_s,
+    )
+    show = not args.json and sys.stderr.isatty()
+    t0 = time.monotonic()
+
+    def tick(h: Any) -> None:
+        if show:
+            up = h.running()
+            n = spec.robots
+            b = sum(up.get(f"bridge{k}", False) for k in range(n))
+            a = sum(up.get(f"agent{k}", False) for k in range(n))
+            print(
+                f"\rhil: {time.monotonic() - t0:5.0f} s; bridges {b}/{n}, agents {a}/{n} running",
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    result = run_hil(hil, tick)
+    if show:
+        print(file=sys.stderr)
+    if "reached" not in result:
+        print(f"error: the world server gave no result: {result['hil']}", file=sys.stderr)
+        if args.json:
+            print(json.dumps(result))
+        return 1
+    code = _print_result(args, result)
+    if not args.json:
+        h = result["hil"]
+        print(f"processes: {h['exit_status']}")
+        for k, link in h["links"].items():
+            b, a = link["bridge"], link["agent"]
+            print(
+                f"robot {k}: bridge sent {b.get('packets_sent', 0)} packets "
+                f"(max link use {100 * b.get('max_tx_utilisation', 0):.0f}% of {args.baud} baud), "
+                f"commands {(b.get('events') or {}).get('commands', 0)}, dropped "
+                f"{b.get('dropped', {})}; agent frames {a.get('frames', 0)}, dropped "
+                f"{a.get('dropped', {})}"
+            )
+    return code if all(v == 0 for v in result["hil"]["exit_status"].values()) else 1
+
+
 def _team_options(
     *, goal: int = 0, robots: int | None = 3, out: Path | None = None
 ) -> argparse.ArgumentParser:
@@ -500,6 +572,26 @@ def build_parser() -> argparse.ArgumentParser:
     add_zenoh_options(world)
     world.add_argument("--json", action="store_true", help="print the result as one JSON line")
     world.set_defaults(func=cmd_world)
+    hil = sub.add_parser(
+        "hil",
+        help="hardware-in-the-loop: the world, and per robot firmware-bridge --hal sim and "
+        "coopnav-agent --hal mavlink, as separate processes",
+        parents=[_team_options()],
+    )
+    hil.add_argument("--team", default="hil", help="the team's name on Zenoh")
+    hil.add_argument("--config", type=Path, help="the agents' controller configuration")
+    hil.add_argument(
+        "--serial",
+        action="store_true",
+        help="MAVLink over pseudo-terminal serial lines at --baud (default: UDP on loopback)",
+    )
+    hil.add_argument("--baud", type=int, default=57600, help="the serial lines' baud rate")
+    hil.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file for every link")
+    hil.add_argument(
+        "--join-timeout-s", type=float, default=60.0, help="wait this long for the stack to start"
+    )
+    hil.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    hil.set_defaults(func=cmd_hil)
     rp = sub.add_parser(
         "replay",
         help="re-simulate a record's physics from its commands and check it follows the path",

@@ -59,6 +59,11 @@ class LogEnded(EndOfRun):
     """A replayed log has no more frames."""
 
 
+class RobotPoweredOff(EndOfRun):
+    """The robot said it is shutting down (heartbeat ``MAV_STATE_POWEROFF``): a normal end,
+    as when a world server ends a simulated robot's run."""
+
+
 class MavlinkHAL(RobotHAL):
     def __init__(self, config: MavlinkHALConfig, robot_id: int = 0) -> None:
         super().__init__(REFERENCE_LIMITS, None)
@@ -91,6 +96,7 @@ class MavlinkHAL(RobotHAL):
         self._next_telemetry = 0.0
         self._acks: dict[int, int] = {}
         self._clock = 0.0  # the log's clock, in replay
+        self._powered_off = False
 
     # -- clock ---------------------------------------------------------------
     def now_s(self) -> float:
@@ -197,6 +203,8 @@ class MavlinkHAL(RobotHAL):
         if kind == "HEARTBEAT":
             if msg.get_srcComponent() == c.ROBOT_COMPONENT:
                 self._robot_hb, self._robot_hb_t = msg, time.monotonic()
+                if msg.system_status == M.MAV_STATE_POWEROFF:
+                    self._powered_off = True
         elif kind == "ATTITUDE":
             self._attitude, self._new_attitude = msg, True
         elif kind == "OBSTACLE_DISTANCE":
@@ -381,7 +389,9 @@ class MavlinkHAL(RobotHAL):
     def _read(self) -> SensorFrame:
         cfg = self.cfg
         deadline = time.monotonic() + cfg.link_timeout_s
-        got = self._pump(deadline, lambda: self._new_attitude)
+        got = self._pump(deadline, lambda: self._new_attitude or self._powered_off)
+        if self._powered_off:
+            raise RobotPoweredOff(f"robot {self.target} is powering off")
         if not got:
             raise LinkLostError(
                 f"{c.describe(cfg.device)}: no sensor frame from robot {self.target} in "
