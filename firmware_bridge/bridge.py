@@ -21,8 +21,9 @@ Two threads: the link thread takes every packet as it arrives and applies
 commands at once; the HAL thread reads the HAL (paced by the world's frames,
 or at the backend's period), sends the streams that are due, runs the
 failsafes and writes the current command. The tlog records every packet in
-and out, and an ``APPLIED`` DEBUG_VECT (never sent) for every command the
-bridge wrote to its HAL, with why (command, deadman, failsafe, disarmed).
+and out, and an ``APPLIED`` DEBUG_VECT for every command the bridge wrote to its HAL,
+with why (command, deadman, failsafe, disarmed); on the link, ``APPLIED`` goes
+at 1 Hz and whenever the reason changes.
 """
 
 from __future__ import annotations
@@ -194,8 +195,25 @@ class Bridge:
         self._record_applied(sent, why)
 
     def _set(self, cmd: ActuatorCommand, why: int) -> None:
+        changed = why != self.why
         self.cmd, self.why = cmd, why
         self._apply(cmd, why)
+        if changed:
+            self._send_applied()
+
+    def _send_applied(self) -> None:
+        """What the robot drives with, and why: at 1 Hz, and at once when the reason changes
+        (so a ground station, or the conformance suite, sees the deadman act)."""
+        t_us = int((time.monotonic() - self._boot) * 1e6)
+        self.send(
+            M.MAVLink_debug_vect_message(
+                c.APPLIED_NAME.encode(),
+                t_us,
+                self.cmd.steering_rad,
+                self.cmd.drive_force_n,
+                float(self.why),
+            )
+        )
 
     # -- the link thread -----------------------------------------------------
     def _link_loop(self) -> None:
@@ -361,6 +379,8 @@ class Bridge:
             self.send(
                 M.MAVLink_named_value_float_message(t_ms, c.LINK_NAME.encode(), self.tx_utilisation)
             )
+        if self._due_now("applied", 1.0, now):
+            self._send_applied()
         reach = self.hal.range_reach_m or float(frame.scan.ranges_m.max(initial=1.0))
         if self._due_now("range", p["SR_RANGE_HZ"], now) and frame.scan.ranges_m.size:
             if self.layout is None:

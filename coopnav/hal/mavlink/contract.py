@@ -62,7 +62,7 @@ def robot_sysid(robot_id: int) -> int:
 LIGHT_NAME = "LIGHT"  # robot → agent: x = bearing (FRD, rad), y = intensity (0: not seen)
 CTRL_NAME = "CN_CTRL"  # agent → robot: x = theta_social (NED), y = heading error, z = state
 OBS_NAME = "CN_OBS"  # agent → robot: x = d_obs (m), y = theta_obs (NED), z = backtrack dir
-APPLIED_NAME = "APPLIED"  # the bridge's record only: x = steering, y = drive, z = why
+APPLIED_NAME = "APPLIED"  # robot → agent: x = steering, y = drive applied (N), z = why
 LINK_NAME = "LINK_UTIL"  # robot → agent: the link's transmit utilisation (0..1)
 STATE_CODES = ("forward", "backtrack")
 
@@ -347,6 +347,8 @@ def default_streams(
     if position and r["SR_POS_HZ"] > 0:
         lp = M.MAVLink_local_position_ned_message(123456, 4.1, 2.2, 0.0, 0.1, 0.2, 0.0)
         out.append(Stream("LOCAL_POSITION_NED", "robot→agent", lp, r["SR_POS_HZ"]))
+    ap = M.MAVLink_debug_vect_message(APPLIED_NAME.encode(), 123456, 0.1, 12.5, 0.0)
+    out.append(Stream("DEBUG_VECT APPLIED", "robot→agent", ap, 1.0))
     out.append(
         Stream(
             "NAMED_VALUE_FLOAT LINK_UTIL",

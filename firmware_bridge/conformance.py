@@ -1,0 +1,490 @@
+"""Check a MAVLink endpoint against coopnav's robot contract (docs/mavlink.md).
+
+    python -m firmware_bridge.conformance --device CONN [--baud B] [--signing-key FILE]
+                                          [--sysid N] [--json]
+
+What a user runs against their own robot's firmware (or ``firmware-bridge``)
+before an agent drives it. The suite acts as the robot's controller (system
+id ``CTRL_SYSID``, 255 by default) and checks, in order: the heartbeat, the
+sensor streams and their rates, the link budget, the parameter protocol,
+arming, the response to MANUAL_CONTROL, the deadman, that commands from
+another system id are ignored, MAVLink 2 signing (with a key: unsigned,
+forged and far-future-timestamp packets), and the heartbeat-loss failsafe.
+The robot drives during the command checks: run it on blocks or in open space.
+
+Prints a pass/fail table; exits 0 only when every check passed, 1 otherwise,
+2 for bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from coopnav.hal.mavlink import contract as c
+
+M = c.M
+CONTRACT_MAX_DEADMAN_S = 0.5  # the longest deadman the contract allows
+REQUIRED_PARAMS = ("CTRL_SYSID", "DEADMAN_S", "HB_LOSS_S")
+OBSERVE_S = 3.0
+COMMAND_HZ = 20.0
+
+
+@dataclass
+class Check:
+    name: str
+    passed: bool | None  # None: not applicable (skipped)
+    detail: str
+
+
+@dataclass
+class Seen:
+    """Packets from the robot, by type, with our receipt times."""
+
+    times: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    last: dict[str, Any] = field(default_factory=dict)
+    applied: list[tuple[float, float, float, int]] = field(default_factory=list)  # t, s, d, why
+    bytes: int = 0
+    zero_ranges: int = 0
+
+
+class Suite:
+    def __init__(
+        self,
+        device: str,
+        baud: int,
+        key: bytes | None,
+        sysid: int | None,
+        ctrl_sysid: int = c.DEFAULT_CONTROLLER_SYSID,
+    ) -> None:
+        self.device = device
+        self.baud = baud
+        self.key = key
+        self.target = sysid
+        self.ctrl_sysid = ctrl_sysid
+        self.conn = c.open_connection(
+            device, baud=baud, source_system=ctrl_sysid, source_component=c.AGENT_COMPONENT
+        )
+        self.signing = c.SigningCounters() if key else None
+        if key is not None:
+            assert self.signing is not None
+            c.harden_signing(self.conn, key, self.signing)
+        self.seen = Seen()
+        self.params: dict[str, tuple[float, int, int, int]] = {}  # name → value, type, count, i
+        self.acks: dict[int, int] = {}
+        self.heartbeats = True
+        self._next_hb = 0.0
+        self.last_hb_sent = -math.inf
+        self.checks: list[Check] = []
+
+    # -- the link ------------------------------------------------------------
+    def send(self, msg: Any) -> None:
+        self.conn.mav.send(msg)
+
+    def pump(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:
+        end = time.monotonic() + seconds
+        while True:
+            now = time.monotonic()
+            if self.heartbeats and now >= self._next_hb:
+                self._next_hb = now + 1.0
+                self.last_hb_sent = now
+                self.send(
+                    M.MAVLink_heartbeat_message(
+                        M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3
+                    )
+                )
+            if until is not None and until():
+                return True
+            if now >= end:
+                return False
+            msg = self.conn.recv_match(blocking=True, timeout=min(0.02, end - now))
+            if msg is not None:
+                self._take(msg, time.monotonic())
+
+    def _take(self, msg: Any, t: float) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        if self.target is None and kind == "HEARTBEAT" and msg.type == M.MAV_TYPE_GROUND_ROVER:
+            self.target = msg.get_srcSystem()
+        if msg.get_srcSystem() != self.target:
+            return
+        s = self.seen
+        s.bytes += len(msg.get_msgbuf())
+        name = kind
+        if kind in ("DEBUG_VECT", "NAMED_VALUE_FLOAT"):
+            name = f"{kind} {c.debug_name(msg)}"
+        s.times[name].append(t)
+        s.last[name] = msg
+        if name == f"DEBUG_VECT {c.APPLIED_NAME}":
+            s.applied.append((t, msg.x, msg.y, int(msg.z)))
+        if kind == "DISTANCE_SENSOR" and msg.current_distance == 0:
+            s.zero_ranges += 1
+        if kind == "OBSTACLE_DISTANCE" and 0 in msg.distances:
+            s.zero_ranges += 1
+        if kind == "PARAM_VALUE":
+            self.params[c.param_id(msg)] = (
+                msg.param_value,
+                msg.param_type,
+                msg.param_count,
+                msg.param_index,
+            )
+        if kind == "COMMAND_ACK":
+            self.acks[msg.command] = msg.result
+
+    def rate(self, name: str, since: float) -> float:
+        ts = [t for t in self.seen.times.get(name, []) if t >= since]
+        if len(ts) < 2:
+            return 0.0
+        return (len(ts) - 1) / (ts[-1] - ts[0])
+
+    def command(
+        self,
+        z: int,
+        seconds: float,
+        sysid: int | None = None,
+        pack: Callable[[Any], bytes] | None = None,
+    ) -> float:
+        """MANUAL_CONTROL with drive ``z`` at 20 Hz for ``seconds`` (from ``sysid``, or packed
+        by ``pack`` instead of the link's own signing); the last one's time."""
+        t_last = time.monotonic()
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg = M.MAVLink_manual_control_message(self.target, 0, 0, z, 0, 0)
+            if sysid is None and pack is None:
+                self.send(msg)
+            else:
+                self.conn.write((pack or self._packer(sysid))(msg))
+            t_last = time.monotonic()
+            self.pump(1.0 / COMMAND_HZ)
+        return t_last
+
+    def _packer(
+        self, sysid: int | None, key: bytes | None = None, timestamp: int = 0
+    ) -> Callable[[Any], bytes]:
+        """Packs with an encoder of its own: another system id, no signature, or a
+        signature with another key and timestamp."""
+        mav = M.MAVLink(None, sysid or self.ctrl_sysid, c.AGENT_COMPONENT)
+        if key is None and self.key is not None and sysid is not None:
+            key, timestamp = self.key, c.signing_now()
+        if key is not None:
+            mav.signing.secret_key = key
+            mav.signing.sign_outgoing = True
+            mav.signing.timestamp = timestamp
+        return lambda msg: msg.pack(mav)
+
+    def applied_after(self, t: float) -> list[tuple[float, float, float, int]]:
+        return [a for a in self.seen.applied if a[0] > t]
+
+    def add(self, name: str, passed: bool | None, detail: str) -> bool:
+        self.checks.append(Check(name, passed, detail))
+        return bool(passed)
+
+    # -- the checks ----------------------------------------------------------
+    def run(self) -> list[Check]:
+        t0 = time.monotonic()
+        self.pump(OBSERVE_S)
+        if not self._heartbeat(t0):
+            for name in (
+                "streams",
+                "link budget",
+                "parameters",
+                "arming",
+                "command response",
+                "deadman",
+                "foreign commands",
+                "signing",
+                "heartbeat failsafe",
+            ):
+                self.add(name, False, "not run: no heartbeat")
+            return self.checks
+        self._streams(t0)
+        self._budget(t0)
+        self._parameters()
+        if self._arming():
+            self._command_response()
+            self._deadman()
+            self._foreign()
+            self._signing()
+            self._failsafe()
+        else:
+            for name in ("command response", "deadman", "foreign commands", "signing"):
+                self.add(name, False, "not run: the robot did not arm")
+            self._failsafe()
+        self.send(
+            M.MAVLink_command_long_message(
+                self.target, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        return self.checks
+
+    def _heartbeat(self, t0: float) -> bool:
+        hb = self.seen.last.get("HEARTBEAT")
+        if hb is None:
+            who = "any ground rover" if self.target is None else f"system {self.target}"
+            return self.add("heartbeat", False, f"no heartbeat from {who} in {OBSERVE_S:g} s")
+        rate = self.rate("HEARTBEAT", t0)
+        ok = hb.type == M.MAV_TYPE_GROUND_ROVER and hb.get_srcComponent() == 1
+        ok = ok and 0.5 <= rate <= 2.0
+        return self.add(
+            "heartbeat",
+            ok,
+            f"system {self.target} component {hb.get_srcComponent()}, MAV_TYPE {hb.type} "
+            f"(need {M.MAV_TYPE_GROUND_ROVER}, component 1), {rate:.2f} Hz (need ~1 Hz)",
+        )
+
+    def _streams(self, t0: float) -> None:
+        att = self.rate("ATTITUDE", t0)
+        od, ds = self.rate("OBSTACLE_DISTANCE", t0), self.rate("DISTANCE_SENSOR", t0)
+        light = max(
+            self.rate(f"DEBUG_VECT {c.LIGHT_NAME}", t0), self.rate("NAMED_VALUE_FLOAT LIGHT", t0)
+        )
+        problems = []
+        if att < 5.0:
+            problems.append(f"ATTITUDE at {att:.1f} Hz (need >= 5)")
+        if max(od, ds) < 2.0:
+            problems.append("no range stream (OBSTACLE_DISTANCE or DISTANCE_SENSOR) at >= 2 Hz")
+        if self.seen.zero_ranges:
+            problems.append(f"{self.seen.zero_ranges} range readings of 0 cm (use max + 1)")
+        od_msg = self.seen.last.get("OBSTACLE_DISTANCE")
+        if od_msg is not None and od_msg.frame not in (M.MAV_FRAME_BODY_FRD, 0):
+            problems.append(f"OBSTACLE_DISTANCE frame {od_msg.frame} (need MAV_FRAME_BODY_FRD)")
+        if light <= 0.0:
+            problems.append("no light stream (DEBUG_VECT LIGHT)")
+        self.add(
+            "streams",
+            not problems,
+            "; ".join(problems)
+            or f"ATTITUDE {att:.1f} Hz, range {max(od, ds):.1f} Hz "
+            f"({'OBSTACLE_DISTANCE' if od >= ds else 'DISTANCE_SENSOR'}), light {light:.1f} Hz",
+        )
+
+    def _budget(self, t0: float) -> None:
+        elapsed = time.monotonic() - t0
+        bps = self.seen.bytes / max(elapsed, 1e-9)
+        use = c.utilisation(bps, self.baud)
+        self.add(
+            "link budget",
+            use <= 1.0 - c.SPARE,
+            f"{bps:.0f} B/s from the robot: {100 * use:.0f}% of {self.baud} baud "
+            f"(need <= {100 * (1 - c.SPARE):.0f}%)",
+        )
+
+    def _parameters(self) -> None:
+        self.send(M.MAVLink_param_request_list_message(self.target, 1))
+
+        def counted() -> bool:
+            return bool(self.params) and len(self.params) >= next(iter(self.params.values()))[2]
+
+        self.pump(3.0, counted)
+        problems = []
+        if not self.params:
+            self.add("parameters", False, "no PARAM_VALUE answered PARAM_REQUEST_LIST in 3 s")
+            return
+        count = next(iter(self.params.values()))[2]
+        if len(self.params) < count:
+            problems.append(f"{len(self.params)} of {count} parameters listed")
+        bad_type = sorted(n for n, v in self.params.items() if v[1] != M.MAV_PARAM_TYPE_REAL32)
+        if bad_type:
+            problems.append(f"not MAV_PARAM_TYPE_REAL32: {', '.join(bad_type)}")
+        missing = [n for n in REQUIRED_PARAMS if n not in self.params]
+        if missing:
+            problems.append(f"missing {', '.join(missing)}")
+        if "DEADMAN_S" in self.params:
+            value = self.params.pop("DEADMAN_S")[0]
+            self.send(M.MAVLink_param_request_read_message(self.target, 1, b"DEADMAN_S", -1))
+            if not self.pump(1.0, lambda: "DEADMAN_S" in self.params):
+                problems.append("PARAM_REQUEST_READ DEADMAN_S: no answer")
+            self.params.pop("DEADMAN_S", None)
+            self.send(
+                M.MAVLink_param_set_message(
+                    self.target, 1, b"DEADMAN_S", value, M.MAV_PARAM_TYPE_REAL32
+                )
+            )
+            if not self.pump(1.0, lambda: "DEADMAN_S" in self.params):
+                problems.append("PARAM_SET DEADMAN_S: no PARAM_VALUE answered")
+                self.params["DEADMAN_S"] = (value, M.MAV_PARAM_TYPE_REAL32, count, -1)
+        self.add(
+            "parameters",
+            not problems,
+            "; ".join(problems) or f"{len(self.params)} parameters, all REAL32; read and set work",
+        )
+
+    def _arming(self) -> bool:
+        cmd = M.MAV_CMD_COMPONENT_ARM_DISARM
+        self.acks.pop(cmd, None)
+        self.send(M.MAVLink_command_long_message(self.target, 1, cmd, 0, 1, 0, 0, 0, 0, 0, 0))
+        self.pump(1.5, lambda: cmd in self.acks)
+        result = self.acks.get(cmd)
+        armed_hb = lambda: bool(  # noqa: E731
+            self.seen.last.get("HEARTBEAT")
+            and self.seen.last["HEARTBEAT"].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        )
+        t = time.monotonic()
+        self.pump(2.0, lambda: armed_hb() and self.seen.times["HEARTBEAT"][-1] > t)
+        if result != M.MAV_RESULT_ACCEPTED:
+            return self.add("arming", False, f"arm command answered {result} (need ACCEPTED 0)")
+        return self.add(
+            "arming",
+            armed_hb(),
+            "ACK ACCEPTED, heartbeat shows armed"
+            if armed_hb()
+            else "ACK ACCEPTED, but the heartbeat does not show MAV_MODE_FLAG_SAFETY_ARMED",
+        )
+
+    def _command_response(self) -> None:
+        t = time.monotonic()
+        self.command(300, 1.0)
+        moved = [a for a in self.applied_after(t) if a[2] > 0 and a[3] == c.APPLIED_COMMAND]
+        self.add(
+            "command response",
+            bool(moved),
+            f"drive applied {1e3 * (moved[0][0] - t):.0f} ms after the first command "
+            f"({moved[0][2]:.2f} N)"
+            if moved
+            else "MANUAL_CONTROL z=300 for 1 s: no APPLIED report of a drive",
+        )
+
+    def _deadman(self) -> None:
+        t_last = self.command(300, 0.5)
+        limit = min(self.params.get("DEADMAN_S", (c.DEFAULT_DEADMAN_S,))[0], CONTRACT_MAX_DEADMAN_S)
+        self.pump(limit + 1.0, lambda: any(a[2] == 0.0 for a in self.applied_after(t_last)))
+        stops = [a for a in self.applied_after(t_last) if a[2] == 0.0]
+        if not stops:
+            self.add("deadman", False, f"still driving {limit + 1.0:.1f} s after the last command")
+            return
+        dt = stops[0][0] - t_last
+        self.add(
+            "deadman",
+            dt <= limit + 0.1,
+            f"drive 0 {1e3 * dt:.0f} ms after the last command (DEADMAN_S {limit:g} s, "
+            f"contract <= {CONTRACT_MAX_DEADMAN_S:g} s)",
+        )
+
+    def _foreign(self) -> None:
+        t = time.monotonic()
+        self.command(300, 0.5, sysid=77)
+        self.pump(0.3)
+        driven = [a for a in self.applied_after(t) if a[2] > 0]
+        self.add(
+            "foreign commands",
+            not driven,
+            "MANUAL_CONTROL from system 77 ignored"
+            if not driven
+            else "MANUAL_CONTROL from system 77 was applied (only CTRL_SYSID may command)",
+        )
+
+    def _signing(self) -> None:
+        if self.key is None:
+            self.add("signing", None, "not checked: no --signing-key")
+            return
+        problems = []
+        t = time.monotonic()
+        self.command(300, 0.4, pack=self._packer(None))  # unsigned
+        if any(a[2] > 0 for a in self.applied_after(t)):
+            problems.append("an unsigned command was applied")
+        far_future = c.signing_now() + 100 * 365 * 86400 * 100_000
+        t = time.monotonic()
+        self.command(300, 0.4, pack=self._packer(None, os.urandom(32), far_future))  # forged
+        if any(a[2] > 0 for a in self.applied_after(t)):
+            problems.append("a forged command (another key, a far-future timestamp) was applied")
+        # The real controller still commands.
+        t = time.monotonic()
+        self.command(300, 0.6)
+        if not any(a[2] > 0 for a in self.applied_after(t)):
+            problems.append("after a forged far-future packet, signed commands are refused")
+        self.command(0, 0.2)
+        self.add(
+            "signing",
+            not problems,
+            "; ".join(problems)
+            or "unsigned and forged commands refused; a forged far-future timestamp did not "
+            "lock the controller out",
+        )
+
+    def _failsafe(self) -> None:
+        limit = self.params.get("HB_LOSS_S", (1.5,))[0]
+        self.heartbeats = False
+        t = self.last_hb_sent
+        try:
+
+            def failed() -> bool:
+                if any(a[3] == c.APPLIED_FAILSAFE for a in self.applied_after(t)):
+                    return True
+                hb = self.seen.last.get("HEARTBEAT")
+                return bool(
+                    hb is not None
+                    and self.seen.times["HEARTBEAT"][-1] > t
+                    and (
+                        not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+                        or hb.system_status == M.MAV_STATE_CRITICAL
+                    )
+                )
+
+            ok = self.pump(limit + 2.0, failed)
+            dt = time.monotonic() - t
+            ok = ok and dt <= limit + 0.5
+        finally:
+            self.heartbeats = True
+        driving = [a for a in self.applied_after(t + limit + 0.1) if a[2] > 0]
+        self.add(
+            "heartbeat failsafe",
+            ok and not driving,
+            f"stopped and disarmed {dt:.2f} s after our last heartbeat (HB_LOSS_S {limit:g})"
+            if ok
+            else f"still armed {dt:.1f} s after our last heartbeat (HB_LOSS_S {limit:g})",
+        )
+
+
+def table(checks: list[Check]) -> str:
+    width = max(len(ch.name) for ch in checks)
+    rows = [f"{'check':<{width}}  result  detail", f"{'-' * width}  ------  ------"]
+    for ch in checks:
+        verdict = "skip" if ch.passed is None else ("PASS" if ch.passed else "FAIL")
+        rows.append(f"{ch.name:<{width}}  {verdict:<6}  {ch.detail}")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m firmware_bridge.conformance", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument("--device", required=True, help="serial port, udpin:, udpout: or tcp:")
+    ap.add_argument("--baud", type=int, default=57600, help="serial baud rate; the link budget's")
+    ap.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file")
+    ap.add_argument("--sysid", type=int, help="the robot's system id (default: the first rover)")
+    ap.add_argument("--controller-sysid", type=int, default=c.DEFAULT_CONTROLLER_SYSID)
+    ap.add_argument("--json", action="store_true", help="also print the checks as one JSON line")
+    args = ap.parse_args(argv)
+    try:
+        key = c.read_signing_key(args.signing_key) if args.signing_key else None
+        suite = Suite(args.device, args.baud, key, args.sysid, args.controller_sysid)
+    except (c.SigningKeyError, c.NoSuchDeviceError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        checks = suite.run()
+    finally:
+        suite.conn.close()
+    print(table(checks))
+    failed = [ch.name for ch in checks if ch.passed is False]
+    print(
+        f"\n{'FAIL' if failed else 'PASS'}: {len(checks) - len(failed)} of {len(checks)} "
+        f"checks passed" + (f"; failed: {', '.join(failed)}" if failed else "")
+    )
+    if args.json:
+        print(json.dumps({"passed": not failed, "checks": [ch.__dict__ for ch in checks]}))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
