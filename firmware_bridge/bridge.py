@@ -114,7 +114,8 @@ class Bridge:
         self._util: tuple[float, int] = (time.monotonic(), 0)
         self.tx_bytes_per_s = 0.0
         self.tx_utilisation = 0.0
-        self.max_tx_utilisation = 0.0
+        self.max_tx_utilisation = 0.0  # of the streams, over 1 s windows
+        self._burst_t = -math.inf  # when a parameter list was last asked for
         self._boot = time.monotonic()
         self.conn = c.open_connection(
             cfg.device, baud=cfg.baud, source_system=self.sysid, source_component=c.ROBOT_COMPONENT
@@ -261,6 +262,7 @@ class Bridge:
             self._command(msg, ctrl)
         elif kind == "PARAM_REQUEST_LIST":
             if msg.target_system in (0, self.sysid):
+                self._burst_t = now
                 for name in list(self.params):
                     self.send(self._param_value(name))
         elif kind == "PARAM_REQUEST_READ":
@@ -365,7 +367,8 @@ class Bridge:
         due = self._due.get(stream, now)
         if now + 0.004 < due:  # a few ms early still counts (frames come in ticks)
             return False
-        self._due[stream] = max(due + period, now - period)
+        nxt = due + period
+        self._due[stream] = nxt if nxt > now else now + period  # late: no burst to catch up
         return True
 
     def _stream(self, frame: SensorFrame, now: float) -> None:
@@ -419,12 +422,12 @@ class Bridge:
     def _measure_utilisation(self, now: float) -> None:
         t0, b0 = self._util
         b = self.conn.mav.total_bytes_sent
-        if now > t0:
+        if now - t0 >= 0.5:
             self.tx_bytes_per_s = (b - b0) / (now - t0)
             self.tx_utilisation = c.utilisation(self.tx_bytes_per_s, self.cfg.baud)
-            if now - self._boot > 2.0:  # past the parameter burst of a connecting agent
+            if self._burst_t < t0:  # the streams' share, not a parameter list on request
                 self.max_tx_utilisation = max(self.max_tx_utilisation, self.tx_utilisation)
-        self._util = (now, b)
+            self._util = (now, b)
 
     def _failsafes(self, now: float) -> None:
         p = self.params

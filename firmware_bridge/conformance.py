@@ -174,6 +174,7 @@ class Suite:
         """Packs with an encoder of its own: another system id, no signature, or a
         signature with another key and timestamp."""
         mav = M.MAVLink(None, sysid or self.ctrl_sysid, c.AGENT_COMPONENT)
+        mav.signing.link_id = self.conn.mav.signing.link_id  # as an attacker copies it
         if key is None and self.key is not None and sysid is not None:
             key, timestamp = self.key, c.signing_now()
         if key is not None:
@@ -371,6 +372,7 @@ class Suite:
         )
 
     def _foreign(self) -> None:
+        self.command(0, 0.2)  # stopped by the controller itself first
         t = time.monotonic()
         self.command(300, 0.5, sysid=77)
         self.pump(0.3)

@@ -79,3 +79,52 @@ def test_agent_footprint_clearance_without_payload_width_is_a_user_error(
     assert agent_main(base) == 2
     err = capsys.readouterr().err
     assert "footprint_clearance" in err and "half width" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--hal", "mavlink", "--team", "t", "--robot", "0"], "device: Field required"),
+        (
+            ["--hal", "mavlink", "--team", "t", "--robot", "0", "--device", "/dev/ttyNOPE3"],
+            "serial port /dev/ttyNOPE3: no such port",
+        ),
+        (
+            ["--hal", "fake", "--team", "t", "--robot", "0", "--baud", "9600"],
+            "--baud is an option of --hal mavlink, not --hal fake",
+        ),
+        (
+            ["--hal", "mavlink", "--team", "t", "--robot", "0", "--device", "udp:x", "--baud", "0"],
+            "--baud",
+        ),
+    ],
+)
+def test_agent_mavlink_option_errors(argv, message, capsys) -> None:
+    assert agent_main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--device", "/dev/ttyNOPE4"], "serial port /dev/ttyNOPE4: no such port"),
+        (["--device", "udpin:127.0.0.1:0", "--param", "DEADMAN"], "--param 'DEADMAN': use NAME="),
+        (["--device", "udpin:127.0.0.1:0", "--param", "NOPE=1"], "unknown parameter 'NOPE'"),
+        (["--device", "udpin:127.0.0.1:0", "--param", "DEADMAN_S=9"], "outside 0.05..5"),
+        (["--device", "udpin:127.0.0.1:0", "--signing-key", "/nope"], "--signing-key /nope"),
+    ],
+)
+def test_bridge_option_errors(extra, message, capsys) -> None:
+    from firmware_bridge.cli import main as bridge_main
+
+    assert bridge_main(["--hal", "fake", "--team", "t", "--robot", "0", *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
+
+
+def test_hil_refuses_a_bad_signing_key_before_starting_anything(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "k"
+    bad.write_text("abcd")
+    assert sim_main(["hil", "--robots", "3", "--signing-key", str(bad)]) == 2
+    assert "need a 32-byte key" in capsys.readouterr().err

@@ -30,6 +30,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from coopnav.core.config import ConfigError
 from coopnav.core.geometry import wrap
 from coopnav.core.types import (
     ActuatorCommand,
@@ -395,8 +396,9 @@ class MavlinkError(HalError):
     """Base of the MAVLink link's errors."""
 
 
-class NoSuchDeviceError(MavlinkError):
-    """The connection string names a port or file that does not exist or cannot open."""
+class NoSuchDeviceError(MavlinkError, ConfigError):
+    """The connection string names a port or file that does not exist or cannot open (a
+    user error: the commands exit 2 naming the device)."""
 
 
 class NoHeartbeatError(MavlinkError):

@@ -267,6 +267,9 @@ class MavlinkHAL(RobotHAL):
                 f"{cfg.connect_timeout_s:g} s"
             )
         self._new_attitude = True  # the first frame is read by the first read()
+        self._limits_from_params()
+
+    def _limits_from_params(self) -> None:
         p = self.params
         steer, drive = p.get("STEER_LIM_DEG", 0.0), p.get("DRIVE_MAX_N", 0.0)
         if steer > 0 and drive > 0:
@@ -327,8 +330,13 @@ class MavlinkHAL(RobotHAL):
         return self._scan is not None or bool(self._rangers)
 
     def activate(self) -> None:
-        if not self.replay and self.state.value == "inactive":
-            self._arm(True)
+        if self.state.value == "inactive":
+            if self.replay:  # on to where the live agent armed: its first frame is next
+                cmd = M.MAV_CMD_COMPONENT_ARM_DISARM
+                self._pump(math.inf, lambda: cmd in self._acks)
+                self._limits_from_params()
+            else:
+                self._arm(True)
         super().activate()
 
     def _arm(self, arm: bool, wait_s: float = 1.0) -> None:

@@ -101,6 +101,12 @@ class SerialLine:
                 t_in, _ = d.arrivals.popleft()
                 d.max_delay_s = max(d.max_delay_s, now - t_in)
 
+    def restart_counts(self) -> None:
+        """Count from now (e.g. past a connecting agent's parameter burst)."""
+        self._t0 = time.monotonic()
+        for d in (self.a_to_b, self.b_to_a):
+            d.bytes, d.max_delay_s = 0, 0.0
+
     def utilisation(self) -> dict[str, float]:
         """Each direction's share of the line's capacity since it opened."""
         elapsed = max(1e-9, time.monotonic() - self._t0)

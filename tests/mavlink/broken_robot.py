@@ -1,0 +1,35 @@
+"""A deliberately broken robot for the conformance suite's tests: firmware-bridge on the
+fake HAL with one fault (``--fault no-heartbeat``: it never sends a heartbeat;
+``--fault no-deadman``: it keeps driving when commands stop)."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from firmware_bridge import bridge, cli
+
+
+class NoHeartbeat(bridge.Bridge):
+    def _heartbeat(self, status: int | None = None) -> None:
+        return
+
+
+class NoDeadman(bridge.Bridge):
+    def _failsafes(self, now: float) -> None:
+        self.cmd_t = now  # every command is as if it just came: the deadman never acts
+        super()._failsafes(now)
+
+
+def main() -> int:
+    argv = sys.argv[1:]
+    i = argv.index("--fault")
+    fault = argv[i + 1]
+    del argv[i : i + 2]
+    cls: Any = {"no-heartbeat": NoHeartbeat, "no-deadman": NoDeadman}[fault]
+    bridge.Bridge = cls  # firmware_bridge.cli builds the bridge by this name
+    return cli.main(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""Real MAVLink ends for the tests: firmware-bridge processes and broken robots on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from coopnav.hal.mavlink import contract as c
+
+BIN = Path(sys.executable).parent
+HERE = Path(__file__).resolve().parent
+M = c.M
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def write_key(path: Path) -> Path:
+    path.write_text(os.urandom(32).hex() + "\n")
+    return path
+
+
+@dataclass
+class BridgeProc:
+    popen: subprocess.Popen[str]
+    port: int
+    tlog: Path
+    err: Path
+
+    @property
+    def agent_device(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> dict[str, Any]:
+        if self.popen.poll() is None:
+            self.popen.send_signal(sig)
+        out, _ = self.popen.communicate(timeout=timeout_s)
+        lines = [ln for ln in out.splitlines() if ln.strip()]
+        assert lines, f"the bridge printed nothing; stderr: {self.err.read_text()[-2000:]}"
+        return json.loads(lines[-1])
+
+
+def start_bridge(
+    tmp: Path,
+    *extra: str,
+    hal_config: Path | None = None,
+    port: int | None = None,
+    script: list[str] | None = None,
+    name: str = "bridge",
+) -> BridgeProc:
+    """``firmware-bridge --hal fake`` listening on a loopback UDP port, recording a tlog
+    (``script``: another program with the same options, e.g. a broken robot)."""
+    port = port or free_udp_port()
+    tlog = tmp / f"{name}-{port}.tlog"
+    err = tmp / f"{name}-{port}.err"
+    argv = script or [str(BIN / "firmware-bridge")]
+    argv = [
+        *argv,
+        "--hal",
+        "fake",
+        "--team",
+        "t",
+        "--robot",
+        "0",
+        "--device",
+        f"udpin:127.0.0.1:{port}",
+        "--tlog",
+        str(tlog),
+        *(["--hal-config", str(hal_config)] if hal_config else []),
+        *extra,
+    ]
+    p = subprocess.Popen(
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=open(err, "w"),  # noqa: SIM115 - the child holds it
+        text=True,
+    )
+    return BridgeProc(p, port, tlog, err)
+
+
+def broken_robot(fault: str) -> list[str]:
+    return [sys.executable, str(HERE / "broken_robot.py"), "--fault", fault]
+
+
+def wait_heartbeat(port: int, timeout_s: float = 15.0) -> None:
+    """Block until the bridge on ``port`` answers a heartbeat (it has started)."""
+    conn = c.open_connection(
+        f"udpout:127.0.0.1:{port}", source_system=200, source_component=c.AGENT_COMPONENT
+    )
+    try:
+        end = time.monotonic() + timeout_s
+        next_hb = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_hb:
+                next_hb = time.monotonic() + 0.2
+                conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
+            if msg is not None and msg.type == M.MAV_TYPE_GROUND_ROVER:
+                return
+        raise AssertionError(f"no heartbeat from a bridge on UDP port {port} in {timeout_s} s")
+    finally:
+        conn.close()
+
+
+def read_tlog(path: Path) -> list[tuple[float, Any]]:
+    """Every packet of a .tlog with its timestamp (s since the epoch)."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    out = []
+    while True:
+        msg = log.recv_msg()
+        if msg is None:
+            break
+        if msg.get_type() != "BAD_DATA":
+            out.append((msg._timestamp, msg))
+    log.close()
+    return out

@@ -1,0 +1,180 @@
+"""The mavlink backend against a real firmware-bridge process (fake HAL) over UDP."""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from coopnav.core.types import ActuatorCommand
+from coopnav.hal.base import LinkLostError
+from coopnav.hal.mavlink import contract as c
+from coopnav.hal.mavlink.config_mavlink import MavlinkHALConfig
+from coopnav.hal.mavlink.mavlink import MavlinkHAL, open_robot
+from coopnav.hal.registry import RobotContext
+from tests.mavlink.link import free_udp_port, start_bridge, wait_heartbeat, write_key
+
+M = c.M
+
+
+@pytest.fixture
+def fake_config(tmp_path):
+    path = tmp_path / "fake.toml"
+    path.write_text(
+        "start_yaw_deg = 30.0\nlight_x_m = 5.0\nlight_y_m = 5.0\n"
+        "mounting = [0.4, -0.2, 0.5, 90.0]\n"
+        "obstacles = [{x_m = 1.0, y_m = 0.6, radius_m = 0.3}]\n"
+    )
+    return path
+
+
+@pytest.fixture
+def bridge(tmp_path, fake_config):
+    b = start_bridge(tmp_path, hal_config=fake_config)
+    wait_heartbeat(b.port)
+    yield b
+    if b.popen.poll() is None:
+        b.stop()
+
+
+def hal_for(device: str, **kw) -> MavlinkHAL:
+    return MavlinkHAL(MavlinkHALConfig(device=device, **({"connect_timeout_s": 5.0} | kw)))
+
+
+def test_the_agent_learns_the_robot_from_its_parameters_and_drives_it(bridge):
+    robot = open_robot(MavlinkHALConfig(device=bridge.agent_device), RobotContext("t", 0, 1))
+    hal = robot.hal
+    try:
+        assert robot.mounting.x_m == pytest.approx(0.4)
+        assert robot.mounting.yaw_rad == pytest.approx(math.pi / 2)
+        assert hal.limits.steering_limit_rad == pytest.approx(math.radians(35.0), rel=1e-6)
+        assert hal.range_reach_m == pytest.approx(1.5)
+        assert robot.paced and robot.period_s == pytest.approx(0.05)
+        # The first heading is the robot's (30°) less its yaw on the payload (90°).
+        assert robot.initial_heading_rad == pytest.approx(math.radians(-60.0), abs=1e-3)
+        hal.activate()
+        first = hal.read()
+        assert first.light is not None  # the light at (5, 5) is 15° to the left of 30°
+        assert first.light.bearing_rad == pytest.approx(math.radians(15.0), abs=1e-3)
+        assert np.isfinite(first.scan.ranges_m).any()  # the obstacle ahead and to the left
+        for _ in range(40):
+            frame = hal.read()
+            hal.write(ActuatorCommand(0.0, 10.0))
+        moved = math.dist(first.position_m, frame.position_m)
+        assert moved > 0.3  # 0.3 m/s for about 2 s
+        assert frame.yaw_rad == pytest.approx(math.radians(30.0), abs=1e-3)
+        assert hal.counters()["mavlink"]["dropped"] == {}
+    finally:
+        hal.close()
+    time.sleep(0.5)  # the disarm command reaches the bridge before it is stopped
+    status = bridge.stop()
+    assert status["events"]["commands"] >= 40
+    assert status["events"]["armed"] == 1 and status["armed"] is False  # disarmed on close
+
+
+def test_a_tlog_replays_to_the_same_readings_as_live(bridge, tmp_path):
+    tlog = tmp_path / "agent.tlog"
+    hal = hal_for(bridge.agent_device, tlog=tlog)
+    live = []
+    with hal:
+        hal.activate()
+        for k in range(30):
+            live.append(hal.read())
+            hal.write(ActuatorCommand(0.2, 8.0 if k < 20 else 0.0))
+    replay = hal_for(str(tlog))
+    with replay:
+        replay.activate()
+        again = [replay.read() for _ in live]
+        assert replay.params["MNT_HLEN_M"] == pytest.approx(0.5)
+    for a, b in zip(live, again, strict=True):
+        assert b.yaw_rad == a.yaw_rad
+        np.testing.assert_array_equal(b.scan.angles_rad, a.scan.angles_rad)
+        np.testing.assert_array_equal(b.scan.ranges_m, a.scan.ranges_m)
+        assert b.light == a.light
+        assert b.position_m == a.position_m
+    stamps = np.array([f.stamp_s for f in again])
+    assert np.all(np.diff(stamps) > 0)  # the log's own clock
+
+
+def test_a_killed_robot_is_a_lost_link(bridge):
+    hal = hal_for(bridge.agent_device, link_timeout_s=0.5)
+    with hal:
+        hal.activate()
+        hal.read()
+        bridge.popen.send_signal(signal.SIGKILL)
+        bridge.popen.wait()
+        t = time.monotonic()
+        with pytest.raises(LinkLostError, match=r"no sensor frame from robot 1 in 0\.5 s"):
+            for _ in range(100):
+                hal.read()
+        assert time.monotonic() - t < 1.5
+
+
+def test_a_robot_that_restarts_is_reconnected_and_rearmed(bridge, tmp_path, fake_config):
+    hal = hal_for(bridge.agent_device, link_timeout_s=10.0)
+    with hal:
+        hal.activate()
+        hal.read()
+        bridge.popen.send_signal(signal.SIGKILL)
+        bridge.popen.wait()
+        again = start_bridge(tmp_path, hal_config=fake_config, port=bridge.port, name="again")
+        try:
+            for _ in range(60):  # the link comes back; the new robot is armed again
+                hal.read()
+                hal.write(ActuatorCommand(0.0, 5.0))
+        finally:
+            status = again.stop()
+    assert status["events"].get("armed", 0) >= 1
+    assert status["events"]["commands"] > 10
+
+
+def test_no_heartbeat_is_reported_with_what_to_check():
+    port = free_udp_port()
+    hal = MavlinkHAL(MavlinkHALConfig(device=f"udpout:127.0.0.1:{port}", connect_timeout_s=0.5))
+    with pytest.raises(c.NoHeartbeatError, match=r"no heartbeat from robot system 1 within 0\.5 s"):
+        hal.configure()
+
+
+def test_another_vehicle_type_is_refused():
+    port = free_udp_port()
+    quad = c.open_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1)
+    stop = threading.Event()
+
+    def pose_as_a_quadrotor() -> None:
+        while not stop.is_set():
+            quad.recv_match(blocking=True, timeout=0.05)  # learns where the agent is
+            quad.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3)
+
+    t = threading.Thread(target=pose_as_a_quadrotor, daemon=True)
+    t.start()
+    try:
+        hal = MavlinkHAL(MavlinkHALConfig(device=f"udpout:127.0.0.1:{port}", connect_timeout_s=3))
+        with pytest.raises(c.WrongVehicleError, match="MAV_TYPE 2, not a ground rover"):
+            hal.configure()
+    finally:
+        stop.set()
+        t.join()
+        quad.close()
+
+
+def test_a_robot_signing_with_another_key_is_named(tmp_path, fake_config):
+    b = start_bridge(tmp_path, "--signing-key", str(write_key(tmp_path / "robot.key")))
+    wait_heartbeat(b.port)  # its heartbeats go out signed; this end does not check them
+    hal = hal_for(
+        b.agent_device, signing_key=write_key(tmp_path / "agent.key"), connect_timeout_s=2.0
+    )
+    try:
+        with pytest.raises(c.SignatureRejectedError, match="does not verify with --signing-key"):
+            hal.configure()
+    finally:
+        b.stop()
+
+
+def test_a_missing_serial_port_is_named():
+    hal = MavlinkHAL(MavlinkHALConfig(device="/dev/ttyNOPE7"))
+    with pytest.raises(c.NoSuchDeviceError, match="no such port"):
+        hal.configure()

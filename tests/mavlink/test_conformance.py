@@ -1,0 +1,74 @@
+"""The conformance suite passes against firmware-bridge and fails, naming the check,
+against deliberately broken robots."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from tests.mavlink.link import broken_robot, start_bridge, wait_heartbeat, write_key
+
+
+def conformance(port: int, *extra: str) -> tuple[int, str]:
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "firmware_bridge.conformance",
+            "--device",
+            f"udpout:127.0.0.1:{port}",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    return p.returncode, p.stdout + p.stderr
+
+
+def verdicts(out: str) -> dict[str, str]:
+    rows = {}
+    for line in out.splitlines():
+        for verdict in ("PASS", "FAIL", "skip"):
+            name, sep, _ = line.partition(f"  {verdict}  ")
+            if sep:
+                rows[name.strip()] = verdict
+    return rows
+
+
+def test_the_bridge_passes_every_check_signed(tmp_path):
+    key = write_key(tmp_path / "k")
+    b = start_bridge(tmp_path, "--signing-key", str(key))
+    try:
+        wait_heartbeat(b.port)
+        code, out = conformance(b.port, "--signing-key", str(key))
+    finally:
+        b.stop()
+    v = verdicts(out)
+    assert code == 0, out
+    assert len(v) == 10 and set(v.values()) == {"PASS"}, out
+
+
+def test_a_robot_without_a_heartbeat_fails_the_heartbeat_check(tmp_path):
+    b = start_bridge(tmp_path, script=broken_robot("no-heartbeat"))
+    try:
+        code, out = conformance(b.port)
+    finally:
+        b.stop()
+    assert code == 1
+    assert verdicts(out)["heartbeat"] == "FAIL", out
+    assert "no heartbeat from any ground rover" in out
+
+
+def test_a_robot_that_ignores_the_deadman_fails_the_deadman_check_only(tmp_path):
+    b = start_bridge(tmp_path, script=broken_robot("no-deadman"))
+    try:
+        wait_heartbeat(b.port)
+        code, out = conformance(b.port)
+    finally:
+        b.stop()
+    v = verdicts(out)
+    assert code == 1
+    assert v["deadman"] == "FAIL", out
+    assert "still driving" in out
+    assert [n for n, x in v.items() if x == "FAIL"] == ["deadman"], out

@@ -1,0 +1,53 @@
+"""Hardware-in-the-loop: ``coopnav-sim hil`` runs the world, a firmware bridge and a MAVLink
+agent per robot as separate processes (signed MAVLink over UDP on loopback, Zenoh between
+the agents), and the team reaches the goal."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+from tests.multiproc.team import BIN, ROOT, short_arena
+
+
+def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
+    key = tmp_path / "link.key"
+    key.write_text(os.urandom(32).hex())
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [
+            str(BIN / "coopnav-sim"),
+            "hil",
+            "--arena",
+            str(short_arena(tmp_path / "short.json")),
+            "--robots",
+            "3",
+            "--signing-key",
+            str(key),
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+    )
+    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
+    assert lines, p.stderr[-3000:]
+    result = json.loads(lines[-1])
+    hil = result["hil"]
+    assert p.returncode == 0, json.dumps(hil, indent=1)[-4000:]
+    assert result["reached"] and result["collisions"]["major"] == 0
+    assert set(hil["exit_status"].values()) == {0}
+    for k in ("0", "1", "2"):
+        link = hil["links"][k]
+        assert link["agent"]["stopped"] == "robot 1 is powering off".replace("1", str(int(k) + 1))
+        assert link["agent"]["frames"] > 100 and link["bridge"]["events"]["commands"] > 100
+        signing = link["bridge"]["signing"]
+        assert signing["good"] > 100 and signing["forged"] == 0 and signing["unsigned"] == 0
+        assert link["bridge"]["max_tx_utilisation"] <= 0.7
+    # Each robot's negotiation went over Zenoh between the agents.
+    assert (out / "record.mcap").exists() and (out / "bridge0.tlog").stat().st_size > 10_000
+    assert result["convergence_error_deg"] < 10.0
