@@ -116,6 +116,7 @@ class Bridge:
         self.tx_utilisation = 0.0
         self.max_tx_utilisation = 0.0  # of the streams, over 1 s windows
         self._burst_t = -math.inf  # when a parameter list was last asked for
+        self.predicted_utilisation: float | None = None
         self._boot = time.monotonic()
         self.conn = c.open_connection(
             cfg.device, baud=cfg.baud, source_system=self.sysid, source_component=c.ROBOT_COMPONENT
@@ -388,6 +389,7 @@ class Bridge:
         if self._due_now("range", p["SR_RANGE_HZ"], now) and frame.scan.ranges_m.size:
             if self.layout is None:
                 self.layout = c.ScanLayout.of(frame.scan.angles_rad)
+                self._check_budget(frame)
             if self.layout.kind == "distance_sensor":
                 for m in c.distance_sensors(self.layout, frame.scan, reach, t_ms):
                     self.send(m)
@@ -401,6 +403,31 @@ class Bridge:
         if self._due_now("attitude", p["SR_ATT_HZ"], now):  # last: it closes the frame
             self.send(
                 M.MAVLink_attitude_message(t_ms, 0.0, 0.0, c.yaw_to_ned(frame.yaw_rad), 0, 0, 0)
+            )
+
+    def _check_budget(self, frame: SensorFrame) -> None:
+        """The streams' predicted share of the link at ``baud`` (docs/mavlink.md)."""
+        assert self.layout is not None
+        streams = c.default_streams(
+            rays=frame.scan.ranges_m.size,
+            fixed_rangers=self.layout.kind == "distance_sensor",
+            position=frame.position_m is not None,
+            rates=self.params,
+        )
+        out = sum(
+            ln.bytes_per_s
+            for ln in c.link_budget(streams, signed=self.key is not None)
+            if ln.stream.direction == "robot→agent"
+        )
+        self.predicted_utilisation = c.utilisation(out, self.cfg.baud)
+        if c.is_serial(self.cfg.device) and self.predicted_utilisation > 1.0 - c.SPARE:
+            log.warning(
+                "robot %d: the streams need %.0f%% of %d baud (more than %.0f%%): lower "
+                "SR_RANGE_HZ or SR_ATT_HZ, or raise the baud rate",
+                self.robot_id,
+                100 * self.predicted_utilisation,
+                self.cfg.baud,
+                100 * (1 - c.SPARE),
             )
 
     def _heartbeat(self, status: int | None = None) -> None:
@@ -547,6 +574,9 @@ class Bridge:
                 "tx_bytes_per_s": round(self.tx_bytes_per_s, 1),
                 "tx_utilisation": round(self.tx_utilisation, 4),
                 "max_tx_utilisation": round(self.max_tx_utilisation, 4),
+                "predicted_utilisation": None
+                if self.predicted_utilisation is None
+                else round(self.predicted_utilisation, 4),
                 "baud": self.cfg.baud,
             },
         }

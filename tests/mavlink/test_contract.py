@@ -72,6 +72,14 @@ def test_fixed_rangers_go_as_one_distance_sensor_each():
         assert reach == 1.5
 
 
+def test_more_than_five_rangers_go_as_one_obstacle_distance():
+    eight = np.radians(np.arange(-180.0, 180.0, 45.0))
+    assert c.ScanLayout.of(eight).kind == "obstacle_distance"
+    assert c.ScanLayout.of(eight[:5]).kind == "distance_sensor"
+    uneven = np.radians([-90.0, 0.0, 45.0, 90.0, 135.0, 180.0])  # no even sweep: one each
+    assert c.ScanLayout.of(uneven).kind == "distance_sensor"
+
+
 def test_steering_left_is_negative_y_and_commands_round_trip():
     lim = ActuatorLimits(math.radians(35.0), 20.0)
     y, z = c.steering_to_manual(ActuatorCommand(math.radians(10.0), 5.0), lim)

@@ -101,6 +101,7 @@ def manual_to_command(y: int, z: int, limits: ActuatorLimits) -> ActuatorCommand
 UNKNOWN_CM = 65535  # OBSTACLE_DISTANCE: sector not used / unknown
 OBSTACLE_SECTORS = 72
 MIN_DISTANCE_CM = 1
+MAX_DISTANCE_SENSORS = 5
 
 
 @dataclass(frozen=True)
@@ -121,12 +122,25 @@ class ScanLayout:
             raise ValueError("a range sensor with no rays")
         frd = np.degrees(-a)
         steps = frd / 45.0
+        fixed = None
         if a.size <= 8 and np.allclose(steps, np.round(steps), atol=1e-3):
             orient = tuple(round(s) % 8 for s in steps)
             if len(set(orient)) == len(orient):
-                return ScanLayout("distance_sensor", orientations=orient)
-        if a.size > OBSTACLE_SECTORS:
-            raise ValueError(f"{a.size} rays: OBSTACLE_DISTANCE carries at most 72")
+                fixed = ScanLayout("distance_sensor", orientations=orient)
+        # Up to five rangers cost less as DISTANCE_SENSORs than one OBSTACLE_DISTANCE.
+        if fixed is not None and a.size <= MAX_DISTANCE_SENSORS:
+            return fixed
+        try:
+            return ScanLayout._sweep(frd)
+        except ValueError:
+            if fixed is not None:  # rangers at 45° multiples, unevenly spaced
+                return fixed
+            raise
+
+    @staticmethod
+    def _sweep(frd: np.ndarray) -> ScanLayout:
+        if frd.size > OBSTACLE_SECTORS:
+            raise ValueError(f"{frd.size} rays: OBSTACLE_DISTANCE carries at most 72")
         order = tuple(int(i) for i in np.argsort(frd))
         s = frd[list(order)]
         inc = float(np.mean(np.diff(s))) if s.size > 1 else 5.0
