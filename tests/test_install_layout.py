@@ -49,10 +49,10 @@ def _modules(package: str) -> list[str]:
     return [package, *sorted(m.name for m in found)]
 
 
-def test_every_coopnav_module_imports_without_the_simulator_or_mavlink() -> None:
-    mods = _modules("coopnav")
-    assert "coopnav.hal.sim.remote" in mods and "coopnav.agent.cli" in mods
-    code = f"""
+# The mavlink backend's modules that import pymavlink (its [mavlink] extra).
+NEEDS_PYMAVLINK = {"coopnav.hal.mavlink.contract", "coopnav.hal.mavlink.mavlink"}
+
+_IMPORT_ALL = """
 import importlib, json
 failed = {{}}
 for m in {mods!r}:
@@ -62,9 +62,38 @@ for m in {mods!r}:
         failed[m] = repr(exc)
 print(json.dumps(failed))
 """
-    r = _run(code, SIM_ONLY + MAVLINK_ONLY)
+
+
+def _failed_imports(mods: list[str], blocked: list[str]) -> dict[str, str]:
+    r = _run(_IMPORT_ALL.format(mods=mods), blocked)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout.strip().splitlines()[-1]) == {}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_every_coopnav_module_imports_without_the_simulator_or_mavlink() -> None:
+    """Only the mavlink backend's own modules need pymavlink; nothing needs pybullet."""
+    mods = _modules("coopnav")
+    assert "coopnav.hal.sim.remote" in mods and "coopnav.agent.cli" in mods
+    assert set(mods) >= NEEDS_PYMAVLINK
+    failed = _failed_imports(mods, SIM_ONLY + MAVLINK_ONLY)
+    assert set(failed) == NEEDS_PYMAVLINK
+    assert all("pymavlink" in why for why in failed.values())
+
+
+def test_a_robot_with_the_mavlink_extra_imports_everything_without_the_simulator() -> None:
+    mods = _modules("coopnav") + _modules("firmware_bridge")
+    assert _failed_imports(mods, SIM_ONLY) == {}
+
+
+def test_the_mavlink_backend_without_its_extra_says_what_to_install() -> None:
+    r = _run(
+        "import sys\nfrom coopnav.agent.cli import main\n"
+        "sys.exit(main(['--hal', 'mavlink', '--device', 'udpout:127.0.0.1:9', '--team', 't', "
+        "'--robot', '0']))",
+        SIM_ONLY + MAVLINK_ONLY,
+    )
+    assert r.returncode == 2, r.stderr
+    assert "--hal mavlink needs pymavlink" in r.stderr and "coopnav[mavlink]" in r.stderr
 
 
 def test_the_block_is_real() -> None:

@@ -44,6 +44,8 @@ class Backend:
     options: tuple[Option, ...] = ()
     # Fields a robot process sets unless its file does (e.g. the fake's wall clock).
     process_defaults: Mapping[str, Any] = field(default_factory=dict)
+    # The package extra that installs its libraries ("mavlink": pip install coopnav[mavlink]).
+    extra: str = ""
 
 
 @dataclass(frozen=True)
@@ -107,17 +109,26 @@ def backend(name: str) -> Backend:
         ) from None
 
 
-def _resolve(target: str) -> Any:
+def _resolve(target: str, b: Backend | None = None) -> Any:
     module_name, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module_name), attr)
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if b is None or not b.extra or (exc.name or "").startswith("coopnav"):
+            raise
+        raise ConfigError(
+            f"--hal {b.name} needs {exc.name}, which is not installed: "
+            f"pip install 'coopnav[{b.extra}]'"
+        ) from None
+    return getattr(module, attr)
 
 
 def backend_class(name: str) -> type[RobotHAL]:
-    return _resolve(backend(name).hal)
+    return _resolve(backend(name).hal, backend(name))
 
 
 def config_model(name: str) -> type[BaseModel]:
-    return _resolve(backend(name).config)
+    return _resolve(backend(name).config, backend(name))
 
 
 def load_backend_config(
@@ -154,7 +165,7 @@ def make_hal(config: Any, **kwargs: Any) -> RobotHAL:
 def open_robot(config: Any, ctx: RobotContext) -> OpenRobot:
     """Open the backend named by ``config.type`` for one robot process, configured
     (its link is up, its limits known) but not yet active."""
-    return _resolve(backend(config.type).opener)(config, ctx)
+    return _resolve(backend(config.type).opener, backend(config.type))(config, ctx)
 
 
 register_backend(
@@ -245,5 +256,6 @@ register_backend(
                 "--tlog", "tlog", str, "record the link's packets to this .tlog (--hal mavlink)"
             ),
         ),
+        extra="mavlink",
     )
 )

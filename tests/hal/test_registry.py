@@ -28,7 +28,7 @@ from coopnav.transport.memory import InMemoryNetwork
 
 def test_agent_hal_choices_are_the_registered_backends() -> None:
     hal = next(a for a in build_parser()._actions if a.dest == "hal")
-    assert list(hal.choices) == backend_names() == ["fake", "sim"]
+    assert list(hal.choices) == backend_names() == ["fake", "mavlink", "sim"]
 
 
 def test_backend_config_file_and_options_are_validated_and_named(tmp_path: Path) -> None:
