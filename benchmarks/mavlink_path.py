@@ -1,8 +1,13 @@
 """The robot link's sensor-to-command path against bare pymavlink, in one run.
 
 - pymavlink: a bare ping-pong between two processes on loopback UDP, no
-  coopnav code: one process sends an ATTITUDE, the other decodes it and
-  answers with a MANUAL_CONTROL, the first decodes that (the floor);
+  coopnav code (the floor): one process sends the frames the bridge sends, at
+  the same rate and in the same mix (every frame an ATTITUDE; every other one
+  the range sweep and the light before it, every fourth the position, once a
+  second the heartbeat and the status messages), as one datagram each; the
+  other decodes them with pymavlink and answers each ATTITUDE with a
+  MANUAL_CONTROL; the first decodes that. Its frames of a lone ATTITUDE are
+  the plainest ping-pong (``pymavlink_attitude_*``);
 - path: coopnav's sensor-to-command path at the default control rate: a
   ``firmware-bridge --hal fake`` process sends a sensor frame (range sweep,
   light, position, then the ATTITUDE that closes it), a ``coopnav-agent --hal
@@ -17,8 +22,9 @@ The two are measured in alternating blocks so that a machine whose speed
 drifts weighs on both alike.
 
 Last line: JSON with pymavlink_p50_us, pymavlink_p99_us, path_p50_us,
-path_p99_us, path_overhead_p50 (path / pymavlink), agent_cpu_pct,
-agent_rss_mb, and the targets' verdicts.
+path_p99_us, path_overhead_p50 (path / pymavlink, over the same frames),
+the same three for the frames of a lone ATTITUDE (``*_attitude_*``),
+agent_cpu_pct, agent_rss_mb, and the targets' verdicts.
 
     python benchmarks/mavlink_path.py [--seconds S] [--blocks N]
 """
@@ -58,43 +64,81 @@ def free_udp_port() -> int:
 
 # -- the floor: bare pymavlink ---------------------------------------------------
 def echo(port: int) -> None:
-    """The ping-pong's other end: answer every ATTITUDE with a MANUAL_CONTROL."""
+    """The ping-pong's other end: decode everything, answer each ATTITUDE."""
     conn = c.open_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=191)
     conn.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 4)
     while True:
-        msg = conn.recv_msg()
-        if msg is None:
+        got = c.read_packets(conn)
+        if not got:
             select.select([conn.fd], [], [], 1.0)
             continue
-        if msg.get_type() == "ATTITUDE":
-            conn.mav.manual_control_send(1, 0, 0, 500, 0, 0)
-        elif msg.get_type() == "HEARTBEAT":
-            return  # the end of the benchmark
+        for msg in got:
+            if msg.get_type() == "ATTITUDE":
+                conn.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+            elif msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 2:
+                return  # the end of the benchmark
 
 
-def pymavlink_block(conn, n: int) -> list[float]:
+def frame_messages(k: int) -> list:
+    """Frame ``k`` of the bridge's default streams at 20 Hz (docs/mavlink.md)."""
+    from coopnav.core.types import LightReading, RangeScan
+
+    angles = np.radians(np.linspace(-135.0, 135.0, 24))
+    ranges = np.full(24, np.inf)
+    ranges[5:8] = 0.9
     out = []
-    for k in range(n):
+    if k % 20 == 0:
+        out += [
+            M.MAVLink_heartbeat_message(M.MAV_TYPE_GROUND_ROVER, 0, 209, 0, 4, 3),
+            M.MAVLink_named_value_float_message(k, c.LINK_NAME.encode(), 0.5),
+            M.MAVLink_debug_vect_message(c.APPLIED_NAME.encode(), k, 0.1, 5.0, 0.0),
+        ]
+    if k % 2 == 0:
+        layout = c.ScanLayout.of(angles)
+        out.append(c.obstacle_distance(layout, RangeScan(angles, ranges), 1.5, k))
+        out.append(c.light_vector(LightReading(0.3, 1.0), k))
+    if k % 4 == 0:
+        out.append(M.MAVLink_local_position_ned_message(k, 1.0, 2.0, 0, 0, 0, 0))
+    out.append(M.MAVLink_attitude_message(k, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+    return out
+
+
+def pymavlink_block(conn, seconds: float, period_s: float) -> list[tuple[int, float]]:
+    """(packets in the frame, µs from its write to the answer decoded), at the control
+    rate, so that both ends sleep between frames as the bridge and the agent do."""
+    out = []
+    k = 0
+    next_t = time.monotonic()
+    end = next_t + seconds
+    while time.monotonic() < end:
+        next_t += period_s
+        time.sleep(max(0.0, next_t - time.monotonic()))
+        msgs = frame_messages(k)
+        data = c.pack_batch(conn, msgs)
         t0 = time.perf_counter()
-        conn.mav.attitude_send(k, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-        while True:
-            msg = conn.recv_msg()
-            if msg is None:
+        conn.write(data)
+        answered = False
+        while not answered:
+            got = c.read_packets(conn)
+            if not got:
                 select.select([conn.fd], [], [], 1.0)
                 continue
-            if msg.get_type() == "MANUAL_CONTROL":
-                break
-        out.append((time.perf_counter() - t0) * 1e6)
-        time.sleep(0.002)
+            answered = any(m.get_type() == "MANUAL_CONTROL" for m in got)
+        out.append((len(msgs), (time.perf_counter() - t0) * 1e6))
+        k += 1
     return out
 
 
 # -- coopnav's path ---------------------------------------------------------------
-def path_latencies(tlog: Path, since_wall_s: float) -> list[float]:
-    """From the bridge's record: each ATTITUDE sent to the next command it applied."""
+def path_latencies(tlog: Path, since_wall_s: float) -> list[tuple[int, float]]:
+    """From the bridge's record: (packets in the frame, µs from the frame's write to the
+    command it applied next)."""
+    from collections import Counter
+
     from pymavlink import mavutil
 
     log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    sizes: Counter[float] = Counter()
     sent_att, applied = [], []
     while True:
         msg = log.recv_msg()
@@ -103,14 +147,13 @@ def path_latencies(tlog: Path, since_wall_s: float) -> list[float]:
         t = msg._timestamp
         if t < since_wall_s or msg.get_type() == "BAD_DATA":
             continue
-        if msg.get_type() == "ATTITUDE" and msg.get_srcSystem() == 1:
-            sent_att.append(t)
-        elif (
-            msg.get_type() == "DEBUG_VECT"
-            and c.debug_name(msg) == c.APPLIED_NAME
-            and int(msg.z) == c.APPLIED_COMMAND
-        ):
+        is_applied = msg.get_type() == "DEBUG_VECT" and c.debug_name(msg) == c.APPLIED_NAME
+        if is_applied and msg.get_srcSystem() == 1 and int(msg.z) == c.APPLIED_COMMAND:
             applied.append(t)
+        elif msg.get_srcSystem() == 1 and not is_applied:
+            sizes[t] += 1  # a frame's packets share its write's stamp
+            if msg.get_type() == "ATTITUDE":
+                sent_att.append(t)
     log.close()
     out = []
     j = 0
@@ -119,7 +162,7 @@ def path_latencies(tlog: Path, since_wall_s: float) -> list[float]:
         while j < len(applied) and applied[j] <= t:
             j += 1
         if j < len(applied) and applied[j] < nxt:
-            out.append((applied[j] - t) * 1e6)
+            out.append((sizes[t], (applied[j] - t) * 1e6))
     return out
 
 
@@ -139,7 +182,6 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=8.0, help="path measurement per block")
     ap.add_argument("--blocks", type=int, default=3)
-    ap.add_argument("--pings", type=int, default=400, help="pymavlink pings per block")
     ap.add_argument("--echo", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo is not None:
@@ -189,10 +231,10 @@ def main() -> None:
     port_e = free_udp_port()
     floor_conn = c.open_connection(f"udpin:127.0.0.1:{port_e}", source_system=1, source_component=1)
     echo_p = subprocess.Popen([sys.executable, __file__, "--echo", str(port_e)])
-    while floor_conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0) is None:
-        pass
-    floor: list[float] = []
-    path: list[float] = []
+    while not c.read_packets(floor_conn):
+        select.select([floor_conn.fd], [], [], 5.0)
+    floor: list[tuple[int, float]] = []
+    path: list[tuple[int, float]] = []
     cpu = 0.0
     window = 0.0
     rss = []
@@ -201,7 +243,7 @@ def main() -> None:
         if agent.poll() is not None:
             raise SystemExit(f"the agent exited: {(tmp / 'agent.err').read_text()[-2000:]}")
         for _ in range(args.blocks):
-            floor += pymavlink_block(floor_conn, args.pings)
+            floor += pymavlink_block(floor_conn, args.seconds, 1.0 / 20.0)
             wall0, c0, t0 = time.time(), cpu_s(agent.pid), time.monotonic()
             time.sleep(args.seconds)
             cpu += cpu_s(agent.pid) - c0
@@ -210,6 +252,7 @@ def main() -> None:
             time.sleep(0.6)  # the bridge's tlog is flushed every 0.5 s
             path += path_latencies(tlog, wall0)
     finally:
+        floor_conn.mav.srcSystem = 2  # "the end", to the echo
         floor_conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         for p in (agent, bridge):
             p.terminate()
@@ -221,13 +264,23 @@ def main() -> None:
         floor_conn.close()
     if not path:
         raise SystemExit(f"no command answered a frame; see {tmp}")
-    f50, f99 = np.percentile(floor, [50, 99])
-    p50, p99 = np.percentile(path, [50, 99])
+
+    def pct(rows: list[tuple[int, float]], lone: bool) -> tuple[float, float, int]:
+        v = [us for n, us in rows if not lone or n == 1]
+        p50, p99 = np.percentile(v, [50, 99])
+        return float(p50), float(p99), len(v)
+
+    f50, f99, fn = pct(floor, False)
+    p50, p99, pn = pct(path, False)
+    a50, a99, an = pct(floor, True)
+    q50, q99, qn = pct(path, True)
     cpu_pct = 100.0 * cpu / window
-    print(f"{'':24s} {'p50 µs':>10s} {'p99 µs':>10s} {'samples':>8s}")
-    print(f"{'pymavlink ping-pong':24s} {f50:10.0f} {f99:10.0f} {len(floor):8d}")
-    print(f"{'coopnav path':24s} {p50:10.0f} {p99:10.0f} {len(path):8d}")
-    print(f"path / pymavlink (p50): {p50 / f50:.2f}")
+    print(f"{'':34s} {'p50 µs':>8s} {'p99 µs':>8s} {'frames':>7s}")
+    print(f"{'pymavlink ping-pong, same frames':34s} {f50:8.0f} {f99:8.0f} {fn:7d}")
+    print(f"{'coopnav path':34s} {p50:8.0f} {p99:8.0f} {pn:7d}")
+    print(f"{'pymavlink, a lone ATTITUDE':34s} {a50:8.0f} {a99:8.0f} {an:7d}")
+    print(f"{'coopnav path, a lone ATTITUDE':34s} {q50:8.0f} {q99:8.0f} {qn:7d}")
+    print(f"path / pymavlink (p50): {p50 / f50:.2f} (lone ATTITUDE: {q50 / a50:.2f})")
     print(f"agent at the default control rate: {cpu_pct:.1f}% of one core, {max(rss):.0f} MB")
     verdicts = report(
         "targets:",
@@ -244,9 +297,14 @@ def main() -> None:
                 "path_p50_us": round(p50, 1),
                 "path_p99_us": round(p99, 1),
                 "path_overhead_p50": round(p50 / f50, 3),
+                "pymavlink_attitude_p50_us": round(a50, 1),
+                "pymavlink_attitude_p99_us": round(a99, 1),
+                "path_attitude_p50_us": round(q50, 1),
+                "path_attitude_p99_us": round(q99, 1),
+                "path_overhead_attitude_p50": round(q50 / a50, 3),
                 "agent_cpu_pct": round(cpu_pct, 2),
                 "agent_rss_mb": round(max(rss), 1),
-                "path_samples": len(path),
+                "frames": {"pymavlink": fn, "path": pn},
                 "verdicts": verdicts,
             }
         )

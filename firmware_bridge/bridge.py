@@ -172,19 +172,36 @@ class Bridge:
         if self.tlog is not None:
             self.tlog.write(msg.get_msgbuf())
 
+    def send_batch(self, msgs: list[Any]) -> None:
+        """A frame's messages in one write; recorded as sent when the write began."""
+        if not msgs:
+            return
+        with self._send_lock:
+            data = c.pack_batch(self.conn, msgs)
+            t = time.time()
+            try:
+                self.conn.write(data)
+            except OSError:
+                self.dropped["send_failed"] += len(msgs)
+                return
+        if self.tlog is not None:
+            for msg in msgs:
+                self.tlog.write(msg.get_msgbuf(), t)
+
     def _record_applied(self, cmd: ActuatorCommand, why: int) -> None:
         if self.tlog is None:
             return
+        t = time.time()
         msg = M.MAVLink_debug_vect_message(
             c.APPLIED_NAME.encode(),
-            int(time.time() * 1e6),
+            int(t * 1e6),
             cmd.steering_rad,
             cmd.drive_force_n,
             float(why),
         )
         with self._send_lock:
             buf = msg.pack(self._log_mav)
-        self.tlog.write(buf)
+        self.tlog.write(buf, t)
 
     def _apply(self, cmd: ActuatorCommand, why: int) -> None:
         with self._hal_lock:
@@ -200,31 +217,27 @@ class Bridge:
         changed = why != self.why
         self.cmd, self.why = cmd, why
         self._apply(cmd, why)
-        if changed:
-            self._send_applied()
+        if changed:  # at once when the reason changes (a ground station sees the deadman act)
+            self.send(self._applied_message())
 
-    def _send_applied(self) -> None:
-        """What the robot drives with, and why: at 1 Hz, and at once when the reason changes
-        (so a ground station, or the conformance suite, sees the deadman act)."""
-        t_us = int((time.monotonic() - self._boot) * 1e6)
-        self.send(
-            M.MAVLink_debug_vect_message(
-                c.APPLIED_NAME.encode(),
-                t_us,
-                self.cmd.steering_rad,
-                self.cmd.drive_force_n,
-                float(self.why),
-            )
+    def _applied_message(self) -> Any:
+        """What the robot drives with, and why."""
+        return M.MAVLink_debug_vect_message(
+            c.APPLIED_NAME.encode(),
+            int((time.monotonic() - self._boot) * 1e6),
+            self.cmd.steering_rad,
+            self.cmd.drive_force_n,
+            float(self.why),
         )
 
     # -- the link thread -----------------------------------------------------
     def _link_loop(self) -> None:
         conn = self.conn
+        fd = conn.fd if conn.fd is not None else conn.port.fileno()
         while not self._stop.is_set():
             try:
-                msg = conn.recv_msg()
-                if msg is None:
-                    fd = conn.fd if conn.fd is not None else conn.port.fileno()
+                got = c.read_packets(conn)
+                if not got:
                     select.select([fd], [], [], 0.05)
                     continue
             except (OSError, ValueError) as exc:
@@ -234,19 +247,26 @@ class Bridge:
                 log.warning("robot %d: link error: %s", self.robot_id, exc)
                 time.sleep(0.05)
                 continue
-            try:
-                self._take(msg)
-            except Exception:  # a malformed packet must never stop the robot's link
-                self.dropped["handler_error"] += 1
-                log.exception("robot %d: packet handling failed", self.robot_id)
+            for msg in got:
+                try:
+                    self._take(msg)
+                except Exception:  # a malformed packet must never stop the robot's link
+                    self.dropped["handler_error"] += 1
+                    log.exception("robot %d: packet handling failed", self.robot_id)
 
     def _take(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.dropped["bad_data"] += 1
             return
-        if self.tlog is not None:
-            self.tlog.write(msg.get_msgbuf())
+        t_in = time.time()
+        try:
+            self._handle(msg, kind)
+        finally:
+            if self.tlog is not None:
+                self.tlog.write(msg.get_msgbuf(), t_in)
+
+    def _handle(self, msg: Any, kind: str) -> None:
         src = msg.get_srcSystem()
         ctrl = src == int(self.params["CTRL_SYSID"])
         now = time.monotonic()
@@ -373,37 +393,40 @@ class Bridge:
         return True
 
     def _stream(self, frame: SensorFrame, now: float) -> None:
+        """Send the streams that are due, as one write: the frame's data first, the
+        ATTITUDE that closes it last."""
         p = self.params
         t_us = int((now - self._boot) * 1e6)
         t_ms = t_us // 1000 & 0xFFFFFFFF
+        out: list[Any] = []
         if self._due_now("heartbeat", 1.0 / c.HEARTBEAT_PERIOD_S, now):
-            self._heartbeat()
+            out.append(self._heartbeat_message())
         if self._due_now("util", 1.0, now):
             self._measure_utilisation(now)
-            self.send(
+            out.append(
                 M.MAVLink_named_value_float_message(t_ms, c.LINK_NAME.encode(), self.tx_utilisation)
             )
         if self._due_now("applied", 1.0, now):
-            self._send_applied()
+            out.append(self._applied_message())
         reach = self.hal.range_reach_m or float(frame.scan.ranges_m.max(initial=1.0))
         if self._due_now("range", p["SR_RANGE_HZ"], now) and frame.scan.ranges_m.size:
             if self.layout is None:
                 self.layout = c.ScanLayout.of(frame.scan.angles_rad)
                 self._check_budget(frame)
             if self.layout.kind == "distance_sensor":
-                for m in c.distance_sensors(self.layout, frame.scan, reach, t_ms):
-                    self.send(m)
+                out += c.distance_sensors(self.layout, frame.scan, reach, t_ms)
             else:
-                self.send(c.obstacle_distance(self.layout, frame.scan, reach, t_us))
+                out.append(c.obstacle_distance(self.layout, frame.scan, reach, t_us))
         if self._due_now("light", p["SR_LIGHT_HZ"], now):
-            self.send(c.light_vector(frame.light, t_us))
+            out.append(c.light_vector(frame.light, t_us))
         if frame.position_m is not None and self._due_now("pos", p["SR_POS_HZ"], now):
             x, y = frame.position_m
-            self.send(M.MAVLink_local_position_ned_message(t_ms, y, x, 0.0, 0.0, 0.0, 0.0))
+            out.append(M.MAVLink_local_position_ned_message(t_ms, y, x, 0.0, 0.0, 0.0, 0.0))
         if self._due_now("attitude", p["SR_ATT_HZ"], now):  # last: it closes the frame
-            self.send(
+            out.append(
                 M.MAVLink_attitude_message(t_ms, 0.0, 0.0, c.yaw_to_ned(frame.yaw_rad), 0, 0, 0)
             )
+        self.send_batch(out)
 
     def _check_budget(self, frame: SensorFrame) -> None:
         """The streams' predicted share of the link at ``baud`` (docs/mavlink.md)."""
@@ -430,7 +453,7 @@ class Bridge:
                 100 * (1 - c.SPARE),
             )
 
-    def _heartbeat(self, status: int | None = None) -> None:
+    def _heartbeat_message(self, status: int | None = None) -> Any:
         mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.armed:
             mode |= M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -440,10 +463,8 @@ class Bridge:
                 if self.failsafe
                 else (M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY)
             )
-        self.send(
-            M.MAVLink_heartbeat_message(
-                M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, mode, 0, status, 3
-            )
+        return M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, mode, 0, status, 3
         )
 
     def _measure_utilisation(self, now: float) -> None:
@@ -546,7 +567,7 @@ class Bridge:
         shutdown, so its agent stops cleanly instead of waiting for a lost link."""
         self.armed = False
         for _ in range(3):
-            self._heartbeat(M.MAV_STATE_POWEROFF)
+            self.send(self._heartbeat_message(M.MAV_STATE_POWEROFF))
             time.sleep(0.05)
 
     def stop(self) -> None:

@@ -11,8 +11,8 @@ from firmware_bridge import bridge, cli
 
 
 class NoHeartbeat(bridge.Bridge):
-    def _heartbeat(self, status: int | None = None) -> None:
-        return
+    def send_batch(self, msgs: list[Any]) -> None:
+        super().send_batch([m for m in msgs if m.get_type() != "HEARTBEAT"])
 
 
 class NoDeadman(bridge.Bridge):

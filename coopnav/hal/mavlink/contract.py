@@ -211,17 +211,15 @@ def decode_obstacle_distance(msg: Any) -> tuple[RangeScan, float] | None:
     inc = msg.increment_f if msg.increment_f > 0 else float(msg.increment)
     if inc <= 0:
         return None
-    angles, ranges = [], []
-    for k, cm in enumerate(msg.distances):
-        if cm == UNKNOWN_CM:
-            continue
-        angles.append(-math.radians(msg.angle_offset + k * inc))
-        ranges.append(_range_m(cm, msg.min_distance, msg.max_distance))
-    order = np.argsort(angles)
-    return (
-        RangeScan(np.asarray(angles)[order], np.asarray(ranges, dtype=float)[order]),
-        msg.max_distance / 100.0,
-    )
+    cm = np.asarray(msg.distances, dtype=float)
+    used = np.flatnonzero(cm != UNKNOWN_CM)
+    cm = cm[used]
+    angles = -np.radians(msg.angle_offset + used * inc)
+    ranges = cm / 100.0
+    ranges[cm > msg.max_distance] = math.inf
+    ranges[cm < max(msg.min_distance, 1)] = math.nan  # below the minimum (0: "ignore")
+    order = np.argsort(angles, kind="stable")
+    return RangeScan(angles[order], ranges[order]), msg.max_distance / 100.0
 
 
 def _range_m(cm: int, min_cm: int, max_cm: int) -> float:
@@ -576,6 +574,32 @@ class _RefuseCounted:
         else:
             c.unsigned += 1
         return False
+
+
+def read_packets(conn: Any) -> list[Any]:
+    """Every packet that has arrived, without waiting: the bytes read as they are and
+    parsed by pymavlink's parser (``mav.parse_buffer``), without ``mavutil``'s per-message
+    bookkeeping, which costs as much as decoding here. A packet split across reads is
+    completed by the next read."""
+    data = conn.recv(4096)
+    if not data:
+        return conn.mav.parse_buffer(b"") or []
+    return conn.mav.parse_buffer(data) or []
+
+
+def pack_batch(conn: Any, msgs: Sequence[Any]) -> bytes:
+    """``msgs`` packed in order for one write (one datagram on UDP, one write on a serial
+    port), counted as ``mav.send`` counts each. A receiver parses them one by one as if
+    they had come apart (MAVLink is a byte stream)."""
+    mav = conn.mav
+    parts = []
+    for msg in msgs:
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+        parts.append(buf)
+    return b"".join(parts)
 
 
 # -- counters -----------------------------------------------------------------

@@ -25,7 +25,7 @@ import logging
 import math
 import select
 import time
-from collections import Counter
+from collections import Counter, deque
 from typing import Any
 
 import numpy as np
@@ -97,6 +97,7 @@ class MavlinkHAL(RobotHAL):
         self._acks: dict[int, int] = {}
         self._clock = 0.0  # the log's clock, in replay
         self._powered_off = False
+        self._inbox: deque[Any] = deque()
 
     # -- clock ---------------------------------------------------------------
     def now_s(self) -> float:
@@ -144,6 +145,8 @@ class MavlinkHAL(RobotHAL):
 
     def _recv(self, timeout_s: float) -> Any:
         """One packet, or None when nothing came within ``timeout_s``."""
+        if self._inbox:
+            return self._inbox.popleft()
         conn = self.conn
         if self.replay:
             msg = conn.recv_msg()
@@ -152,15 +155,16 @@ class MavlinkHAL(RobotHAL):
             self._clock = getattr(msg, "_timestamp", self._clock)
             return msg
         try:
-            msg = conn.recv_msg()
-            if msg is None:
+            got = c.read_packets(conn)
+            if not got:
                 fd = conn.fd if conn.fd is not None else conn.port.fileno()
                 select.select([fd], [], [], max(0.0, timeout_s))
-                msg = conn.recv_msg()
+                got = c.read_packets(conn)
         except (OSError, ValueError) as exc:  # a serial port that vanished
             self._reopen(exc)
             return None
-        return msg
+        self._inbox.extend(got)
+        return self._inbox.popleft() if self._inbox else None
 
     def _reopen(self, exc: BaseException) -> None:
         log.warning("%s: %s; reopening", c.describe(self.cfg.device), exc)
