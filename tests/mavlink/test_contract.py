@@ -130,3 +130,17 @@ def test_a_missing_port_or_log_is_named(tmp_path):
         c.open_connection("/dev/ttyNOPE9", source_system=255, source_component=191)
     with pytest.raises(c.NoSuchDeviceError, match="no such file"):
         c.open_connection(str(tmp_path / "x.tlog"), source_system=255, source_component=191)
+
+
+def test_the_docs_list_every_parameter_and_give_the_budget_this_code_computes():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "mavlink.md").read_text()
+    assert [p.name for p in c.PARAMS if p.name not in doc] == []
+
+    def total(signed: bool, direction: str) -> int:
+        lines = c.link_budget(c.default_streams(), signed)
+        return round(sum(ln.bytes_per_s for ln in lines if ln.stream.direction == direction))
+
+    for direction in ("robot→agent", "agent→robot"):
+        assert f"**{total(False, direction)} ({total(True, direction)})**" in doc, direction
