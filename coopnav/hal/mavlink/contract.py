@@ -257,11 +257,15 @@ def decode_light(msg: Any) -> LightReading | None:
     return LightReading(wrap(-msg.x), float(msg.y))
 
 
+def text(value: str | bytes) -> str:
+    """A MAVLink char[] field as text (pymavlink gives bytes or str, NUL-padded)."""
+    if isinstance(value, bytes):
+        value = value.decode("ascii", "replace")
+    return value.rstrip("\x00")
+
+
 def debug_name(msg: Any) -> str:
-    name = msg.name
-    if isinstance(name, bytes):
-        name = name.decode("ascii", "replace")
-    return name.rstrip("\x00")
+    return text(msg.name)
 
 
 # -- the robot's parameters (all MAV_PARAM_TYPE_REAL32) ------------------------
@@ -300,10 +304,7 @@ MOUNTING_PARAMS = ("MNT_X_M", "MNT_Y_M", "MNT_HLEN_M", "MNT_YAW_DEG", "MNT_HWID_
 
 
 def param_id(msg: Any) -> str:
-    pid = msg.param_id
-    if isinstance(pid, bytes):
-        pid = pid.decode("ascii", "replace")
-    return pid.rstrip("\x00")
+    return text(msg.param_id)
 
 
 # -- streams and the link budget ----------------------------------------------
