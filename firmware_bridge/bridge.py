@@ -109,6 +109,7 @@ class Bridge:
         self.controller_seen = False
         self.telemetry = Telemetry()
         self.frame: SensorFrame | None = None
+        self._world_error: BaseException | None = None
         self.layout: c.ScanLayout | None = None
         self._due: dict[str, float] = {}
         self._util: tuple[float, int] = (time.monotonic(), 0)
@@ -518,34 +519,46 @@ class Bridge:
         self.robot.report(report, None)
 
     def _hal_loop(self, period_s: float) -> str:
-        """Until stopped (the reason) or the HAL's run ends (``EndOfRun``).
-
-        A paced HAL (a world's robot) is read once, then not again until the
-        controller is up and the first frame has been answered: the world counts the
-        robot as joined from its first report, so the world's start waits for every
-        robot's controller."""
+        """Until stopped (the reason) or the HAL's run ends (``EndOfRun``): the streams
+        and failsafes on the bridge's own clock, every ``period_s``. A HAL that is not
+        paced is read here; a paced one (a world's robot) by ``_world_loop``."""
         paced = self.robot.paced
-        answered = False
+        if paced:
+            self.frame = self.hal.read()  # the robot as it stands before the world starts
+            world = threading.Thread(target=self._world_loop, name="world", daemon=True)
+            world.start()
         next_t = time.monotonic()
         while not self._stop.is_set():
-            if self.frame is None or not paced or answered:
+            if self._world_error is not None:
+                raise self._world_error
+            if not paced:
                 self.frame = self.hal.read()
             now = time.monotonic()
+            assert self.frame is not None
             self._stream(self.frame, now)
             self._failsafes(now)
-            if self.controller_seen:
-                if paced:
-                    self._apply(self.cmd, self.why)  # the world's tick needs its act
-                self._report()
-                answered = True
-            if not paced or not answered:
-                next_t += period_s
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    self._stop.wait(delay)
-                else:
-                    next_t = time.monotonic()
+            next_t += period_s
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.monotonic()
         return "stopped"
+
+    def _world_loop(self) -> None:
+        """A paced HAL's frames: each answered with the command the robot holds and a
+        report, once the controller is up. The world counts the robot as joined from its
+        first report, so its start waits for every robot's controller; meanwhile the
+        streams go on with the last frame, and the agent sees a robot standing still."""
+        try:
+            while not self._stop.is_set() and not self.controller_seen:
+                self._stop.wait(0.02)
+            while not self._stop.is_set():
+                self._apply(self.cmd, self.why)  # the world's tick needs its act
+                self._report()
+                self.frame = self.hal.read()
+        except BaseException as exc:  # the run ended or the world was lost: tell run()
+            self._world_error = exc
 
     # -- running -------------------------------------------------------------
     def run(self) -> str:

@@ -411,6 +411,8 @@ def cmd_hil(args: argparse.Namespace) -> int:
     from sim_harness.hil import HilSpec, run_hil
 
     spec = _team_spec(args)  # the team run's options are checked before anything starts
+    if not 0.0 <= args.agent_gap_s <= 30.0:
+        raise UserError(f"--agent-gap-s must be between 0 and 30, got {args.agent_gap_s}")
     if args.signing_key is not None:
         from coopnav.hal.mavlink.contract import SigningKeyError, read_signing_key
 
@@ -437,6 +439,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
         signing_key=args.signing_key,
         out=args.out,
         join_timeout_s=args.join_timeout_s,
+        agent_gap_s=args.agent_gap_s,
     )
     show = not args.json and sys.stderr.isatty()
     t0 = time.monotonic()
@@ -457,6 +460,14 @@ def cmd_hil(args: argparse.Namespace) -> int:
     result = run_hil(hil, tick)
     if show:
         print(file=sys.stderr)
+    if result["hil"].get("interrupted"):
+        print(
+            f"hil: interrupted; every process stopped: {result['hil']['exit_status']}",
+            file=sys.stderr,
+        )
+        if args.json:
+            print(json.dumps(result))
+        return 130
     if "reached" not in result:
         print(f"error: the world server gave no result: {result['hil']}", file=sys.stderr)
         if args.json:
@@ -589,6 +600,12 @@ def build_parser() -> argparse.ArgumentParser:
     hil.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file for every link")
     hil.add_argument(
         "--join-timeout-s", type=float, default=60.0, help="wait this long for the stack to start"
+    )
+    hil.add_argument(
+        "--agent-gap-s",
+        type=float,
+        default=0.0,
+        help="start each agent this long after the one before (robots that boot apart)",
     )
     hil.add_argument("--json", action="store_true", help="print the result as one JSON line")
     hil.set_defaults(func=cmd_hil)

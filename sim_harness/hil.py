@@ -67,6 +67,7 @@ class HilSpec:
     signing_key: Path | None = None
     out: Path | None = None
     join_timeout_s: float = 60.0
+    agent_gap_s: float = 0.0  # start each agent this long after the one before
 
 
 @dataclass
@@ -172,6 +173,8 @@ class Hil:
                     *tlog,
                 ],
             )
+            if k and s.agent_gap_s > 0:
+                time.sleep(s.agent_gap_s)
             self._start(
                 f"agent{k}",
                 [

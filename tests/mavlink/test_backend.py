@@ -178,3 +178,24 @@ def test_a_missing_serial_port_is_named():
     hal = MavlinkHAL(MavlinkHALConfig(device="/dev/ttyNOPE7"))
     with pytest.raises(c.NoSuchDeviceError, match="no such port"):
         hal.configure()
+
+
+def test_fixed_rangers_arrive_as_distance_sensors_and_make_the_same_scan(tmp_path):
+    cfg = tmp_path / "rangers.toml"
+    cfg.write_text(
+        "rays = 5\nfov_deg = 180.0\nobstacles = [{x_m = 0.0, y_m = 0.9, radius_m = 0.3}]\n"
+    )
+    b = start_bridge(tmp_path, hal_config=cfg)
+    wait_heartbeat(b.port)
+    hal = hal_for(b.agent_device)
+    try:
+        with hal:
+            hal.activate()
+            for _ in range(5):
+                frame = hal.read()
+    finally:
+        b.stop()
+    np.testing.assert_allclose(frame.scan.angles_rad, np.radians([-90, -45, 0, 45, 90]))
+    # The obstacle 0.6 m to the left (+90°); nothing within reach elsewhere.
+    np.testing.assert_allclose(frame.scan.ranges_m, [np.inf, np.inf, np.inf, np.inf, 0.6])
+    assert hal._scan is None  # no OBSTACLE_DISTANCE was sent

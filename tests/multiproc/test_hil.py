@@ -12,6 +12,8 @@ from tests.multiproc.team import BIN, ROOT, short_arena
 
 
 def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
+    """The agents start 2.5 s apart, as robots that boot apart: the first ones' robots
+    keep streaming while the world waits for the last controller."""
     key = tmp_path / "link.key"
     key.write_text(os.urandom(32).hex())
     out = tmp_path / "out"
@@ -25,6 +27,8 @@ def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
             "3",
             "--signing-key",
             str(key),
+            "--agent-gap-s",
+            "2.5",
             "--out",
             str(out),
             "--json",
