@@ -209,12 +209,13 @@ def decode_obstacle_distance(msg: Any) -> tuple[RangeScan, float] | None:
     if msg.frame not in (M.MAV_FRAME_BODY_FRD, 0) or msg.max_distance <= 0:
         return None
     inc = msg.increment_f if msg.increment_f > 0 else float(msg.increment)
-    if inc <= 0:
+    if not (0 < inc <= 360.0 and math.isfinite(msg.angle_offset)):
         return None
     cm = np.asarray(msg.distances, dtype=float)
     used = np.flatnonzero(cm != UNKNOWN_CM)
     cm = cm[used]
-    angles = -np.radians(msg.angle_offset + used * inc)
+    frd = np.radians(msg.angle_offset + used * inc)
+    angles = -np.arctan2(np.sin(frd), np.cos(frd))  # within ±π, whatever the offset
     ranges = cm / 100.0
     ranges[cm > msg.max_distance] = math.inf
     ranges[cm < max(msg.min_distance, 1)] = math.nan  # below the minimum (0: "ignore")
