@@ -143,9 +143,11 @@ def run(args: argparse.Namespace) -> int:
         if robot is not None:
             robot.hal.close()
             robot.close()
+        print(json.dumps(status), flush=True)  # before the session's close, which may wait
         if session is not None:
-            session.close()
-    print(json.dumps(status), flush=True)
+            from coopnav.transport.zenoh_session import close_session
+
+            close_session(session, log)
     return code
 
 

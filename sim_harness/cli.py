@@ -377,7 +377,11 @@ def _bench_columns(configs: list[str] | None, schemes: list[str]) -> list[tuple[
 
 def cmd_world(args: argparse.Namespace) -> int:
     from coopnav.transport.auth import TeamKey, TeamKeyError
-    from coopnav.transport.zenoh_session import ZenohConfigError, session_from_options
+    from coopnav.transport.zenoh_session import (
+        ZenohConfigError,
+        close_session,
+        session_from_options,
+    )
     from sim_harness.world_server import WorldServer
 
     spec = _team_spec(args)
@@ -402,9 +406,10 @@ def cmd_world(args: argparse.Namespace) -> int:
         )
         distance = spec.arena.distance_to_goal(args.goal)
         result = _with_progress(not args.json, distance, lambda p: server.run(args.out, p))
+        code = _print_result(args, result)  # before the session's close, which may wait
     finally:
-        session.close()
-    return _print_result(args, result)
+        close_session(session, logging.getLogger("coopnav.world"))
+    return code
 
 
 def cmd_hil(args: argparse.Namespace) -> int:

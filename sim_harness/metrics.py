@@ -90,6 +90,10 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
             )
             total += 1
             good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
+    # Failed from the start, or later (an agent that died, or missed its deadline).
+    failed = set(run["failed"]) | {
+        r["id"] for rob in record["/robots"] for r in rob["robots"] if r["failed"]
+    }
     last_t = record["/payload"][-1]["t_s"] if record["/payload"] else 0.0
     closest = min((p["goal_distance_m"] for p in record["/payload"]), default=None)
     return {
@@ -102,5 +106,6 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
         "convergence_error_deg": mean_or_none(series["convergence_error_deg"]),
         "cooperation": good / total if total else None,
         "robots": run["robots"],
-        "failed": len(run["failed"]),
+        "failed": len(failed),
+        "failed_ids": sorted(failed),
     }

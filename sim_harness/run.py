@@ -264,7 +264,7 @@ class RunLog:
                 "arena": spec.arena.name,
                 "goal": spec.goal_index,
                 "seed": spec.seed,
-                "failed_ids": self.failed,
+                "failed_at_start_ids": self.failed,
                 "distance_m": spec.arena.distance_to_goal(spec.goal_index),
                 "max_time_s": self.max_time_s,
                 "negotiation": spec.config.negotiation.scheme,

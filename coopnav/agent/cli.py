@@ -43,6 +43,7 @@ from coopnav.transport.messages import TeamName
 from coopnav.transport.zenoh_session import (
     ZenohConfigError,
     add_zenoh_options,
+    close_session,
     session_from_options,
 )
 
@@ -220,9 +221,9 @@ def run(args: argparse.Namespace) -> int:
         status["heard_from"] = sorted(seen.heard_from)
         status["teammates_heard"] = seen.teammates
         status["subscribed"] = None if seen.subscribed is None else sorted(seen.subscribed)
+        print(json.dumps(status), flush=True)  # before the session's close, which may wait
         if session is not None:
-            session.close()
-    print(json.dumps(status), flush=True)
+            close_session(session, log)
     return code
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import threading
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -86,6 +87,38 @@ def undeclare_all(entities: Iterable[Any], log: logging.Logger) -> None:
             entity.undeclare()
         except Exception as exc:
             log.debug("undeclare failed: %s", exc)
+
+
+CLOSE_TIMEOUT_S = 2.0
+
+
+def close_session(
+    session: zenoh.Session, log: logging.Logger, timeout_s: float = CLOSE_TIMEOUT_S
+) -> bool:
+    """Close ``session``, waiting at most ``timeout_s``; whether it closed in time.
+
+    Zenoh's close waits for its peers (about 10 s, then ``ZError: close operation timed
+    out``) when one of them is frozen; a process that is stopping does not wait that
+    long, and never lets the error escape."""
+    done = threading.Event()
+    failed: list[BaseException] = []
+
+    def close() -> None:
+        try:
+            session.close()
+        except Exception as exc:
+            failed.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=close, name="zenoh-close", daemon=True).start()
+    if not done.wait(timeout_s):
+        log.warning("the Zenoh session did not close within %g s (a peer not answering)", timeout_s)
+        return False
+    if failed:
+        log.warning("closing the Zenoh session: %s", failed[0])
+        return False
+    return True
 
 
 def add_zenoh_options(parser: argparse.ArgumentParser) -> None:

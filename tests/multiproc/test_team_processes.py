@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -131,6 +132,9 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     t_left = float(left[0].split("s ")[0][2:])
     t_back = float(back[1].split("s ")[0][2:])
     assert t_back > t_left
+    # A robot whose agent died is a failed robot of the run, though it came back.
+    assert result["failed"] == 1 and result["failed_ids"] == [1], result
+    assert result["failed_at_start_ids"] == []
     rec = load_record(team.dir / "out" / "record.mcap")
     # The robot failed and revived in the record as in the world: the replay follows.
     assert replay(rec).max_deviation_m == 0.0
@@ -263,6 +267,8 @@ def test_agent_without_a_world_stops_with_a_clear_message(team: Team) -> None:
     code, status = last_json(a, 30)
     assert code == 1
     assert "no sensor frame for robot 0" in status["stopped"]
+    # No world of this team was ever found: the message says so, not "it stopped".
+    assert "no world server of team" in status["stopped"], status
 
 
 def test_agents_stop_when_the_world_server_is_lost(team: Team) -> None:
@@ -291,3 +297,26 @@ def test_a_terminated_world_server_finishes_its_record(team: Team) -> None:
     for a in agents:  # told the run ended: a normal stop
         code, status = last_json(a, 30)
         assert code == 0 and "stopped" in status["stopped"], status
+
+
+def test_agents_stop_when_the_world_server_freezes(team: Team) -> None:
+    """A world server stopped (not killed) answers nothing but keeps its sockets: each
+    agent stops its robot within its frame timeout, says why, exits 1 and prints its final
+    JSON line."""
+    arena = short_arena(team.dir / "arena.json", goal_x_m=12.0)
+    world = team.world("--arena", str(arena), "--lockstep")
+    agents = [team.agent(k, "--frame-timeout-s", "2") for k in range(3)]
+    team.wait_sim_time(2.0, RUN_TIMEOUT_S)
+    world.send_signal(signal.SIGSTOP)
+    t0 = time.monotonic()
+    try:
+        for k, a in enumerate(agents):
+            code, status = last_json(a, 30)
+            assert code == 1, status
+            assert "stopped safely" in status["stopped"], status
+            err = (team.dir / f"agent{k}-{k + 1}.err").read_text()
+            assert "Traceback" not in err, err[-3000:]
+        # The frame timeout, then the stop and the undeclarations: a stated bound.
+        assert time.monotonic() - t0 < 2.0 + 4.0
+    finally:
+        world.send_signal(signal.SIGCONT)

@@ -153,11 +153,22 @@ class WorldLink:
             if self._lost is not None:
                 raise LinkLostError(f"team {self.team!r}: {self._lost}")
             if not ok or self._latest is None:
-                who = "answered" if self._world_seen else "was found"
+                if self._world_seen:
+                    why = (
+                        f"the world server of team {self.team!r} is there but serves no "
+                        f"robot {self.robot_id} (does its --robots count it?)"
+                        if self._latest is None
+                        else "the world server stopped answering"
+                    )
+                else:
+                    why = (
+                        f"no world server of team {self.team!r} was found: is `coopnav-sim "
+                        f"world --team {self.team}` running, with a Zenoh configuration that "
+                        "reaches this one?"
+                    )
                 raise LinkLostError(
                     f"no sensor frame for robot {self.robot_id} of team {self.team!r} in "
-                    f"{timeout_s:g} s (world server {who}: is `coopnav-sim world --team "
-                    f"{self.team}` running, with a Zenoh configuration that reaches this one?)"
+                    f"{timeout_s:g} s: {why}"
                 )
             msg = self._latest
             self._consumed_tick = msg.tick
