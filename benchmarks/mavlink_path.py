@@ -35,6 +35,7 @@ import argparse
 import json
 import os
 import select
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -264,6 +265,7 @@ def main() -> None:
         floor_conn.close()
     if not path:
         raise SystemExit(f"no command answered a frame; see {tmp}")
+    shutil.rmtree(tmp, ignore_errors=True)
 
     def pct(rows: list[tuple[int, float]], lone: bool) -> tuple[float, float, int]:
         v = [us for n, us in rows if not lone or n == 1]
