@@ -248,3 +248,30 @@ class _Output:
 
     class message:  # noqa: N801
         backtrack_dir = -1
+
+
+def test_a_serial_port_that_vanishes_is_a_lost_link_not_a_crash(tmp_path):
+    """The line's far end goes (a USB adapter pulled): the backend tries to reopen the
+    port, and when it cannot, says the link is lost within its timeout."""
+    from coopnav.hal.base import LinkLostError
+
+    line = SerialLine(57600)
+    bridge = subprocess.Popen(
+        [str(BIN / "firmware-bridge"), "--hal", "fake", "--team", "t", "--robot", "0",
+         "--device", line.a_path],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    hal = MavlinkHAL(MavlinkHALConfig(device=line.b_path, connect_timeout_s=20, link_timeout_s=1))
+    try:
+        with hal:
+            hal.activate()
+            hal.read()
+            line.close()  # both pseudo-terminals go, as the adapter's device would
+            t = time.monotonic()
+            with pytest.raises(LinkLostError):
+                for _ in range(200):
+                    hal.read()
+            assert time.monotonic() - t < 3.0
+    finally:
+        bridge.kill()
+        bridge.wait(timeout=10)
