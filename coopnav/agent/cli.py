@@ -31,6 +31,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
 from coopnav.agent.runtime import Agent, AgentFault
@@ -164,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
     status: dict[str, Any] = {"robot": args.robot, "team": args.team, "incarnation": incarnation}
     code = 0
     seen = _Seen()
+    loop = LoopStats()
     session = bus = agent = None
     robot: OpenRobot | None = None
     try:
@@ -185,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
         except SensorReachError as exc:  # the configuration does not fit this robot
             raise ConfigError(f"--config: {exc}") from None
         log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
-        _loop(agent, robot, seen)
+        _loop(agent, robot, seen, loop)
     except Shutdown as exc:
         status["stopped"] = f"signal {exc}"
     except AgentFault as exc:
@@ -218,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
             status.update(robot.counters())
         if bus is not None:
             status["bus"] = bus.stats.as_dict()
+        status["loop"] = loop.as_dict()
         status["heard_from"] = sorted(seen.heard_from)
         status["teammates_heard"] = seen.teammates
         status["subscribed"] = None if seen.subscribed is None else sorted(seen.subscribed)
@@ -244,13 +247,51 @@ class _Seen:
             self.subscribed = (self.subscribed or set()) | set(now)
 
 
-def _loop(agent: Agent, robot: Any, seen: _Seen) -> None:
+class LoopStats:
+    """The control loop's period (tick start to tick start), in a fixed histogram of
+    0.1 ms bins up to 1 s: bounded memory however long the robot runs."""
+
+    BIN_MS = 0.1
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.max_ms = 0.0
+        self.ticks = 0
+        self._last: float | None = None
+
+    def tick(self, now: float) -> None:
+        self.ticks += 1
+        if self._last is not None:
+            ms = (now - self._last) * 1e3
+            self.counts[min(int(ms / self.BIN_MS), self.BINS)] += 1
+            self.max_ms = max(self.max_ms, ms)
+        self._last = now
+
+    def _quantile(self, q: float) -> float | None:
+        n = int(self.counts.sum())
+        if n == 0:
+            return None
+        k = int(np.searchsorted(np.cumsum(self.counts), q * n))
+        return round((k + 1) * self.BIN_MS, 1)  # the bin's upper edge
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "ticks": self.ticks,
+            "period_p50_ms": self._quantile(0.5),
+            "period_p99_ms": self._quantile(0.99),
+            "period_max_ms": round(self.max_ms, 1),
+        }
+
+
+def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
     """Tick until stopped. A paced backend's read waits for the next period (the world's
     next frame); otherwise the agent ticks at the backend's period on the wall clock."""
     after = robot.after_tick
     period = None if robot.paced else robot.period_s
     next_t = time.monotonic()
     while True:
+        stats.tick(time.monotonic())
         rec = agent.tick()
         seen.add(agent, rec)
         if after is not None:

@@ -117,3 +117,20 @@ def test_two_agents_hear_each_other_through_the_bus():
         net.step()
     assert [m.robot_id for m in recs[0].heard] == [1]
     assert [m.robot_id for m in recs[1].heard] == [0]
+
+
+def test_the_loop_period_is_summarised_in_bounded_memory() -> None:
+    from coopnav.agent.cli import LoopStats
+
+    stats = LoopStats()
+    t = 0.0
+    for k in range(10_000):
+        t += 0.050 if k % 100 == 99 else 0.0166  # 1% of the ticks late
+        stats.tick(t)
+    d = stats.as_dict()
+    assert d["ticks"] == 10_000
+    assert 16.6 <= d["period_p50_ms"] <= 16.8
+    assert 16.6 <= d["period_p99_ms"] <= 50.1 and d["period_max_ms"] == 50.0
+    stats.tick(t + 5.0)  # beyond the histogram: counted, and the max says how long
+    assert stats.as_dict()["period_max_ms"] == 5000.0
+    assert stats.counts.size == LoopStats.BINS + 1
