@@ -7,15 +7,18 @@
 The same runtime (``coopnav.agent.Agent``) the batch harness drives, with the
 Zenoh neighbour bus. The backends are the registered ones
 (``coopnav.hal.registry``), each with its own configuration model
-(``--hal-config``) and options: ``--hal sim`` reaches the robot through the
-world server of team T (``coopnav-sim world``); ``--hal fake`` drives the
-in-package test double at wall-clock pace (for trying the bus without a world).
+(``--hal-config``) and options: ``--hal mavlink`` drives a robot's firmware
+over MAVLink (``--device``, docs/mavlink.md); ``--hal sim`` reaches the robot
+through the world server of team T (``coopnav-sim world``); ``--hal fake``
+drives the in-package test double at wall-clock pace (for trying the bus
+without a world).
 
 Exit status: 0 after SIGINT/SIGTERM (the robot is stopped, Zenoh resources are
-undeclared and the session closed) or when the world server ends the run;
-1 when the robot was stopped because its world server, HAL or controller
-failed; 2 for bad options or files. The last stdout line is a JSON object
-with the robot, why it stopped, and its bus counters.
+undeclared and the session closed) or when the run ends (the world server ends
+it, or the robot powers off); 1 when the robot was stopped because its world
+server, link, HAL or controller failed; 2 for bad options or files. The last
+stdout line is a JSON object with the robot, why it stopped, its control-loop
+period, its bus counters and its link's.
 """
 
 from __future__ import annotations
