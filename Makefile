@@ -29,6 +29,7 @@ bench: setup
 	$(PY) benchmarks/controller_step.py
 	$(PY) benchmarks/sim_speed.py
 	$(PY) benchmarks/transport_latency.py
+	$(PY) benchmarks/mavlink_path.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis
