@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import logging
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -25,6 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from coopnav.core.types import NeighbourState
 from coopnav.transport.messages import Envelope
+
+log = logging.getLogger(__name__)
 
 
 class BusConfig(BaseModel):
@@ -116,6 +119,12 @@ class NeighbourSelector:
             if msg.incarnation < prev.incarnation:
                 # Incarnations grow with each start of an agent: an older one is a replay.
                 self.stats.dropped["replayed"] += 1
+                log.debug(
+                    "robot %d: incarnation %d is older than %d: a replay",
+                    rid,
+                    msg.incarnation,
+                    prev.incarnation,
+                )
                 return False
             if msg.incarnation == prev.incarnation and msg.seq <= prev.seq:
                 other_path = self.copies and self._latest_was_copy.get(rid, False) != copy

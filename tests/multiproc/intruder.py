@@ -1,13 +1,15 @@
 """A process on the team's keys that publishes what a team must ignore.
 
-    python intruder.py CONFIG TEAM SECONDS [--forge]
+    python intruder.py CONFIG TEAM SECONDS [--forge] [--flood]
 
 Garbage bytes, another team's message, a wrong protocol version, a
 non-finite angle, an oversized message and a message whose robot is not
 its key's, all on robot 1's state key. With ``--forge`` (the team has a
 key, the intruder does not) also well-formed messages that would steer the
 team (robot 1 heading backwards with a huge sequence number) and a full
-reverse command on robot 0's actuator key, signed with a wrong key.
+reverse command on robot 0's actuator key, signed with a wrong key. With
+``--flood``, as fast as it can, on every robot's state key (a rogue peer
+flooding the team).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ def message(team: str, robot: int, v: int = MESSAGE_VERSION, **over: object) -> 
 def main() -> None:
     conf, team, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
     forge = "--forge" in sys.argv
+    flood = "--flood" in sys.argv
     s = open_session(conf)
     k1 = keys.state_key(team, 1)
     bad = [
@@ -67,6 +70,10 @@ def main() -> None:
             }
         ).encode()
         bad += [(k1, message(team, 1)), (keys.act_key(team, 0), act)]
+    if flood:  # what no receiver may take, on every robot's key
+        invalid = [data for _, data in bad[:4]]  # garbage, other team, version, non-finite
+        bad = [(keys.state_key(team, k), data) for k in range(8) for data in invalid]
+        bad.append((k1, message(team, 2)))  # robot 2's message on robot 1's key
     sent = 0
     end = time.monotonic() + seconds
     try:
@@ -77,7 +84,8 @@ def main() -> None:
                 else:
                     s.put(key, data)
                 sent += 1
-            time.sleep(0.02)
+            if not flood:
+                time.sleep(0.02)
     finally:
         s.close()
     print(json.dumps({"sent": sent}), flush=True)

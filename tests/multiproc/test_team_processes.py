@@ -320,3 +320,53 @@ def test_agents_stop_when_the_world_server_freezes(team: Team) -> None:
         assert time.monotonic() - t0 < 2.0 + 4.0
     finally:
         world.send_signal(signal.SIGCONT)
+
+
+def test_a_flooding_peer_does_not_take_the_agents_control_rate(team: Team) -> None:
+    """A rogue peer publishes garbage on every robot's state key as fast as it can: the
+    agents drop and count it, keep ticking at their control rate, and their memory
+    stays bounded."""
+    from coopnav.transport.zenoh_session import open_session
+
+    hub = open_session(str(team.world_conf))  # the endpoint every process connects to
+    try:
+        agents = []
+        for k in range(3):
+            cfg = team.dir / f"fake{k}.toml"
+            cfg.write_text(f"start_x_m = {float(k)}\nmounting = [{k - 1.0}, 0.0, 1.5]\n")
+            agents.append(team.agent(k, "--hal-config", str(cfg), hal="fake"))
+        team.wait_publishing(3, 30, messages=30)
+        rss0 = [_rss_mb(a.pid) for a in agents]
+        flood = team._start(
+            [sys.executable, str(Path(intruder.__file__)), str(team.peer_conf), team.name,
+             "8", "--flood"],
+            "intruder.err",
+        )  # fmt: skip
+        code, sent = last_json(flood, 60)
+        assert code == 0 and sent["sent"] > 5_000, sent
+        rss1 = [_rss_mb(a.pid) for a in agents]
+        for a in agents:
+            a.send_signal(signal.SIGTERM)
+        for k, a in enumerate(agents):
+            code, status = last_json(a, 30)
+            assert code == 0, status
+            loop, bus = status["loop"], status["bus"]
+            # Dropped and counted, each for its reason.
+            assert sum(bus["dropped"].values()) > 1_000, bus
+            # Nothing of the flood was taken for a teammate's message.
+            assert not {"replayed", "out_of_order"} & set(bus["dropped"]), bus
+            # The control rate held (60 Hz): the median tick on time, and never a stall
+            # the teammates could take for silence (half their staleness timeout, 0.5 s).
+            # How late the late ticks are is the soak benchmark's to measure.
+            assert loop["period_p50_ms"] <= 17.5, loop
+            assert loop["period_max_ms"] < 250.0, loop
+            assert rss1[k] - rss0[k] < 20.0, (rss0, rss1)
+    finally:
+        hub.close()
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
