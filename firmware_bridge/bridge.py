@@ -97,7 +97,7 @@ class Bridge:
         self.events: Counter[str] = Counter()
         self.tlog = Tlog(cfg.tlog) if cfg.tlog else None
         self._log_mav = M.MAVLink(None, self.sysid, c.ROBOT_COMPONENT)  # the record's own
-        self._send_lock = threading.Lock()
+        self._send_lock = threading.Lock()  # every use of the connection, in and out
         self._hal_lock = threading.Lock()
         self._stop = threading.Event()
         self.armed = False
@@ -237,7 +237,10 @@ class Bridge:
         fd = conn.fd if conn.fd is not None else conn.port.fileno()
         while not self._stop.is_set():
             try:
-                got = c.read_packets(conn)
+                # pymavlink's connection is not thread-safe: a UDP server's read adds to the
+                # set of clients that a write in the HAL thread is going through.
+                with self._send_lock:
+                    got = c.read_packets(conn)
                 if not got:
                     select.select([fd], [], [], 0.05)
                     continue
