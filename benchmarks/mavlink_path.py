@@ -49,21 +49,13 @@ from targets import Target, report
 
 from coopnav.hal.mavlink import contract as c
 from coopnav.transport.zenoh_session import loopback_config_text
+from sim_harness.processes import free_udp_port, rss_mb
 
 M = c.M
 BIN = Path(sys.executable).parent
 TICK_S = os.sysconf("SC_CLK_TCK")
 
 
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-# -- the floor: bare pymavlink ---------------------------------------------------
 def echo(port: int) -> None:
     """The ping-pong's other end: decode everything, answer each ATTITUDE."""
     conn = c.open_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=191)
@@ -170,13 +162,6 @@ def path_latencies(tlog: Path, since_wall_s: float) -> list[tuple[int, float]]:
 def cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICK_S
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 def main() -> None:

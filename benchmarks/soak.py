@@ -20,27 +20,15 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from sim_harness.processes import free_tcp_port, rss_mb
+
 BIN = Path(sys.executable).parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 def main() -> None:
@@ -53,7 +41,7 @@ def main() -> None:
     from coopnav.transport.zenoh_session import loopback_config_text, open_session
 
     tmp = Path(tempfile.mkdtemp(prefix="coopnav-soak-"))
-    port = free_port()
+    port = free_tcp_port()
     hub_conf = tmp / "hub.json5"
     hub_conf.write_text(loopback_config_text(port, []))
     peer_conf = tmp / "peer.json5"

@@ -20,7 +20,6 @@ import contextlib
 import json
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -31,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.transport.zenoh_session import loopback_config_text
+from sim_harness.processes import free_tcp_port, free_udp_port
 
 BIN = Path(sys.executable).parent
 STOP_TIMEOUT_S = 10.0
@@ -40,18 +40,6 @@ def _tool(name: str) -> str:
     """The console script next to this interpreter (a venv's), else on PATH."""
     here = BIN / name
     return str(here) if here.exists() else (shutil.which(name) or name)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass

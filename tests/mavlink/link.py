@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -14,16 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.hal.mavlink import contract as c
+from sim_harness.processes import free_udp_port
 
 BIN = Path(sys.executable).parent
 HERE = Path(__file__).resolve().parent
 M = c.M
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def write_key(path: Path) -> Path:

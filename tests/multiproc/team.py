@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,15 +19,10 @@ from typing import Any
 from coopnav.transport import keys
 from coopnav.transport.world_messages import SenseMessage, decode_world
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
+from sim_harness.processes import free_tcp_port as free_port
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def short_arena(path: Path, goal_x_m: float = 8.5) -> Path:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from sim_harness.processes import rss_mb
 from sim_harness.record import load_record
 from sim_harness.replay import replay
 from tests.multiproc import intruder
@@ -336,7 +337,7 @@ def test_a_flooding_peer_does_not_take_the_agents_control_rate(team: Team) -> No
             cfg.write_text(f"start_x_m = {float(k)}\nmounting = [{k - 1.0}, 0.0, 1.5]\n")
             agents.append(team.agent(k, "--hal-config", str(cfg), hal="fake"))
         team.wait_publishing(3, 30, messages=30)
-        rss0 = [_rss_mb(a.pid) for a in agents]
+        rss0 = [rss_mb(a.pid) for a in agents]
         flood = team._start(
             [sys.executable, str(Path(intruder.__file__)), str(team.peer_conf), team.name,
              "8", "--flood"],
@@ -344,7 +345,7 @@ def test_a_flooding_peer_does_not_take_the_agents_control_rate(team: Team) -> No
         )  # fmt: skip
         code, sent = last_json(flood, 60)
         assert code == 0 and sent["sent"] > 5_000, sent
-        rss1 = [_rss_mb(a.pid) for a in agents]
+        rss1 = [rss_mb(a.pid) for a in agents]
         for a in agents:
             a.send_signal(signal.SIGTERM)
         for k, a in enumerate(agents):
@@ -363,10 +364,3 @@ def test_a_flooding_peer_does_not_take_the_agents_control_rate(team: Team) -> No
             assert rss1[k] - rss0[k] < 20.0, (rss0, rss1)
     finally:
         hub.close()
-
-
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")

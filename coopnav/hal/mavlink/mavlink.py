@@ -81,6 +81,7 @@ class MavlinkHAL(RobotHAL):
         self.tlog = Tlog(config.tlog) if config.tlog else None
         self.frames = 0
         self.reconnects = 0
+        self._closed_counters: dict[str, Any] = {}
         self._attitude: Any = None
         self._new_attitude = False
         self._scan: RangeScan | None = None
@@ -506,21 +507,18 @@ class MavlinkHAL(RobotHAL):
         )
 
     def counters(self) -> dict[str, Any]:
-        if self.conn is None and not self.frames:
-            return {"mavlink": {"frames": 0}}
-        out: dict[str, Any] = {"frames": self.frames, "reconnects": self.reconnects}
-        if self.conn is not None:
-            out |= c.link_counters(self.conn, self.dropped, self.signing)
-        else:
-            out |= self._last_counters
-        return {"mavlink": out}
+        """The link's counters: live while it is open, as they were at close after."""
+        link = (
+            c.link_counters(self.conn, self.dropped, self.signing)
+            if self.conn is not None
+            else self._closed_counters
+        )
+        return {"mavlink": {"frames": self.frames, "reconnects": self.reconnects} | link}
 
     def close(self) -> None:
         if self.conn is not None:
-            self._last_counters = c.link_counters(self.conn, self.dropped, self.signing)
+            self._closed_counters = c.link_counters(self.conn, self.dropped, self.signing)
         super().close()
-
-    _last_counters: dict[str, Any] = {}  # noqa: RUF012 - replaced per instance at close
 
 
 def open_robot(cfg: MavlinkHALConfig, ctx: RobotContext) -> OpenRobot:
