@@ -76,7 +76,6 @@ class Telemetry:
     d_obs: float | None = None
     theta_obs_ned: float | None = None
     backtrack_dir: int = -1
-    t: float = -math.inf
 
 
 def _finite(x: float) -> float | None:
@@ -295,7 +294,7 @@ class Bridge:
         elif kind == "PARAM_SET":
             self._param_set(msg)
         elif kind == "DEBUG_VECT" and ctrl:
-            self._telemetry(msg, now)
+            self._telemetry(msg)
 
     def _manual_control(self, msg: Any, ctrl: bool, now: float) -> None:
         if msg.target != self.sysid:
@@ -373,13 +372,12 @@ class Bridge:
             self.dropped["param_refused"] += 1  # answered with the value it keeps
         self.send(self._param_value(name))
 
-    def _telemetry(self, msg: Any, now: float) -> None:
+    def _telemetry(self, msg: Any) -> None:
         name = c.debug_name(msg)
         t = self.telemetry
         if name == c.CTRL_NAME:
             t.theta_social_ned, t.heading_error = _finite(msg.x), _finite(msg.y)
             t.state = int(msg.z) if 0 <= msg.z < len(c.STATE_CODES) else 0
-            t.t = now
         elif name == c.OBS_NAME:
             t.d_obs, t.theta_obs_ned = _finite(msg.x), _finite(msg.y)
             t.backtrack_dir = 1 if msg.z > 0 else -1

@@ -301,7 +301,6 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MNT_HWID_M", 0, 0, 1e3, writable=False, help="payload half width (0: unknown)"),
 )
 PARAM_BY_NAME = {p.name: p for p in PARAMS}
-MOUNTING_PARAMS = ("MNT_X_M", "MNT_Y_M", "MNT_HLEN_M", "MNT_YAW_DEG", "MNT_HWID_M")
 
 
 def param_id(msg: Any) -> str:
