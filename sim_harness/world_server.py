@@ -10,11 +10,22 @@ Modes:
 
 - lock-step: the world steps when every live agent has answered the current
   tick (its report arrived) or ``deadline_s`` of wall time passes. An agent
-  that misses the deadline, or whose presence token disappears, is a failed
-  robot (no steering, no drive, wheels drag) until it answers again.
+  that misses the deadline is a failed robot (no steering, no drive, wheels
+  drag) until it answers again.
 - real-time: the world steps at ``rate`` × real time whatever the agents do;
   commands apply as they arrive; an agent silent for ``silent_after_s`` is a
   failed robot until it answers again.
+
+Freshness (docs/zenoh.md): each run has a random run id, carried by every
+message of the run. An agent asks for its robot's frames with its
+incarnation (``JoinMessage``); the server addresses that robot's frames to
+the incarnation it serves and to those that asked since (at most
+``MAX_CANDIDATES``, for ``CANDIDATE_TTL_S``), and an asking incarnation is
+served from its first answer of this run to a current tick. Answers of
+another run, of an incarnation not asked for, to a tick already answered or
+no longer current, are dropped and counted. A presence token that goes is
+not acted on by itself (anyone may undeclare one): it names the reason when
+the robot then misses its deadline or falls silent.
 
 All Zenoh callbacks only queue; pybullet is touched by the server's thread.
 """
@@ -25,9 +36,9 @@ import logging
 import math
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -41,12 +52,14 @@ from coopnav.transport.messages import MessageError
 from coopnav.transport.world_messages import (
     ActMessage,
     EndMessage,
+    JoinMessage,
     MountingWire,
     ReportMessage,
     SenseMessage,
     TickReport,
     decode_world,
     encode_world,
+    new_run_id,
 )
 from coopnav.transport.zenoh_session import undeclare_all
 from sim_harness.run import RunSpec, robot_hal, run_loop
@@ -57,6 +70,9 @@ log = logging.getLogger(__name__)
 Mode = Literal["lockstep", "realtime"]
 END_GRACE_S = 0.3
 REALTIME_REPORT_LAG = 3  # ticks
+REJOIN_LAG = 30  # ticks a robot coming back may answer late in lock-step
+MAX_CANDIDATES = 4  # incarnations that asked for one robot's frames, served at once
+CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long
 
 
 @dataclass
@@ -65,13 +81,18 @@ class Served:
 
     hal: NoisyHAL
     mounting: MountingWire
-    incarnation: int = -1
+    incarnation: int | None = None  # the agent start served
+    # Incarnations that asked for frames since, newest last (-> when they last asked)
+    candidates: OrderedDict[int, float] = field(default_factory=OrderedDict)
     live: bool = False  # answering: its physics follows its commands
     sent: ActuatorCommand | None = None
+    act_tick: int = -1
     report: TickReport | None = None
     report_tick: int = -1
     last_answer_wall_s: float = -math.inf
+    left_wall_s: float | None = None  # when its agent's presence token went
     bus: dict[str, Any] | None = None
+    frame: SensorFrame | None = None  # this tick's
 
 
 class WorldServer:
@@ -107,6 +128,7 @@ class WorldServer:
         self._inbox: deque[tuple[str, Any]] = deque()
         self._cv = threading.Condition()
         self.tick = -1
+        self.run_id = new_run_id()
         self.served: dict[int, Served] = {}
         self.dead: set[int] = set()
         self._entities: list[Any] = []
@@ -141,6 +163,20 @@ class WorldServer:
             return
         self._queue("act" if model is ActMessage else "report", msg)
 
+    def _on_join(self, sample: zenoh.Sample) -> None:
+        data = self._payload(sample)
+        if data is None:
+            return
+        try:
+            msg = decode_world(data, JoinMessage)
+        except MessageError as exc:
+            self._queue("drop", exc.reason)
+            return
+        if msg.team != self.team or msg.robot_id != keys.robot_id_of(str(sample.key_expr)):
+            self._queue("drop", "key_mismatch")
+            return
+        self._queue("join", msg)
+
     def _on_presence(self, sample: zenoh.Sample) -> None:
         who = keys.presence_of(str(sample.key_expr))
         if who is None:
@@ -169,15 +205,43 @@ class WorldServer:
             self.faults.append(f"robot {k} at t={self.world.t_s:.2f}s: {why}")
             log.warning("robot %d is a failed robot: %s", k, why)
 
-    def _take(self, msg: ActMessage | ReportMessage) -> Served | None:
+    def _take(self, msg: ActMessage | ReportMessage, last_tick: int) -> Served | None:
+        """The served robot ``msg`` answers for, or ``None`` with the drop counted."""
         s = self.served.get(msg.robot_id)
         if s is None:
             self.dropped["not_served"] += 1
             return None
-        if msg.incarnation < s.incarnation:
-            self.dropped["superseded"] += 1  # an older agent of this robot, or a replay
+        if msg.run != self.run_id:
+            self.dropped["wrong_run"] += 1  # another run's answer (a replay)
             return None
-        s.incarnation = msg.incarnation
+        inc = msg.incarnation
+        # In lock-step a live robot answers the current tick; one coming back (a failed
+        # robot, or another start of its agent) may answer one of the last
+        # ``REJOIN_LAG``, since the world does not wait for it.
+        if self.mode == "lockstep":
+            current = s.live and inc == s.incarnation
+            oldest = self.tick if current else self.tick - REJOIN_LAG
+        else:
+            oldest = self.tick - REALTIME_REPORT_LAG
+        if msg.tick > self.tick:
+            self.dropped["implausible"] += 1  # a tick not served yet
+            return None
+        if msg.tick < oldest:
+            self.dropped["late"] += 1
+            return None
+        if inc != s.incarnation:
+            if inc not in s.candidates:
+                self.dropped["unverified"] += 1  # not an incarnation that asked
+                return None
+            # The incarnation that asked answered this run's current frame: it is live.
+            del s.candidates[inc]
+            if s.incarnation is not None:
+                log.info("robot %d: agent incarnation %d took over", msg.robot_id, inc)
+            s.incarnation = inc
+            s.act_tick = s.report_tick = -1
+        elif msg.tick <= last_tick:
+            self.dropped["replayed"] += 1  # this tick was answered already
+            return None
         return s
 
     def _drain(self) -> None:
@@ -191,39 +255,76 @@ class WorldServer:
             elif kind == "gone":
                 k, inc = item
                 s = self.served.get(k)
-                if s is not None and inc >= s.incarnation:
-                    self._fail(k, "its agent left")
+                if s is not None and inc == s.incarnation:
+                    s.left_wall_s = time.monotonic()
+            elif kind == "join":
+                self._take_join(item)
             elif kind == "act":
-                s = self._take(item)
+                s = self.served.get(item.robot_id)
+                s = self._take(item, s.act_tick if s is not None else -1)
                 if s is None:
                     continue
+                s.act_tick = item.tick
                 self._revive(item.robot_id, item.incarnation)
                 try:
                     s.sent = s.hal.write(ActuatorCommand(item.steering_rad, item.drive_force_n))
                 except HalError as exc:
                     log.error("robot %d: command not applied: %s", item.robot_id, exc)
                 s.last_answer_wall_s = time.monotonic()
+                s.left_wall_s = None
             else:  # report
-                s = self._take(item)
+                s = self.served.get(item.robot_id)
+                s = self._take(item, s.report_tick if s is not None else -1)
                 if s is None:
                     continue
                 s.report, s.report_tick, s.bus = item.report, item.tick, item.bus
                 s.last_answer_wall_s = time.monotonic()
+                s.left_wall_s = None
 
-    def _publish_frames(self) -> None:
+    def _take_join(self, msg: JoinMessage) -> None:
+        s = self.served.get(msg.robot_id)
+        if s is None:
+            self.dropped["not_served"] += 1
+            return
+        inc = msg.incarnation
+        if inc == s.incarnation:
+            return
+        fresh = inc not in s.candidates
+        s.candidates[inc] = time.monotonic()
+        s.candidates.move_to_end(inc)
+        while len(s.candidates) > MAX_CANDIDATES:
+            s.candidates.popitem(last=False)
+        if fresh and s.frame is not None:
+            self._send_frame(msg.robot_id, s, inc)  # this tick's frame, not the next one's
+
+    def _publish_frames(self, read: bool = True) -> None:
+        """This tick's frame of every served robot, to each incarnation it is for
+        (``read``: read it from the HAL; else send the one read already)."""
+        now = time.monotonic()
         for k, s in self.served.items():
-            frame: SensorFrame = s.hal.read()
-            msg = SenseMessage.of_frame(
-                frame,
-                team=self.team,
-                robot_id=k,
-                tick=self.tick,
-                mounting=s.mounting,
-                team_size=self.spec.robots,
-                limits=s.hal.limits,
-                range_reach_m=s.hal.range_reach_m,
-            )
-            self._put(keys.sense_key(self.team, k), encode_world(msg))
+            if read or s.frame is None:
+                s.frame = s.hal.read()
+            for inc, asked in list(s.candidates.items()):
+                if now - asked > CANDIDATE_TTL_S:
+                    del s.candidates[inc]
+            for inc in ([] if s.incarnation is None else [s.incarnation]) + list(s.candidates):
+                self._send_frame(k, s, inc)
+
+    def _send_frame(self, k: int, s: Served, to: int) -> None:
+        assert s.frame is not None
+        msg = SenseMessage.of_frame(
+            s.frame,
+            team=self.team,
+            robot_id=k,
+            run=self.run_id,
+            to=to,
+            tick=self.tick,
+            mounting=s.mounting,
+            team_size=self.spec.robots,
+            limits=s.hal.limits,
+            range_reach_m=s.hal.range_reach_m,
+        )
+        self._put(keys.sense_key(self.team, k), encode_world(msg))
 
     def _put(self, key_expr: str, data: bytes) -> None:
         self.session.put(key_expr, seal(self.key, key_expr, data))
@@ -242,7 +343,12 @@ class WorldServer:
                     self._cv.wait(timeout=left)
 
     def _answered(self) -> bool:
-        return all(s.report_tick >= self.tick for s in self.served.values() if s.live)
+        # Both: the command and the report travel on two keys, which Zenoh may deliver
+        # on two threads in either order.
+        tick = self.tick
+        return all(
+            s.report_tick >= tick and s.act_tick >= tick for s in self.served.values() if s.live
+        )
 
     def _records(self) -> dict[int, tuple[TickReport, ActuatorCommand]]:
         """What each live robot's agent did for this tick. In real time an agent may
@@ -259,8 +365,10 @@ class WorldServer:
         self.tick = 0
         end = time.monotonic() + self.join_timeout_s
         everyone = lambda: all(s.report_tick >= 0 for s in self.served.values())  # noqa: E731
+        first = True
         while True:
-            self._publish_frames()
+            self._publish_frames(read=first)
+            first = False
             self._wait(min(end, time.monotonic() + 0.2), everyone)
             if everyone() or time.monotonic() >= end:
                 break
@@ -294,6 +402,7 @@ class WorldServer:
             s.liveliness().declare_token(keys.world_presence_key(team)),
             s.declare_subscriber(keys.act_wildcard(team), self._on_agent_message),
             s.declare_subscriber(keys.report_wildcard(team), self._on_agent_message),
+            s.declare_subscriber(keys.join_wildcard(team), self._on_join),
             s.liveliness().declare_subscriber(
                 keys.agent_presence_wildcard(team), self._on_presence, history=True
             ),
@@ -315,7 +424,7 @@ class WorldServer:
             self._wait(time.monotonic() + self.deadline_s, self._answered)
             for k, sv in self.served.items():
                 if sv.live and sv.report_tick < self.tick:
-                    self._fail(k, f"no answer within {self.deadline_s:g} s")
+                    self._fail(k, self._why_silent(sv, f"no answer within {self.deadline_s:g} s"))
         else:
             self._next_wall += self._period_s
             self._wait(self._next_wall, lambda: False)
@@ -324,15 +433,19 @@ class WorldServer:
                 self._next_wall = now  # fell far behind: do not race to catch up
             for k, sv in self.served.items():
                 if sv.live and now - sv.last_answer_wall_s > self.silent_after_s:
-                    self._fail(k, f"silent for {self.silent_after_s:g} s")
+                    self._fail(k, self._why_silent(sv, f"silent for {self.silent_after_s:g} s"))
         return self._records()
+
+    @staticmethod
+    def _why_silent(s: Served, silence: str) -> str:
+        return f"its agent left ({silence})" if s.left_wall_s is not None else silence
 
     def end(self, reason: str) -> None:
         """Tell the agents the run is over, and let that reach them before the presence
         token goes, so they exit as "run ended", not "world server lost"."""
         self._put(
             keys.world_end_key(self.team),
-            encode_world(EndMessage(team=self.team, reason=reason)),
+            encode_world(EndMessage(team=self.team, run=self.run_id, reason=reason)),
         )
         time.sleep(END_GRACE_S)
 

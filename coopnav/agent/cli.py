@@ -160,11 +160,12 @@ def run(args: argparse.Namespace) -> int:
     key = TeamKey.from_file(args.team_key) if args.team_key else None
     hal_cfg = _backend_config(args)
 
+    from coopnav.transport.handshake import new_incarnation
     from coopnav.transport.zenoh_bus import ZenohBus
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
-    incarnation = time.time_ns()
+    incarnation = new_incarnation()
     status: dict[str, Any] = {"robot": args.robot, "team": args.team, "incarnation": incarnation}
     code = 0
     seen = _Seen()

@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import time
 from dataclasses import dataclass
 
 from coopnav.core import ControlOutput, Perception, RobotController
@@ -30,6 +29,7 @@ from coopnav.hal.base import (
 )
 from coopnav.hal.base import validate_frame as _validate
 from coopnav.transport.bus import NeighbourBus
+from coopnav.transport.handshake import new_incarnation
 from coopnav.transport.messages import Envelope
 
 log = logging.getLogger(__name__)
@@ -75,9 +75,9 @@ class Agent:
         self.hal = hal
         self.bus = bus
         self.controller = controller
-        # Nanoseconds since the epoch at start: a restarted agent has a larger incarnation,
-        # so its neighbours can tell a restart from a replay of older messages.
-        self.incarnation = incarnation if incarnation is not None else time.time_ns()
+        # Random per start: teammates take this agent's messages once its announcement
+        # proved this incarnation live (coopnav.transport.handshake).
+        self.incarnation = incarnation if incarnation is not None else new_incarnation()
         self.seq = 0
         self.fault: AgentFault | None = None
         self._checked_scan: RangeScan | None = None

@@ -115,22 +115,14 @@ class NeighbourSelector:
         if rid == self.robot_id:
             return False
         prev = self.latest.get(rid)
-        if prev is not None:
-            if msg.incarnation < prev.incarnation:
-                # Incarnations grow with each start of an agent: an older one is a replay.
-                self.stats.dropped["replayed"] += 1
-                log.debug(
-                    "robot %d: incarnation %d is older than %d: a replay",
-                    rid,
-                    msg.incarnation,
-                    prev.incarnation,
-                )
-                return False
-            if msg.incarnation == prev.incarnation and msg.seq <= prev.seq:
-                other_path = self.copies and self._latest_was_copy.get(rid, False) != copy
-                if not (copy or other_path or (self.copies and msg.seq == prev.seq)):
-                    self.stats.dropped["out_of_order"] += 1
-                return False
+        # Another incarnation is another start of the robot's agent, taken as its
+        # restart: over Zenoh only the incarnation the handshake verified gets here
+        # (``coopnav.transport.handshake``), so an earlier start's messages do not.
+        if prev is not None and msg.incarnation == prev.incarnation and msg.seq <= prev.seq:
+            other_path = self.copies and self._latest_was_copy.get(rid, False) != copy
+            if not (copy or other_path or (self.copies and msg.seq == prev.seq)):
+                self.stats.dropped["out_of_order"] += 1
+            return False
         self.latest[rid] = msg
         self.received_s[rid] = now_s
         self._latest_was_copy[rid] = copy
@@ -139,10 +131,15 @@ class NeighbourSelector:
             self.stats.beacons += 1
         return True
 
+    def forget(self, robot_id: int) -> None:
+        """Drop what was heard from ``robot_id`` (its agent restarted)."""
+        self.latest.pop(robot_id, None)
+        self.received_s.pop(robot_id, None)
+
     def depart(self, robot_id: int, incarnation: int) -> None:
-        """The robot's agent ``incarnation`` left (its presence token is gone)."""
+        """The robot's agent ``incarnation`` left (it said so)."""
         prev = self.latest.get(robot_id)
-        if prev is not None and prev.incarnation <= incarnation:
+        if prev is not None and prev.incarnation == incarnation:
             del self.latest[robot_id]
             del self.received_s[robot_id]
             self.stats.dropped["departed"] += 1

@@ -31,6 +31,25 @@ def beacon_wildcard(team: str) -> str:
     return f"{PREFIX}/{team}/robot/*/beacon"
 
 
+def hello_key(team: str, robot_id: int) -> str:
+    """A robot's announcement of its incarnation and the challenges it heard
+    (``coopnav.transport.handshake``)."""
+    return f"{PREFIX}/{team}/robot/{robot_id}/hello"
+
+
+def hello_wildcard(team: str) -> str:
+    return f"{PREFIX}/{team}/robot/*/hello"
+
+
+def join_key(team: str, robot_id: int) -> str:
+    """Agent → world server: asks for the robot's frames, naming the agent's incarnation."""
+    return f"{PREFIX}/{team}/robot/{robot_id}/join"
+
+
+def join_wildcard(team: str) -> str:
+    return f"{PREFIX}/{team}/robot/*/join"
+
+
 def sense_key(team: str, robot_id: int) -> str:
     """World server → agent: the robot's sensor frame for one tick."""
     return f"{PREFIX}/{team}/robot/{robot_id}/sense"

@@ -20,13 +20,23 @@ from typing_extensions import TypedDict
 
 from coopnav.core.types import NeighbourState
 
-PROTOCOL_VERSION = 1  # the key layout and the world messages
-# The negotiation message's version: 2 sends episodes as remaining durations (1 sent
-# absolute end times, which only a shared clock made meaningful).
-MESSAGE_VERSION = 2
+# The key layout and the world messages: 2 binds every world message to its run and
+# each agent's stream to its announced incarnation (docs/zenoh.md, freshness).
+PROTOCOL_VERSION = 2
+# The negotiation message's version: 2 sent episodes as remaining durations (1 sent
+# absolute end times, which only a shared clock made meaningful); 3 bounds positions
+# and takes a sender's messages only from an incarnation its announcement proved live.
+MESSAGE_VERSION = 3
 MAX_MESSAGE_BYTES = 1024
+# Positions on the wire lie within this many metres of the origin: far beyond any
+# arena, and small enough that distances between them are ordinary numbers.
+MAX_POSITION_M = 10_000.0
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_POSITION_M, le=MAX_POSITION_M)]
+Incarnation = Annotated[
+    int, Field(ge=0, lt=2**63, description="drawn at random at each process start")
+]
 TeamName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 
 
@@ -43,7 +53,7 @@ class Envelope:
     """A negotiation message: a robot's state with who sent it, when and where.
 
     Buses exchange envelopes. On the network an envelope travels inside the
-    versioned wire message ``{"v": 2, "msg": <envelope>}`` (``encode``,
+    versioned wire message ``{"v": 3, "msg": <envelope>}`` (``encode``,
     ``decode``); the bounds in the annotations, and those of
     ``NeighbourState``, are checked when a message is decoded.
     """
@@ -51,11 +61,11 @@ class Envelope:
     __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
 
     team: TeamName
-    incarnation: Annotated[int, Field(ge=0, lt=2**63, description="fresh per process start")]
+    incarnation: Incarnation
     seq: Annotated[int, Field(ge=0, lt=2**63)]
     t_s: Finite  # the sender's clock, never compared with the receiver's
     state: NeighbourState
-    position_m: tuple[Finite, Finite] | None = None
+    position_m: tuple[Coordinate, Coordinate] | None = None
 
     @property
     def robot_id(self) -> int:
@@ -94,11 +104,11 @@ class Envelope:
 
 
 class WireMessage(TypedDict):
-    """The negotiation message on the wire (version 2): the version, then the envelope."""
+    """The negotiation message on the wire (version 3): the version, then the envelope."""
 
     __pydantic_config__ = ConfigDict(extra="forbid")  # type: ignore[misc]
 
-    v: Literal[2]
+    v: Literal[3]
     msg: Envelope
 
 

@@ -1,12 +1,23 @@
 """World server ↔ agent messages, for robots whose physics a world server owns.
 
-``SenseMessage`` (``coopnav/v1/<team>/robot/<id>/sense``): one tick's sensor
+``SenseMessage`` (``coopnav/v2/<team>/robot/<id>/sense``): one tick's sensor
 frame of one robot, with what an agent needs to set itself up (its mounting
 on the payload and its actuator limits). ``ActMessage``
 (``.../robot/<id>/act``): the agent's command for that tick.
 ``ReportMessage`` (``.../robot/<id>/report``): what its controller did that
 tick (``TickReport``), which the world server records exactly as a batch run
-does. Same encoding and authentication as the negotiation messages.
+does. ``JoinMessage`` (``.../robot/<id>/join``): an agent asking for its
+robot's frames. ``EndMessage`` (``.../world/end``): the run is over. Same
+encoding and authentication as the negotiation messages.
+
+Freshness (docs/zenoh.md): the world server draws a random run id for each
+run and every message of the run carries it; an agent draws a random
+incarnation at each start and announces it with ``JoinMessage``. A sense
+frame is addressed to one incarnation (``to``), so an agent takes only frames
+made after it joined, and learns the run id from them; its commands and
+reports carry the run id and the tick they answer, so the world server takes
+only answers of this run to the current tick; an ``end`` counts only for the
+agent's run.
 
 Each message converts to and from the in-process values it carries here,
 beside its schema: ``SenseMessage.of_frame`` / ``to_frame``,
@@ -16,6 +27,7 @@ beside its schema: ``SenseMessage.of_frame`` / ``to_frame``,
 from __future__ import annotations
 
 import math
+import secrets
 from collections.abc import Iterable
 from typing import Annotated, Literal, TypeVar
 
@@ -33,22 +45,31 @@ from coopnav.core.types import (
 )
 from coopnav.transport.messages import (
     PROTOCOL_VERSION,
+    Coordinate,
     Envelope,
     Finite,
+    Incarnation,
     MessageError,
     TeamName,
 )
 
 MAX_WORLD_MESSAGE_BYTES = 16384
+RunId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$", description="random, fresh per run")]
+
+
+def new_run_id() -> str:
+    """A fresh random run id (64 bits)."""
+    return secrets.token_hex(8)
+
 
 NonNegative = Annotated[float, Field(allow_inf_nan=False, ge=0.0)]
 
 
-class _Strict(BaseModel):
+class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class MountingWire(_Strict):
+class MountingWire(Strict):
     x_m: Finite
     y_m: Finite
     half_length_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
@@ -69,14 +90,16 @@ class MountingWire(_Strict):
         return Mounting(self.x_m, self.y_m, self.half_length_m, self.yaw_rad, self.half_width_m)
 
 
-class SenseMessage(_Strict):
-    v: Literal[1] = PROTOCOL_VERSION
+class SenseMessage(Strict):
+    v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
     robot_id: int = Field(ge=0, le=1023)
+    run: RunId
+    to: Incarnation = Field(description="the agent incarnation this frame is for")
     tick: int = Field(ge=0)
     t_s: Finite
     yaw_rad: Finite
-    position_m: tuple[Finite, Finite] | None = None
+    position_m: tuple[Coordinate, Coordinate] | None = None
     angles_rad: list[Finite] = Field(max_length=720)
     ranges_m: list[NonNegative | None] = Field(
         max_length=720, description="None: no return (nothing within reach, or an unusable reading)"
@@ -97,6 +120,8 @@ class SenseMessage(_Strict):
         *,
         team: str,
         robot_id: int,
+        run: str,
+        to: int,
         tick: int,
         mounting: MountingWire,
         team_size: int | None,
@@ -110,6 +135,8 @@ class SenseMessage(_Strict):
             v=PROTOCOL_VERSION,
             team=team,
             robot_id=robot_id,
+            run=run,
+            to=to,
             tick=tick,
             t_s=frame.stamp_s,
             yaw_rad=frame.yaw_rad,
@@ -151,7 +178,7 @@ class SenseMessage(_Strict):
         return ActuatorLimits(self.steering_limit_rad, self.max_drive_force_n)
 
 
-class HeardWire(_Strict):
+class HeardWire(Strict):
     sender: int = Field(ge=0, le=1023)
     seq: int = Field(ge=0)
     theta_social_rad: Finite
@@ -159,7 +186,7 @@ class HeardWire(_Strict):
     state: MotionState
 
 
-class TickReport(_Strict):
+class TickReport(Strict):
     """What one agent tick saw and decided: the controller's fields of a run's record
     (``sim_harness.record`` generates the record's schema from this model)."""
 
@@ -201,27 +228,29 @@ class TickReport(_Strict):
         )
 
 
-class ActMessage(_Strict):
+class ActMessage(Strict):
     """The agent's actuator command (what its HAL wrote, after clipping)."""
 
-    v: Literal[1] = PROTOCOL_VERSION
+    v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
     robot_id: int = Field(ge=0, le=1023)
-    incarnation: int = Field(ge=0, lt=2**63)
+    run: RunId
+    incarnation: Incarnation
     tick: int = Field(ge=0, description="the sense tick this command answers")
     steering_rad: Finite
     drive_force_n: Finite
 
 
-class ReportMessage(_Strict):
+class ReportMessage(Strict):
     """After each tick (``.../robot/<id>/report``): what the agent did, and its bus counters.
 
     In lock-step mode a robot has answered a tick when its report arrives."""
 
-    v: Literal[1] = PROTOCOL_VERSION
+    v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
     robot_id: int = Field(ge=0, le=1023)
-    incarnation: int = Field(ge=0, lt=2**63)
+    run: RunId
+    incarnation: Incarnation
     tick: int = Field(ge=0)
     report: TickReport
     bus: dict[str, int | dict[str, int]] | None = Field(
@@ -229,15 +258,25 @@ class ReportMessage(_Strict):
     )
 
 
-class EndMessage(_Strict):
+class EndMessage(Strict):
     """The world server ended the run (``coopnav/v1/<team>/world/end``)."""
 
-    v: Literal[1] = PROTOCOL_VERSION
+    v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
+    run: RunId
     reason: Literal["reached", "time_limit", "stopped"]
 
 
-M = TypeVar("M", bound=_Strict)
+class JoinMessage(Strict):
+    """An agent asks for its robot's frames (``.../robot/<id>/join``), until it has one."""
+
+    v: Literal[2] = PROTOCOL_VERSION
+    team: TeamName
+    robot_id: int = Field(ge=0, le=1023)
+    incarnation: Incarnation
+
+
+M = TypeVar("M", bound=Strict)
 
 
 def decode_world(data: bytes, model: type[M]) -> M:
@@ -255,7 +294,7 @@ def decode_world(data: bytes, model: type[M]) -> M:
         raise MessageError("malformed", str(errs[0]["msg"])) from None
 
 
-def encode_world(msg: _Strict) -> bytes:
+def encode_world(msg: Strict) -> bytes:
     data = msg.model_dump_json(exclude_none=True).encode()
     if len(data) > MAX_WORLD_MESSAGE_BYTES:
         raise MessageError("oversized", f"{len(data)} bytes > {MAX_WORLD_MESSAGE_BYTES}")

@@ -1,12 +1,17 @@
 """The neighbour bus over Zenoh, peer to peer.
 
 Each robot publishes its negotiation messages on
-``coopnav/v1/<team>/robot/<id>/state`` every tick and, at most every
+``coopnav/v2/<team>/robot/<id>/state`` every tick and, at most every
 ``beacon_period_s``, again on ``.../robot/<id>/beacon``. It hears every
 teammate's beacon and subscribes to the state keys of only the robots it may
 use (the neighbours it chose and the next nearest in range), or, with
-beacons off, to every state key of its team. Its presence is a liveliness
-token ``@coopnav/v1/<team>/agent/<id>/<incarnation>``. Zenoh delivers on its own
+beacons off, to every state key of its team. It announces its incarnation on
+``.../robot/<id>/hello`` and takes a teammate's messages only from the
+incarnation that teammate's announcement proved live
+(``coopnav.transport.handshake``); leaving, it says ``bye`` there. Its
+presence is also a liveliness token
+``@coopnav/v2/<team>/agent/<id>/<incarnation>``, for discovery and
+diagnostics only: a token anyone may declare is not acted on. Zenoh delivers on its own
 threads; the callbacks only decode and queue, and the agent's thread takes
 the queue at ``heard()``, so the selection rule (team, order, staleness,
 range, ``max_neighbours`` nearest first) is the same ``NeighbourSelector`` the
@@ -15,8 +20,10 @@ in-memory bus uses.
 Drops, all counted in ``stats.dropped`` and never raised: ``oversized``,
 ``unauthenticated`` (team key set and the tag is missing or wrong),
 ``malformed``, ``non_finite``, ``wrong_version``, ``key_mismatch`` (the
-message's robot is not the key's), ``foreign_team``, ``replayed``,
-``out_of_order``, ``stale``, ``departed`` (presence token gone).
+message's robot is not the key's), ``foreign_team``, ``unverified`` (not from
+the sender's verified incarnation), ``replayed`` (numbered below what the
+sender announced), ``out_of_order``, ``stale``, ``departed`` (the sender said
+bye).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -33,7 +41,9 @@ import zenoh
 from coopnav.transport import keys
 from coopnav.transport.auth import TAG_BYTES, TeamKey, seal, unseal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
+from coopnav.transport.handshake import HELLO_MIN_GAP_S, HELLO_PERIOD_S, Handshake, HelloMessage
 from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
+from coopnav.transport.world_messages import MAX_WORLD_MESSAGE_BYTES, decode_world, encode_world
 from coopnav.transport.zenoh_session import undeclare_all
 
 log = logging.getLogger(__name__)
@@ -94,11 +104,19 @@ class ZenohBus(NeighbourBus):
             self._sub = session.declare_subscriber(
                 keys.state_wildcard(team), self._on_sample, allowed_origin=zenoh.Locality.REMOTE
             )
+        # Which incarnation of each teammate is live; touched by the agent's thread only.
+        self._handshake = Handshake(team, robot_id, incarnation)
+        self._hello_key = keys.hello_key(team, robot_id)
+        self._hello_pub = session.declare_publisher(
+            self._hello_key, express=True, allowed_destination=zenoh.Locality.REMOTE
+        )
+        self._hello_sub = session.declare_subscriber(
+            keys.hello_wildcard(team), self._on_hello, allowed_origin=zenoh.Locality.REMOTE
+        )
+        self._hello_wall_s = -math.inf  # this process's monotonic clock, for pacing only
+        self._seq = 0  # the last sequence number published
         self._token = session.liveliness().declare_token(
             keys.agent_presence_key(team, robot_id, incarnation)
-        )
-        self._presence = session.liveliness().declare_subscriber(
-            keys.agent_presence_wildcard(team), self._on_presence
         )
 
     # -- receive (Zenoh threads) ------------------------------------------
@@ -130,6 +148,9 @@ class ZenohBus(NeighbourBus):
                 if env.robot_id != sender:
                     reason = "key_mismatch"
                     env = None
+                elif env.team != self.team:
+                    reason = "foreign_team"
+                    env = None
         if env is None:
             self._inbox.append(("drop", reason))
             return None
@@ -148,12 +169,38 @@ class ZenohBus(NeighbourBus):
     def _on_beacon(self, sample: zenoh.Sample) -> None:
         self._on_sample(sample, "copy")
 
-    def _on_presence(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.DELETE:
-            return
-        who = keys.presence_of(str(sample.key_expr))
-        if who is not None and who[0] != self.robot_id:
-            self._inbox.append(("depart", who))
+    def accept_hello(self, key_expr: str, payload: bytes) -> HelloMessage | None:
+        """Check and decode one received announcement; queue it or its drop reason."""
+        reason = None
+        hello = None
+        if len(payload) > MAX_WORLD_MESSAGE_BYTES + TAG_BYTES:
+            reason = "oversized"
+        else:
+            data = unseal(self.key, key_expr, payload)
+            if data is None:
+                reason = "unauthenticated"
+            else:
+                try:
+                    hello = decode_world(data, HelloMessage)
+                except MessageError as exc:
+                    reason = exc.reason
+                else:
+                    if hello.team != self.team:
+                        reason, hello = "foreign_team", None
+                    elif hello.robot_id != keys.robot_id_of(key_expr):
+                        reason, hello = "key_mismatch", None
+        if hello is None:
+            self._inbox.append(("drop", reason))
+            return None
+        self._inbox.append(("hello", hello))
+        return hello
+
+    def _on_hello(self, sample: zenoh.Sample) -> None:
+        try:
+            self.accept_hello(str(sample.key_expr), sample.payload.to_bytes())
+        except Exception:  # never let a bad sample take down Zenoh's thread
+            log.exception("dropping an announcement that could not be handled")
+            self._inbox.append(("drop", "malformed"))
 
     # -- the agent's thread -----------------------------------------------
     def poll(self, now_s: float | None = None) -> None:
@@ -163,16 +210,30 @@ class ZenohBus(NeighbourBus):
             if now_s is None:
                 now_s = self._now_s
             inbox, sel, dropped = self._inbox, self._selector, self.stats.dropped
+            admit = self._handshake.admit
             while inbox:
                 kind, item = inbox.popleft()
-                if kind == "msg":
-                    sel.offer(item, now_s)
-                elif kind == "copy":
-                    sel.offer(item, now_s, copy=True)
+                if kind == "msg" or kind == "copy":
+                    why = admit(item.state.robot_id, item.incarnation, item.seq)
+                    if why is not None:
+                        dropped[why] += 1
+                    else:
+                        sel.offer(item, now_s, copy=kind == "copy")
                 elif kind == "drop":
                     dropped[item] += 1
                 else:
-                    sel.depart(*item)
+                    self._take_hello(item)
+
+    def _take_hello(self, hello: HelloMessage) -> None:
+        rid, inc = hello.robot_id, hello.incarnation
+        event = self._handshake.on_hello(hello)
+        if event == "restart":
+            self._selector.forget(rid)
+            log.info("robot %d restarted (incarnation %d)", rid, inc)
+        elif event == "bye":
+            self._selector.depart(rid, inc)
+        elif event == "verified":
+            log.debug("robot %d: incarnation %d verified", rid, inc)
 
     def teammates_heard(self) -> int | None:
         with self._lock:
@@ -184,11 +245,32 @@ class ZenohBus(NeighbourBus):
         data = msg.encode()
         self._pub.put(seal(self.key, self._key_expr, data))
         self.stats.sent += 1
+        self._seq = msg.seq
+        self.announce()
         if self._beacon_pub is not None and not (
             0.0 <= msg.t_s - self._beacon_t_s < self.cfg.beacon_period_s
         ):
             self._beacon_pub.put(seal(self.key, self._beacon_key, data))
             self._beacon_t_s = msg.t_s
+
+    def announce(self, bye: bool = False) -> bool:
+        """Publish this robot's announcement if one is due: every ``HELLO_PERIOD_S``, or
+        sooner (at most every ``HELLO_MIN_GAP_S``) when a teammate's challenge changed."""
+        now = time.monotonic()
+        gap = now - self._hello_wall_s
+        with self._lock:
+            hs = self._handshake
+            if not (bye or gap >= HELLO_PERIOD_S or (hs.due and gap >= HELLO_MIN_GAP_S)):
+                return False
+            data = encode_world(hs.hello(self._seq, bye=bye))
+        self._hello_pub.put(seal(self.key, self._hello_key, data))
+        self._hello_wall_s = now
+        return True
+
+    def verified(self) -> dict[int, int]:
+        """Each teammate's incarnation this robot has verified."""
+        with self._lock:
+            return {r: inc for r, (inc, _) in self._handshake.verified.items()}
 
     def heard(
         self,
@@ -240,14 +322,19 @@ class ZenohBus(NeighbourBus):
                 )
 
     def close(self) -> None:
-        """Undeclare the token, subscribers and publisher (the session stays open)."""
+        """Say bye, undeclare the token, subscribers and publishers (the session stays
+        open)."""
         if self._closed:
             return
         self._closed = True
+        try:
+            self.announce(bye=True)
+        except zenoh.ZError as exc:  # the session may already be closed
+            log.debug("no bye sent: %s", exc)
         with self._lock:
             subs = list(self._state_subs.values())
             self._state_subs.clear()
-        entities = [self._token, self._presence, self._sub, *subs, self._pub]
+        entities = [self._token, self._hello_sub, self._hello_pub, self._sub, *subs, self._pub]
         if self._beacon_pub is not None:
             entities.append(self._beacon_pub)
         undeclare_all(entities, log)  # the session may already be closed

@@ -55,12 +55,17 @@ def main() -> None:
         (k1, message(team, 1).replace(b'"t_s": 0.0', b'"t_s": 1e999')),
         (k1, message(team, 1, pad="x" * 2000)),
         (k1, message(team, 2)),
+        # Well formed, unsigned: a start of robot 1 never announced (a bigger number is
+        # not a restart), and one finite but absurd position.
+        (k1, message(team, 1, incarnation=2**63 - 1)),
+        (k1, message(team, 1, position_m=[1e308, 0.0])),
     ]
     wrong = TeamKey(b"not the team key, not at all")
     if forge:
         act = json.dumps(
             {
-                "v": 1,
+                "v": 2,
+                "run": "0123456789abcdef",
                 "team": team,
                 "robot_id": 0,
                 "incarnation": 2**62,

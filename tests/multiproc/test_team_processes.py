@@ -43,6 +43,21 @@ def _check_agents_ended(agents) -> list[dict]:
     return statuses
 
 
+# Messages sent before a teammate's announcement reached a robot are not taken:
+# at most the first half second of a 60 Hz stream.
+UNVERIFIED_AT_START = 30
+
+
+def unexpected_drops(status: dict) -> dict[str, int]:
+    """An agent's drops other than those of a normal run: the others leaving at the end
+    (``departed``) and their first messages, before the handshake (``unverified``)."""
+    dropped = dict(status["bus"]["dropped"])
+    dropped.pop("departed", None)
+    if dropped.get("unverified", 0) <= UNVERIFIED_AT_START:
+        dropped.pop("unverified", None)
+    return dropped
+
+
 def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
     arena = short_arena(team.dir / "arena.json")
     world = team.world("--arena", str(arena), "--lockstep")
@@ -56,8 +71,7 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
     # Every robot negotiated with both others over Zenoh, and nothing was dropped.
     for s in statuses:
         assert s["heard_from"] == sorted({0, 1, 2} - {s["robot"]})
-        dropped = {r: n for r, n in s["bus"]["dropped"].items() if r != "departed"}
-        assert s["bus"]["received"] > 100 and dropped == {}, s  # (the others leave at the end)
+        assert s["bus"]["received"] > 100 and unexpected_drops(s) == {}, s
     assert set(result["transport"]) == {"0", "1", "2"}
     # The world server's wall time: most of it waiting on the agents' answers.
     parts = result["wall_breakdown_s"]
@@ -88,8 +102,7 @@ def test_agents_whose_clocks_differ_backtrack_together(team: Team) -> None:
     assert result["collisions"]["major"] == 0
     for s in _check_agents_ended(agents):
         assert s["heard_from"] == sorted({0, 1, 2} - {s["robot"]})
-        dropped = {r: n for r, n in s["bus"]["dropped"].items() if r != "departed"}
-        assert s["bus"]["received"] > 100 and dropped == {}, s  # nothing judged stale
+        assert s["bus"]["received"] > 100 and unexpected_drops(s) == {}, s  # none stale
     rec = load_record(team.dir / "out" / "record.mcap")
     backing, disagreeing = backtracking_ticks(rec)
     # One episode (or more), the whole team in it: the robots disagree only while the
@@ -134,7 +147,7 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     t_back = float(back[1].split("s ")[0][2:])
     assert t_back > t_left
     # A robot whose agent died is a failed robot of the run, though it came back.
-    assert result["failed"] == 1 and result["failed_ids"] == [1], result
+    assert result["failed"] == 1 and result["failed_ids"] == [1], result["events"]
     assert result["failed_at_start_ids"] == []
     rec = load_record(team.dir / "out" / "record.mcap")
     # The robot failed and revived in the record as in the world: the replay follows.
@@ -151,10 +164,14 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     assert t_left > 3.0
     old_min_seq = min(h["seq"] for t, h in used if t_left - 1.0 <= t <= t_left)
     assert old_min_seq > 120
-    # Nobody used the killed agent's messages once they were stale.
-    assert not [
-        t for t, h in used if t > t_left + stale_s and h["seq"] >= old_min_seq and t < t_back + 1
-    ]
+    # Nobody used the killed agent's messages once they were stale: its last message
+    # (its presence token's going is not acted on; anyone can undeclare a token) is
+    # used for at most the staleness timeout after it was first used (give or take the
+    # control period: it is stamped when the receiver next polls its bus).
+    old = [(t, h) for t, h in used if t_left - 1.0 <= t < t_back + 1 and h["seq"] >= old_min_seq]
+    last_seq = max(h["seq"] for _, h in old)
+    arrived = min(t for t, h in old if h["seq"] == last_seq)
+    assert max(t for t, _ in old) <= arrived + stale_s + 1.0 / 60.0 + 1e-9, (arrived, old[-3:])
     # After rejoining, the others hear the new agent: its sequence numbers start again.
     before = [h["seq"] for t, h in used if t <= t_left]
     after = [h["seq"] for t, h in used if t > t_back + 1.0]
@@ -210,6 +227,7 @@ def test_garbage_and_foreign_messages_are_dropped_and_counted(team: Team) -> Non
             "non_finite",
             "oversized",
             "key_mismatch",
+            "unverified",  # a bigger incarnation, never announced
         ):
             assert dropped.get(reason, 0) > 0, (reason, dropped)
 

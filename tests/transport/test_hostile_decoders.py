@@ -16,9 +16,11 @@ from coopnav.core.config import ConfigError, load_config
 from coopnav.hal.registry import load_backend_config
 from coopnav.transport.auth import TeamKey, unseal
 from coopnav.transport.messages import MessageError, decode
+from coopnav.transport.handshake import HelloMessage
 from coopnav.transport.world_messages import (
     ActMessage,
     EndMessage,
+    JoinMessage,
     ReportMessage,
     SenseMessage,
     decode_world,
@@ -51,6 +53,11 @@ KEYS = [
     "t_s",
     "state",
     "tick",
+    "run",
+    "to",
+    "challenge",
+    "echo",
+    "bye",
     "yaw_rad",
     "angles_rad",
     "ranges_m",
@@ -81,6 +88,7 @@ KEYS = [
     "period_s",
 ]
 shaped = st.dictionaries(st.sampled_from(KEYS), json_values, max_size=10)
+WORLD_MODELS = (SenseMessage, ActMessage, ReportMessage, EndMessage, JoinMessage, HelloMessage)
 
 
 @SETTINGS
@@ -90,7 +98,7 @@ def test_random_bytes_are_a_drop_with_a_reason(data):
         decode,
         *(
             lambda d, m=m: decode_world(d, m)
-            for m in (SenseMessage, ActMessage, ReportMessage, EndMessage)
+            for m in WORLD_MODELS
         ),
     ):
         try:
@@ -103,7 +111,7 @@ def test_random_bytes_are_a_drop_with_a_reason(data):
 @given(st.one_of(shaped, json_values))
 def test_any_json_is_a_message_or_a_drop_with_a_reason(obj):
     data = json.dumps(obj).encode()
-    for model in (SenseMessage, ActMessage, ReportMessage, EndMessage):
+    for model in WORLD_MODELS:
         try:
             decode_world(data, model)
         except MessageError as exc:

@@ -6,9 +6,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from coopnav.core import MotionState, NeighbourState
-from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
+from coopnav.transport.messages import (
+    MAX_MESSAGE_BYTES,
+    MAX_POSITION_M,
+    Envelope,
+    MessageError,
+    decode,
+)
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+coordinate = st.floats(min_value=-MAX_POSITION_M, max_value=MAX_POSITION_M)
 
 
 @given(
@@ -18,7 +25,7 @@ finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
     seq=st.integers(0, 2**40),
     t=finite,
     hops=st.none() | st.integers(0, 64),
-    pos=st.none() | st.tuples(finite, finite),
+    pos=st.none() | st.tuples(coordinate, coordinate),
 )
 def test_roundtrip(theta, d, state, seq, t, hops, pos):
     backing = state is MotionState.BACKTRACK
@@ -38,7 +45,7 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
     assert decode(e.encode()) == e
     # The wire message: the version, then the envelope; unset options left out.
     wire = json.loads(e.encode())
-    assert set(wire) == {"v", "msg"} and wire["v"] == 2
+    assert set(wire) == {"v", "msg"} and wire["v"] == 3
     state_fields = dataclasses.asdict(ns) | {"state": state.value}
     unset = {"backtrack_remaining_s": 0.0}
     expect = {
@@ -51,15 +58,16 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
 def _wire(**state: object) -> bytes:
     st = {"robot_id": 0, "theta_social_rad": 0.0} | state
     msg = {"team": "t", "incarnation": 1, "seq": 1, "t_s": 0.0, "state": st}
-    return json.dumps({"v": 2, "msg": msg}).encode()
+    return json.dumps({"v": 3, "msg": msg}).encode()
 
 
 @pytest.mark.parametrize(
     ("payload", "reason"),
     [
         (b"not json", "malformed"),
-        (_wire().replace(b'"v": 2', b'"v": 1'), "wrong_version"),  # absolute end times
-        (_wire().replace(b'{"v": 2, ', b"{"), "wrong_version"),  # no version at all
+        (_wire().replace(b'"v": 3', b'"v": 1'), "wrong_version"),  # absolute end times
+        (_wire().replace(b'"v": 3', b'"v": 2'), "wrong_version"),  # unbounded positions
+        (_wire().replace(b'{"v": 3, ', b"{"), "wrong_version"),  # no version at all
         (_wire(theta_social_rad=float("nan")), "non_finite"),
         (_wire(backtrack_remaining_s=float("inf")), "non_finite"),
         (_wire(backtrack_remaining_s=-0.5), "malformed"),
@@ -73,7 +81,10 @@ def _wire(**state: object) -> bytes:
         (_wire(extra=1), "malformed"),  # unknown fields are rejected
         (_wire().replace(b'"team": "t"', b'"team": "a b"'), "malformed"),
         (_wire().replace(b'"seq": 1', b'"seq": -1'), "malformed"),
-        (b'{"v": 2, "msg": [1, 2]}', "malformed"),
+        (b'{"v": 3, "msg": [1, 2]}', "malformed"),
+        # A finite but absurd position: the sender would be out of everyone's range.
+        (_wire().replace(b'"t_s": 0.0', b'"t_s": 0.0, "position_m": [1e308, 0.0]'), "malformed"),
+        (_wire().replace(b'"t_s": 0.0', b'"t_s": 0.0, "position_m": [0.0, -10001.0]'), "malformed"),
         (b"x" * (MAX_MESSAGE_BYTES + 1), "oversized"),
     ],
 )

@@ -62,30 +62,53 @@ def wait_heard(bus: ZenohBus, n: int, now_s: float = 0.0, resend=None) -> list[E
     return got
 
 
-def wait_route(session, bus: ZenohBus, key_of) -> None:
-    """Publish a probe (robot 2) from ``session`` until ``bus`` has taken it: the
-    sessions have found each other and the bus's subscription is in place."""
-    probe = env(2, 1).encode()
+def meet(*buses: ZenohBus, timeout_s: float = 10.0) -> None:
+    """Announce and take announcements until every bus has verified every other's
+    incarnation (``coopnav.transport.handshake``)."""
+
+    def everyone() -> bool:
+        return all(
+            set(bus.verified()) == {b.robot_id for b in buses if b is not bus} for bus in buses
+        )
+
+    def step() -> None:
+        for bus in buses:
+            bus.announce()
+            bus.poll(0.0)
+
+    assert wait_until(everyone, timeout_s, every=step), [bus.verified() for bus in buses]
+
+
+def wait_route(session, bus: ZenohBus, key_of) -> ZenohBus:
+    """Robot 2 on ``session`` meets ``bus`` and publishes a probe until ``bus`` has taken
+    it: the sessions have found each other and the bus's subscriptions are in place."""
+    probe = ZenohBus(session, "t", 2, 33, BusConfig(beacon_period_s=0.0), key=KEY)
+    meet(probe, bus)
     key = key_of("t", 2)
+    data = env(2, 1, inc=33).encode()
     assert wait_until(
         lambda: bus.stats.received >= 1,
-        every=lambda: (session.put(key, seal(KEY, key, probe)), bus.poll(0.0)),
+        every=lambda: (session.put(key, seal(KEY, key, data)), bus.poll(0.0)),
     ), "the sessions did not find each other"
+    return probe
 
 
-def test_two_sessions_negotiate_and_presence_is_tracked(sessions) -> None:
+def test_two_sessions_negotiate_and_a_bye_is_a_departure(sessions) -> None:
     sa, sb = sessions
     a = ZenohBus(sa, "t", 0, 11, key=KEY)
     b = ZenohBus(sb, "t", 1, 22, key=KEY)
-    # Until the sessions find each other a message goes nowhere: resend it.
-    got = wait_heard(b, 1, resend=lambda: a.publish(env(0, 1, inc=11)))
-    assert [(m.robot_id, m.seq, m.state.theta_social_rad) for m in got] == [(0, 1, 0.25)]
-    assert a.stats.sent >= 1 and b.stats.received == 1
+    # Until b has verified a's incarnation, a's messages are not taken.
+    a.publish(env(0, 1, inc=11))
+    assert wait_until(lambda: b.stats.dropped["unverified"] > 0 or b.verified(), every=b.poll)
+    meet(a, b)
+    assert b.verified() == {0: 11} and a.verified() == {1: 22}
+    got = wait_heard(b, 1, resend=lambda: a.publish(env(0, 2, time.monotonic(), inc=11)))
+    assert [(m.robot_id, m.seq, m.state.theta_social_rad) for m in got] == [(0, 2, 0.25)]
     assert b.teammates_heard() == 1 and a.teammates_heard() == 0
-    a.close()  # undeclares its presence token: b forgets robot 0 at once
+    a.close()  # says bye: b forgets robot 0 at once
     assert wait_until(lambda: b.heard((0.0, 0.0), 0.0) == [])
     assert b.teammates_heard() == 0  # a departed teammate no longer counts
-    assert b.stats.dropped["departed"] == 1
+    assert b.stats.dropped["departed"] == 1 and b.verified() == {}
     b.close()
 
 
@@ -95,16 +118,17 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions, beacon_period_s) 
     sa, sb = sessions
     b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=beacon_period_s), key=KEY)
     key_of = keys.beacon_key if beacon_period_s else keys.state_key
-    wait_route(sa, b, key_of)
+    probe = wait_route(sa, b, key_of)
     k0 = key_of("t", 0)
     good = env(0, 5).encode()
     cases = {
         "unauthenticated": (k0, good + b"\0" * 16, False),
         "malformed": (k0, b"{not json", None),
-        "wrong_version": (k0, good.replace(b'"v":2', b'"v":1'), None),
+        "wrong_version": (k0, good.replace(b'"v":3', b'"v":2'), None),
         "non_finite": (k0, good.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
         "oversized": (k0, b" " * 5000, False),
         "key_mismatch": (key_of("t", 3), good, None),
+        "unverified": (k0, good, None),  # well formed and signed, from no announced start
     }
     for reason, (key_expr, data, sign) in cases.items():
         sa.put(key_expr, seal(KEY, key_expr, data) if sign is None else data)
@@ -113,6 +137,7 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions, beacon_period_s) 
     # Only the probe was taken.
     assert [m.robot_id for m in b.heard((0.0, 0.0), 0.0)] == [2] and b.stats.received == 1
     b.close()
+    probe.close()
 
 
 def test_accept_checks_without_a_network(sessions) -> None:
@@ -124,18 +149,20 @@ def test_accept_checks_without_a_network(sessions) -> None:
     b.close()
 
 
-def test_selector_rejects_replays_and_forgets_departed_robots() -> None:
+def test_selector_orders_one_start_and_forgets_departed_robots() -> None:
     stats = BusStats()
     sel = NeighbourSelector(9, "t", BusConfig(), stats)
     assert sel.offer(env(0, 5, inc=100), 0.0)
     assert not sel.offer(env(0, 5, inc=100), 0.0)  # same message again
-    assert not sel.offer(env(0, 9, inc=50), 0.0)  # an older incarnation: a replay
-    assert sel.offer(env(0, 1, inc=200), 0.0)  # a restart: a newer incarnation, seq from 1
+    assert not sel.offer(env(0, 4, inc=100), 0.0)  # an older one of the same start
+    # Another start is taken as a restart, numbered from 1 again (over Zenoh only the
+    # start its announcement proved live gets this far).
+    assert sel.offer(env(0, 1, inc=50), 0.0)
     assert not sel.offer(env(0, 3, team="u", inc=300), 0.0)
-    assert dict(stats.dropped) == {"out_of_order": 1, "replayed": 1, "foreign_team": 1}
-    sel.depart(0, 100)  # an old incarnation's token going does not drop the new one
+    assert dict(stats.dropped) == {"out_of_order": 2, "foreign_team": 1}
+    sel.depart(0, 100)  # an earlier start's bye does not drop the current one
     assert 0 in sel.latest
-    sel.depart(0, 200)
+    sel.depart(0, 50)
     assert 0 not in sel.latest and stats.dropped["departed"] == 1
 
 
@@ -234,6 +261,8 @@ def test_full_rate_messages_come_only_from_the_robots_a_bus_may_use(tmp_path: Pa
             for k, bus in enumerate(buses):
                 bus.publish(Envelope("t", 1, seq, t, NeighbourState(k, 0.1, None), (x_m[k], 0.0)))
             used.append([m.robot_id for m in buses[0].heard((0.0, 0.0), t)])
+            for bus in buses[1:]:
+                bus.poll(t)  # take the others' announcements
             time.sleep(1.0 / 60.0)
 
         # Until robot 0 hears all three others (the sessions have found each other).

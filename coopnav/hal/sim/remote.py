@@ -5,15 +5,26 @@ Implements the sim HAL backend's port (``SimPort``) over Zenoh: ``sense()``
 waits for the world server's next sensor frame for this robot, ``actuate()``
 sends the command for that frame's tick, the clock is the frame's sim time.
 The world server is found by team name and robot number (the key space in
-docs/zenoh.md). A world server that disappears (its liveliness token goes)
-or stays silent past ``frame_timeout_s`` raises ``LinkLostError``; a run the
-world server has ended raises ``RunEnded``.
+docs/zenoh.md).
+
+Freshness: the link announces this agent's incarnation (``JoinMessage``)
+until frames addressed to it arrive, and again whenever they pause for
+``JOIN_PERIOD_S``; it takes only those frames, and serves the
+one run they belong to; its commands and reports carry that run and the tick
+they answer. A frame must follow the last one by at most
+``MAX_TICK_JUMP`` ticks and advance the sim time by at most
+``MAX_TICK_S`` per tick, unless the last one is older than
+``RESYNC_AFTER_S`` of this process's clock. A world server that stays silent
+past ``frame_timeout_s``, or whose presence token goes and no frame follows
+within ``PRESENCE_GRACE_S``, raises ``LinkLostError``; an ``end`` of this
+run raises ``RunEnded``.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import Counter
 from typing import Any
 
@@ -36,6 +47,7 @@ from coopnav.transport.messages import MessageError
 from coopnav.transport.world_messages import (
     ActMessage,
     EndMessage,
+    JoinMessage,
     M,
     ReportMessage,
     SenseMessage,
@@ -46,6 +58,12 @@ from coopnav.transport.world_messages import (
 from coopnav.transport.zenoh_session import undeclare_all
 
 log = logging.getLogger(__name__)
+
+JOIN_PERIOD_S = 0.2  # the join announcement again, while no frame for this agent came
+PRESENCE_GRACE_S = 1.0  # the world's token went: a frame within this says it is still there
+MAX_TICK_JUMP = 600  # ticks one frame may skip
+MAX_TICK_S = 1.0  # sim time one tick may advance
+RESYNC_AFTER_S = 1.0  # after this long without a frame, the next one may jump further
 
 
 class RunEnded(EndOfRun):
@@ -70,16 +88,24 @@ class WorldLink:
         self.dropped: Counter[str] = Counter()
         self._cv = threading.Condition()
         self._latest: SenseMessage | None = None
+        self._latest_wall_s = -float("inf")  # this process's clock when it arrived
+        self._run: str | None = None  # the run this agent serves, from its first frame
         self._consumed_tick = -1
         self._tick = -1
         self._t_s = 0.0
         self._ended: str | None = None
-        self._lost: str | None = None
+        self._left_wall_s: float | None = None  # when the world's presence token went
         self._world_seen = False
         self._act_key = keys.act_key(team, robot_id)
         self._report_key = keys.report_key(team, robot_id)
+        self._join_key = keys.join_key(team, robot_id)
         self._act_pub = session.declare_publisher(self._act_key, express=True)
         self._report_pub = session.declare_publisher(self._report_key, express=True)
+        self._join_pub = session.declare_publisher(self._join_key, express=True)
+        self._join_data = encode_world(
+            JoinMessage(team=team, robot_id=robot_id, incarnation=incarnation)
+        )
+        self._join_wall_s = -float("inf")
         self._subs = [
             session.declare_subscriber(keys.sense_key(team, robot_id), self._on_sense),
             session.declare_subscriber(keys.world_end_key(team), self._on_end),
@@ -113,46 +139,97 @@ class WorldLink:
         if msg.team != self.team or msg.robot_id != self.robot_id:
             self.dropped["key_mismatch"] += 1
             return
+        if msg.to != self.incarnation:
+            self.dropped["not_addressed"] += 1  # for another start of this robot's agent
+            return
+        now = time.monotonic()
         with self._cv:
-            if self._latest is None or msg.tick > self._latest.tick:
-                self._latest = msg
-                self._cv.notify_all()
-            else:
-                self.dropped["out_of_order"] += 1
+            if self._run is None:
+                self._run = msg.run
+            elif msg.run != self._run:
+                self.dropped["wrong_run"] += 1
+                return
+            last = self._latest
+            if last is not None:
+                if msg.tick <= last.tick:
+                    self.dropped["out_of_order"] += 1
+                    return
+                ticks = msg.tick - last.tick
+                if now - self._latest_wall_s < RESYNC_AFTER_S and (
+                    ticks > MAX_TICK_JUMP or not 0.0 <= msg.t_s - last.t_s <= ticks * MAX_TICK_S
+                ):
+                    self.dropped["implausible"] += 1
+                    return
+            self._latest = msg
+            self._latest_wall_s = now
+            self._left_wall_s = None
+            self._cv.notify_all()
 
     def _on_end(self, sample: zenoh.Sample) -> None:
         msg = self._decoded(sample, EndMessage)
         if msg is None:
             return
         with self._cv:
+            if msg.team != self.team or self._run is None or msg.run != self._run:
+                self.dropped["wrong_run"] += 1  # another run's end (or a replay of one)
+                return
             self._ended = msg.reason
             self._cv.notify_all()
 
     def _on_world_presence(self, sample: zenoh.Sample) -> None:
+        # Anyone may declare and undeclare a token: its going is confirmed by the
+        # frames stopping (``PRESENCE_GRACE_S``), and a frame for this agent refutes it.
         with self._cv:
             if sample.kind == zenoh.SampleKind.DELETE:
-                self._lost = "the world server left"
+                self._left_wall_s = time.monotonic()
             else:
                 self._world_seen = True
-                self._lost = None
             self._cv.notify_all()
+
+    def _join(self) -> None:
+        """Ask for this robot's frames (again), at most every ``JOIN_PERIOD_S``."""
+        now = time.monotonic()
+        if now - self._join_wall_s >= JOIN_PERIOD_S:
+            self._join_wall_s = now
+            try:
+                self._put(self._join_pub, self._join_key, self._join_data)
+            except zenoh.ZError as exc:
+                raise LinkLostError(f"cannot ask the world server for frames: {exc}") from exc
 
     # -- the agent's thread ------------------------------------------------
     def _next(self, timeout_s: float) -> SenseMessage:
+        end = time.monotonic() + timeout_s
+        ready = lambda: (  # noqa: E731
+            self._ended is not None
+            or (self._latest is not None and self._latest.tick > self._consumed_tick)
+        )
+        waited = False
+        while True:
+            # Until frames for this agent come, and whenever they pause: a world that
+            # stopped sending to this incarnation (it had not answered in time) resumes.
+            if self._latest is None or waited:
+                self._join()
+            with self._cv:
+                now = time.monotonic()
+                left = self._left_wall_s
+                slice_end = min(end, now + JOIN_PERIOD_S)
+                if left is not None:
+                    slice_end = min(slice_end, left + PRESENCE_GRACE_S)
+                ok = self._cv.wait_for(ready, timeout=max(0.0, slice_end - now))
+                now = time.monotonic()
+                if self._ended is not None:
+                    raise RunEnded(f"the world server ended the run ({self._ended})")
+                left = self._left_wall_s
+                if not ok and left is not None and now - left >= PRESENCE_GRACE_S:
+                    raise LinkLostError(
+                        f"team {self.team!r}: the world server left (its presence token "
+                        f"went and no frame followed in {PRESENCE_GRACE_S:g} s)"
+                    )
+                if ok or now >= end:
+                    break
+                waited = True
         with self._cv:
-            ok = self._cv.wait_for(
-                lambda: (
-                    self._ended is not None
-                    or self._lost is not None
-                    or (self._latest is not None and self._latest.tick > self._consumed_tick)
-                ),
-                timeout=timeout_s,
-            )
-            if self._ended is not None:
-                raise RunEnded(f"the world server ended the run ({self._ended})")
-            if self._lost is not None:
-                raise LinkLostError(f"team {self.team!r}: {self._lost}")
-            if not ok or self._latest is None:
+            if not ready() or self._latest is None:
                 if self._world_seen:
                     why = (
                         f"the world server of team {self.team!r} is there but serves no "
@@ -208,6 +285,7 @@ class WorldLink:
         msg = ActMessage(
             team=self.team,
             robot_id=self.robot_id,
+            run=self._run,
             incarnation=self.incarnation,
             tick=self._tick,
             steering_rad=cmd.steering_rad,
@@ -219,10 +297,13 @@ class WorldLink:
             raise LinkLostError(f"cannot send the command: {exc}") from exc
 
     def report(self, report: TickReport, bus: dict[str, object] | None = None) -> None:
+        if self._run is None:
+            return  # no frame answered yet
         msg = ReportMessage.model_construct(
-            v=1,
+            v=2,
             team=self.team,
             robot_id=self.robot_id,
+            run=self._run,
             incarnation=self.incarnation,
             tick=self._tick,
             report=report,
@@ -231,7 +312,7 @@ class WorldLink:
         self._put(self._report_pub, self._report_key, encode_world(msg))
 
     def close(self) -> None:
-        undeclare_all([*self._subs, self._act_pub, self._report_pub], log)
+        undeclare_all([*self._subs, self._act_pub, self._report_pub, self._join_pub], log)
 
 
 def open_robot(cfg: SimHALConfig, ctx: RobotContext) -> OpenRobot:
