@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from coopnav.core.config import ConfigError, load_config
 from coopnav.hal.registry import load_backend_config
 from coopnav.transport.auth import TeamKey, unseal
-from coopnav.transport.messages import MessageError, decode
 from coopnav.transport.handshake import HelloMessage
+from coopnav.transport.messages import MessageError, decode
 from coopnav.transport.world_messages import (
     ActMessage,
     EndMessage,
@@ -96,10 +96,7 @@ WORLD_MODELS = (SenseMessage, ActMessage, ReportMessage, EndMessage, JoinMessage
 def test_random_bytes_are_a_drop_with_a_reason(data):
     for dec in (
         decode,
-        *(
-            lambda d, m=m: decode_world(d, m)
-            for m in WORLD_MODELS
-        ),
+        *(lambda d, m=m: decode_world(d, m) for m in WORLD_MODELS),
     ):
         try:
             dec(data)
