@@ -19,9 +19,11 @@ Modes:
 Freshness (docs/zenoh.md): each run has a random run id, carried by every
 message of the run. An agent asks for its robot's frames with its
 incarnation (``JoinMessage``); the server addresses that robot's frames to
-the incarnation it serves and to those that asked since (at most
-``MAX_CANDIDATES``, for ``CANDIDATE_TTL_S``), and an asking incarnation is
-served from its first answer of this run to a current tick. Answers of
+the incarnation it serves and to those that asked since (the last
+``MAX_CANDIDATES``; frames go to those that asked within
+``CANDIDATE_TTL_S``), and an asking incarnation is served from its first
+answer of this run to a current tick (an answer to a frame of this run
+addressed to it proves it live, however long it took). Answers of
 another run, of an incarnation not asked for, to a tick already answered or
 no longer current, are dropped and counted. A presence token that goes is
 not acted on by itself (anyone may undeclare one): it names the reason when
@@ -72,7 +74,7 @@ END_GRACE_S = 0.3
 REALTIME_REPORT_LAG = 3  # ticks
 REJOIN_LAG = 30  # ticks a robot coming back may answer late in lock-step
 MAX_CANDIDATES = 4  # incarnations that asked for one robot's frames, served at once
-CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long
+CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long after
 
 
 @dataclass
@@ -304,10 +306,8 @@ class WorldServer:
         for k, s in self.served.items():
             if read or s.frame is None:
                 s.frame = s.hal.read()
-            for inc, asked in list(s.candidates.items()):
-                if now - asked > CANDIDATE_TTL_S:
-                    del s.candidates[inc]
-            for inc in ([] if s.incarnation is None else [s.incarnation]) + list(s.candidates):
+            asking = [inc for inc, asked in s.candidates.items() if now - asked <= CANDIDATE_TTL_S]
+            for inc in ([] if s.incarnation is None else [s.incarnation]) + asking:
                 self._send_frame(k, s, inc)
 
     def _send_frame(self, k: int, s: Served, to: int) -> None:

@@ -1,0 +1,61 @@
+"""The world server and one agent's link in this process, over real Zenoh sessions: who
+the server serves, and what it does with answers that come late or come again."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+from coopnav.core import MotionState
+from coopnav.hal.base import ActuatorCommand
+from coopnav.hal.sim.remote import RunEnded, WorldLink
+from coopnav.transport.world_messages import TickReport
+from coopnav.transport.zenoh_session import loopback_config_text, open_session
+from sim_harness.arena import random_arena
+from sim_harness.processes import free_tcp_port
+from sim_harness.run import RunSpec
+from sim_harness.world_server import CANDIDATE_TTL_S, WorldServer
+
+REPORT = TickReport(theta_social_rad=0.0, state=MotionState.FORWARD)
+
+
+def test_an_agent_slower_to_answer_than_the_frames_last_is_still_served(tmp_path: Path) -> None:
+    """An agent that asked for frames, got its first one and answers it only after the
+    server stopped sending to it (a robot whose controller takes long to come up) is
+    served from that answer; its answer to a tick already answered is dropped."""
+    port = free_tcp_port()
+    (tmp_path / "w.json5").write_text(loopback_config_text(port, []))
+    (tmp_path / "a.json5").write_text(loopback_config_text(0, [port]))
+    ws, sa = open_session(tmp_path / "w.json5"), open_session(tmp_path / "a.json5")
+    spec = RunSpec(arena=random_arena(1), robots=3, fail=[1, 2], max_time_s=1.0, plot=False)
+    server = WorldServer(spec, "fresh", ws, join_timeout_s=30.0)
+    result: dict = {}
+    world = threading.Thread(target=lambda: result.update(server.run()), daemon=True)
+    world.start()
+    link = WorldLink(sa, "fresh", 0, incarnation=424242, frame_timeout_s=5.0)
+    try:
+        first = link.wait_ready(10.0)
+        assert first.tick == 0 and first.to == 424242
+        link.sense(0)
+        time.sleep(CANDIDATE_TTL_S + 0.5)  # the server has stopped sending to it
+        ticks = []
+        try:
+            while True:
+                link.actuate(0, ActuatorCommand(0.0, 5.0))
+                link.report(REPORT)
+                if len(ticks) == 5:
+                    link.actuate(0, ActuatorCommand(0.0, 5.0))  # the same tick again
+                link.sense(0)
+                ticks.append(link.tick)
+        except RunEnded:
+            pass
+        world.join(30.0)
+        assert result["reached"] is False and result["ticks"] > 30, result
+        assert ticks == list(range(1, len(ticks) + 1)) and len(ticks) >= 30, ticks
+        assert result["failed_ids"] == [1, 2], result  # robot 0 never failed
+        assert result["server_dropped"].get("replayed", 0) == 1, result["server_dropped"]
+    finally:
+        link.close()
+        sa.close()
+        ws.close()
