@@ -49,12 +49,22 @@ class Job:
     series: bool = False  # keep the per-step convergence/cooperation series
     config: str = ""  # controller configuration file ("" = defaults)
     selection: str = ""  # overrides the configuration's neighbour selection ("" = its own)
+    # Faults (``coopnav-sim bench faults``): the in-memory bus's loss, latency and jitter,
+    # a sensor fault preset of robot 0 (sim_harness.faults_bench.SENSOR_FAULTS), and the
+    # name of the condition these make.
+    loss: float = 0.0
+    latency_ticks: int = 1
+    jitter_ticks: int = 0
+    sensor: str = ""
+    condition: str = ""
 
     @property
     def key(self) -> str:
         variant = f"+{Path(self.config).stem}" if self.config else ""
         if self.selection:
             variant += f"+{self.selection}"
+        if self.condition:
+            variant += f"+{self.condition}"
         return (
             f"{self.bench}/{self.scheme}{variant}/{self.arena}/g{self.goal}/n{self.robots}"
             f"/f{self.fail}/s{self.seed}"
@@ -211,6 +221,12 @@ def run_job(job: Job) -> dict[str, Any]:
     cfg = cfg.with_negotiation(**negotiation)
     arena = arena_for(job.arena)
     row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
+    faults = {}
+    if job.sensor:
+        from coopnav.hal.faults import SensorFaults
+        from sim_harness.faults_bench import SENSOR_FAULTS
+
+        faults = {"sensor_faults": SensorFaults(**SENSOR_FAULTS[job.sensor])}
     with tempfile.TemporaryDirectory(prefix="coopnav-bench-") as d:
         result = run_team(
             RunSpec(
@@ -222,6 +238,10 @@ def run_job(job: Job) -> dict[str, Any]:
                 config=cfg,
                 out_dir=Path(d),
                 plot=False,
+                loss=job.loss,
+                latency_ticks=job.latency_ticks,
+                jitter_ticks=job.jitter_ticks,
+                **faults,
             )
         )
         if job.series:

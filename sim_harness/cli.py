@@ -240,6 +240,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from sim_harness.bench import BENCHES, SCHEMES, execute, plan, summarise
     from sim_harness.bench_report import write_outputs
 
+    if args.bench == "faults":
+        return _bench_faults(args)
+    if args.conditions is not None:
+        raise UserError("--conditions is for `bench faults`")
     benches = list(BENCHES) if args.bench == "all" else [args.bench]
     schemes = list(SCHEMES) if args.negotiation == "all" else args.negotiation.split(",")
     bad = [s for s in schemes if s not in SCHEMES]
@@ -324,6 +328,82 @@ def cmd_bench(args: argparse.Namespace) -> int:
             f"{len(rows)} runs in {wall:.0f} s; results in {args.out}/results.json, "
             f"{len(figures)} figures in {args.out}/"
         )
+    return 0
+
+
+def _bench_progress(args: argparse.Namespace, total: int):
+    """A progress bar on stderr (off with --json when stderr is not a terminal) and the
+    callback that advances it with each finished run."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    console = Console(stderr=True)
+    bar = Progress(
+        TextColumn("[bold]bench"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[last]}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=args.json and not console.is_terminal,
+    )
+    task = bar.add_task("bench", total=total, last="")
+
+    def done(row: dict[str, Any]) -> None:
+        r = row["result"]
+        bar.update(
+            task, advance=1, last=f"{row['key']}: {'reached' if r['reached'] else 'NOT reached'}"
+        )
+
+    return bar, done
+
+
+def _bench_faults(args: argparse.Namespace) -> int:
+    """``bench faults``: the team under message loss, latency, sensor faults and failed
+    robots (sim_harness.faults_bench)."""
+    import time
+
+    from sim_harness import faults_bench as fb
+    from sim_harness.bench import execute
+
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be at least 1, got {args.jobs}")
+    for opt in ("negotiation", "config", "neighbour_selection", "sizes", "repeats"):
+        default = "paper" if opt == "negotiation" else None
+        if getattr(args, opt) != default:
+            raise UserError(
+                f"--{opt.replace('_', '-')} is not an option of `bench faults` "
+                "(it runs the default controller)"
+            )
+    try:
+        conds = fb.select(fb.conditions(args.quick), args.conditions)
+    except ValueError as exc:
+        raise UserError(f"--conditions: {exc}") from None
+    jobs = fb.plan(conds, args.seed, args.quick)
+    t0 = time.perf_counter()
+    bar, done = _bench_progress(args, len(jobs))
+    with bar:
+        rows = execute(jobs, args.out, args.jobs, args.resume, on_done=done)
+    wall = time.perf_counter() - t0
+    summary = fb.summarise(conds, rows)
+    meta = {
+        "bench": "faults",
+        "seed": args.seed,
+        "quick": args.quick,
+        "jobs": args.jobs,
+        "wall_time_s": wall,
+        "runs": len(rows),
+    }
+    (args.out / "results.json").write_text(
+        json.dumps({"meta": meta, "summary": summary, "runs": rows}, indent=1)
+    )
+    (args.out / "summary.md").write_text(fb.markdown(summary, wall))
+    fb.plot(summary, args.out / "faults.png")
+    if args.json:
+        print(json.dumps({**fb.round_rates(summary), "meta": meta}))
+    else:
+        print((args.out / "summary.md").read_text())
+        print(f"{len(rows)} runs in {wall:.0f} s; {args.out}/results.json, {args.out}/faults.png")
     return 0
 
 
@@ -627,9 +707,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("--json", action="store_true", help="print the result as one JSON line")
     rp.set_defaults(func=cmd_replay)
-    bench = sub.add_parser("bench", help="the paper's experiments")
+    bench = sub.add_parser(
+        "bench", help="the paper's experiments, and the team under faults (bench faults)"
+    )
     bench.add_argument(
-        "bench", choices=["success", "scalability", "robustness", "convergence", "all"]
+        "bench",
+        choices=["success", "scalability", "robustness", "convergence", "all", "faults"],
+        help="all: the paper's four; faults: message loss, latency and jitter, sensor "
+        "faults and failed robots (docs/reliability.md)",
+    )
+    bench.add_argument(
+        "--conditions",
+        help="bench faults: only these conditions, comma-separated (e.g. loss-30,sensor-stuck)",
     )
     bench.add_argument("--jobs", type=int, default=1, help="parallel processes")
     bench.add_argument("--seed", type=int, default=1, help="chooses arenas and noise")

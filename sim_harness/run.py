@@ -25,7 +25,8 @@ import numpy as np
 
 from coopnav.agent import Agent, AgentFault
 from coopnav.core import ControllerConfig, RobotController
-from coopnav.hal.base import ActuatorCommand
+from coopnav.hal.base import ActuatorCommand, RobotHAL
+from coopnav.hal.faults import FaultyHAL, SensorFaults
 from coopnav.hal.noise import NoiseConfig, NoisyHAL
 from coopnav.hal.registry import make_hal
 from coopnav.hal.sim import SimDriveConfig, SimHALConfig, SimSensorConfig
@@ -62,11 +63,14 @@ class RunSpec:
     config: ControllerConfig = field(default_factory=ControllerConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     latency_ticks: int = 1
+    jitter_ticks: int = 0  # each message's extra delay, 0..jitter_ticks
     loss: float = 0.0
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     sensors: SimSensorConfig = field(default_factory=SimSensorConfig)
     drive: SimDriveConfig = field(default_factory=SimDriveConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    sensor_faults: SensorFaults = field(default_factory=SensorFaults)
+    faulty_robots: tuple[int, ...] = (0,)  # the robots whose sensors have sensor_faults
     out_dir: Path | None = None
     gui: bool = False
     plot: bool = True
@@ -312,15 +316,19 @@ def make_world(spec: RunSpec) -> World:
     )
 
 
-def robot_hal(spec: RunSpec, world: World, k: int) -> NoisyHAL:
-    """Robot ``k``'s HAL in this world: the sim backend with the run's sensor noise."""
+def robot_hal(spec: RunSpec, world: World, k: int) -> RobotHAL:
+    """Robot ``k``'s HAL in this world: the sim backend with the run's sensor noise (and
+    sensor faults, if it is one of ``faulty_robots``)."""
     offsets, drifts = spec.clock_offsets_s, spec.clock_drift_ppm
     cfg = SimHALConfig(
         robot_id=k,
         clock_offset_s=offsets[k % len(offsets)] if offsets else 0.0,
         clock_drift_ppm=drifts[k % len(drifts)] if drifts else 0.0,
     )
-    return NoisyHAL(make_hal(cfg, port=world.io), spec.noise, seed=spec.seed * 1000 + k)
+    hal: RobotHAL = NoisyHAL(make_hal(cfg, port=world.io), spec.noise, seed=spec.seed * 1000 + k)
+    if k in spec.faulty_robots and spec.sensor_faults != SensorFaults():
+        hal = FaultyHAL(hal, spec.sensor_faults, seed=spec.seed * 1000 + 500 + k)
+    return hal
 
 
 Reports = dict[int, tuple[TickReport, ActuatorCommand]]
@@ -413,7 +421,13 @@ class InProcessAgents:
         # Who a robot negotiates with is its controller's choice; the bus picks them.
         bus = spec.bus.model_copy(update={"selection": spec.config.negotiation.neighbour_selection})
         self.network = InMemoryNetwork(
-            TEAM, spec.robots, bus, spec.latency_ticks, spec.loss, seed=spec.seed
+            TEAM,
+            spec.robots,
+            bus,
+            spec.latency_ticks,
+            spec.loss,
+            seed=spec.seed,
+            jitter_ticks=spec.jitter_ticks,
         )
         self.agents: dict[int, Agent] = {}
         self.dead: set[int] = set()

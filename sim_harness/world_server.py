@@ -46,8 +46,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from coopnav.hal.base import ActuatorCommand, HalError, SensorFrame
-from coopnav.hal.noise import NoisyHAL
+from coopnav.hal.base import ActuatorCommand, HalError, RobotHAL, SensorFrame
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal, unseal
 from coopnav.transport.messages import MessageError
@@ -81,7 +80,7 @@ CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long afte
 class Served:
     """One robot the server serves, and what its agent last did."""
 
-    hal: NoisyHAL
+    hal: RobotHAL
     mounting: MountingWire
     incarnation: int | None = None  # the agent start served
     # Incarnations that asked for frames since, newest last (-> when they last asked)

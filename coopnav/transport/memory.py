@@ -1,10 +1,14 @@
-"""In-memory bus for batch runs: range-limited, with latency (ticks) and seeded loss.
+"""In-memory bus for batch runs: range-limited, with latency and jitter (ticks) and
+seeded loss.
 
 One ``InMemoryNetwork`` per team run; each robot gets an endpoint. The harness
 calls ``network.step()`` once per control tick. A message published at tick k
-is deliverable from tick k + latency_ticks; each (message, receiver) pair is
-lost with probability ``loss``, drawn from a seeded generator in publish
-order, so a run is reproducible. A receiver keeps the last message it did get.
+is deliverable from tick k + latency_ticks + j, j drawn uniformly from
+0..jitter_ticks per message (a message overtaken by a newer one is never
+delivered, as a receiver that takes only newer messages would drop it); each
+(message, receiver) pair is lost with probability ``loss``. Draws come from
+a seeded generator in publish order, so a run is reproducible. A receiver
+keeps the last message it did get.
 """
 
 from __future__ import annotations
@@ -26,19 +30,24 @@ class InMemoryNetwork:
         latency_ticks: int = 1,
         loss: float = 0.0,
         seed: int = 0,
+        jitter_ticks: int = 0,
     ) -> None:
         if latency_ticks < 0:
             raise ValueError(f"latency_ticks must be >= 0, got {latency_ticks}")
+        if jitter_ticks < 0:
+            raise ValueError(f"jitter_ticks must be >= 0, got {jitter_ticks}")
         if not 0.0 <= loss < 1.0:
             raise ValueError(f"loss must be in [0, 1), got {loss}")
         self.team = team
         self.n_robots = n_robots
         self.cfg = cfg or BusConfig()
         self.latency_ticks = latency_ticks
+        self.jitter_ticks = jitter_ticks
         self.loss = loss
         self._rng = np.random.default_rng(seed)
         self.tick = 0
-        # Per sender: recent (tick, message, lost-for-receiver mask or None: none lost).
+        # Per sender: recent (tick deliverable, message, lost-for-receiver mask or None:
+        # none lost), in publish order.
         self._queues: dict[int, deque[tuple[int, Envelope, list[bool] | None]]] = {}
         self._due: list[tuple[Envelope, list[bool] | None]] = []
         self._due_tick = -1
@@ -53,9 +62,14 @@ class InMemoryNetwork:
 
     def _publish(self, msg: Envelope) -> None:
         lost = (self._rng.random(self.n_robots) < self.loss).tolist() if self.loss > 0.0 else None
-        q = self._queues.setdefault(msg.robot_id, deque(maxlen=self.latency_ticks + 2))
-        q.append((self.tick, msg, lost))
-        if self.latency_ticks == 0:
+        delay = self.latency_ticks
+        if self.jitter_ticks:
+            delay += int(self._rng.integers(0, self.jitter_ticks + 1))
+        q = self._queues.setdefault(
+            msg.robot_id, deque(maxlen=self.latency_ticks + self.jitter_ticks + 2)
+        )
+        q.append((self.tick + delay, msg, lost))
+        if delay == 0:
             self._due_tick = -1  # deliverable at once: the snapshot is out of date
 
     def due(self) -> list[tuple[Envelope, list[bool] | None]]:
@@ -64,11 +78,11 @@ class InMemoryNetwork:
         Computed once per tick and shared by every receiver.
         """
         if self._due_tick != self.tick:
-            due_tick = self.tick - self.latency_ticks
+            now = self.tick
             snapshot = []
             for q in self._queues.values():
-                for sent_tick, msg, lost in reversed(q):
-                    if sent_tick <= due_tick:
+                for due_tick, msg, lost in reversed(q):
+                    if due_tick <= now:
                         snapshot.append((msg, lost))
                         break
             self._due = snapshot
