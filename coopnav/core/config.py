@@ -50,6 +50,13 @@ class SensingConfig(_Model):
     footprint_margin_m: float = Field(
         0.15, ge=0.0, le=2.0, description="how far the robots stick out of the payload"
     )
+    range_stuck_after_s: float | None = Field(
+        1.0,
+        gt=0.0,
+        description="a range scan that has not changed for this long while the robot turned "
+        "or moved is a stuck sensor: the robot then ignores it and follows its neighbours "
+        "instead of proposing a heading of its own (None: never)",
+    )
 
     @model_validator(mode="after")
     def _safe_inside_max(self) -> SensingConfig:

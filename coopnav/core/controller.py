@@ -15,6 +15,8 @@ import logging
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from coopnav.core.backtrack import Backtracking
 from coopnav.core.behaviours import (
     goal_bearing,
@@ -45,6 +47,9 @@ log = logging.getLogger(__name__)
 # closer than this fraction of d_safe_m, it is about to be hit.
 IN_THE_WAY = math.cos(math.radians(60.0))
 IMMINENT = 0.5
+# How far a robot must turn or move with unchanged range readings for them to be stuck.
+STUCK_TURN_RAD = math.radians(3.0)
+STUCK_MOVE_M = 0.1
 
 
 class NotConfiguredError(RuntimeError):
@@ -97,6 +102,10 @@ class RobotController:
         # The last scan seen and its nearest return (sensor frame).
         self._scan_seen: RangeScan | None = None
         self._nearest: tuple[float, float] | None = None
+        # When the scan's readings last changed, and the pose then (stuck-sensor watch).
+        self._scan_changed: tuple[float, float, tuple[float, float] | None] | None = None
+        self.range_stuck = False
+        self._scan_blank = True
 
     def configure(self, limits: ActuatorLimits, range_reach_m: float | None = None) -> None:
         """Take the platform's limits (steering angle, drive force) and its range sensor's
@@ -156,7 +165,7 @@ class RobotController:
         return teammates_heard is not None and teammates_heard < cfg.team_size - 1
 
     def _obstacle(
-        self, perception: Perception, team_yaw: float, tolerant: bool
+        self, perception: Perception, team_yaw: float, tolerant: bool, now_s: float
     ) -> tuple[ObstacleEstimate | None, ObstacleEstimate | None]:
         """Fig. 6 step 2: the nearest obstacle, as the sensor saw it and as the controller
         judges it (with ``sensing.footprint_clearance``, by its distance from the whole
@@ -164,8 +173,17 @@ class RobotController:
         sensing = self.cfg.sensing
         scan = perception.scan
         if scan is not self._scan_seen:  # a slower range sensor repeats its last scan
+            prev = self._scan_seen
             self._scan_seen = scan
             self._nearest = nearest_return(scan, sensing.d_max_m)
+            self._scan_blank = not np.isfinite(scan.ranges_m).any()
+            if prev is None or not np.array_equal(prev.ranges_m, scan.ranges_m, equal_nan=True):
+                self._scan_changed = (now_s, perception.yaw_rad, perception.position_m)
+        if self._scan_blank:  # no return anywhere (open space) says nothing of the sensor
+            self._scan_changed = (now_s, perception.yaw_rad, perception.position_m)
+        self._watch_range(perception, now_s)
+        if self.range_stuck:
+            return None, None
         seen = obstacle_estimate(
             self._nearest, perception.yaw_rad, sensing.d_max_m, sensing.d_safe_m
         )
@@ -185,6 +203,34 @@ class RobotController:
             too_close=gap < sensing.d_safe_m,
         )
         return seen, judged
+
+    def _watch_range(self, perception: Perception, now_s: float) -> None:
+        """A range sensor whose readings stay the same while the robot turns or moves is
+        stuck (``sensing.range_stuck_after_s``): its scan no longer says where obstacles
+        are. It is trusted again as soon as its readings change. (One stuck showing no
+        return at all cannot be told from open space.)"""
+        after = self.cfg.sensing.range_stuck_after_s
+        since = self._scan_changed
+        if after is None or since is None:
+            return
+        t0, yaw0, pos0 = since
+        moved = abs(wrap(perception.yaw_rad - yaw0)) > STUCK_TURN_RAD or (
+            pos0 is not None
+            and perception.position_m is not None
+            and math.dist(pos0, perception.position_m) > STUCK_MOVE_M
+        )
+        stuck = now_s - t0 > after and moved
+        if stuck != self.range_stuck:
+            self.range_stuck = stuck
+            if stuck:
+                log.warning(
+                    "robot %d: range readings unchanged for %.1f s while moving: the sensor "
+                    "is stuck; ignoring it and following the neighbours",
+                    self.robot_id,
+                    now_s - t0,
+                )
+            else:
+                log.warning("robot %d: range readings change again: sensor trusted", self.robot_id)
 
     def _own_backtrack(
         self,
@@ -248,7 +294,11 @@ class RobotController:
         goal = self.goal.bearing(
             goal_bearing(perception.light, perception.yaw_rad), perception.position_m, now_s
         )
-        seen, obstacle = self._obstacle(perception, team_yaw, tolerant)
+        seen, obstacle = self._obstacle(perception, team_yaw, tolerant, now_s)
+        if self.range_stuck:
+            # Blind to obstacles: it must not lead the team, so it proposes nothing (not
+            # even the goal) and takes the heading its neighbours negotiate.
+            goal = None
         if self.theta_social_rad is None:
             self.theta_social_rad = team_yaw
         # Backtracking (Fig. 4 steps 16-23, Fig. 6 steps 1-5): join the best-ranked
