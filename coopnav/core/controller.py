@@ -14,6 +14,7 @@ import dataclasses
 import logging
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -106,6 +107,7 @@ class RobotController:
         self._scan_changed: tuple[float, float, tuple[float, float] | None] | None = None
         self.range_stuck = False
         self._scan_blank = True
+        self._scan_fresh: tuple[float, float, tuple[float, float] | None] | None = None
 
     def configure(self, limits: ActuatorLimits, range_reach_m: float | None = None) -> None:
         """Take the platform's limits (steering angle, drive force) and its range sensor's
@@ -176,9 +178,11 @@ class RobotController:
             prev = self._scan_seen
             self._scan_seen = scan
             self._nearest = nearest_return(scan, sensing.d_max_m)
+            pose = (now_s, perception.yaw_rad, perception.position_m)
+            self._scan_fresh = pose if scan.ranges_m.size else None
             self._scan_blank = not np.isfinite(scan.ranges_m).any()
             if prev is None or not np.array_equal(prev.ranges_m, scan.ranges_m, equal_nan=True):
-                self._scan_changed = (now_s, perception.yaw_rad, perception.position_m)
+                self._scan_changed = pose
         if self._scan_blank:  # no return anywhere (open space) says nothing of the sensor
             self._scan_changed = (now_s, perception.yaw_rad, perception.position_m)
         self._watch_range(perception, now_s)
@@ -210,24 +214,32 @@ class RobotController:
         are. It is trusted again as soon as its readings change. (One stuck showing no
         return at all cannot be told from open space.)"""
         after = self.cfg.sensing.range_stuck_after_s
-        since = self._scan_changed
-        if after is None or since is None:
+        if after is None:
             return
-        t0, yaw0, pos0 = since
-        moved = abs(wrap(perception.yaw_rad - yaw0)) > STUCK_TURN_RAD or (
-            pos0 is not None
-            and perception.position_m is not None
-            and math.dist(pos0, perception.position_m) > STUCK_MOVE_M
+
+        def unchanged_while_moving(since: tuple[float, float, Any] | None) -> bool:
+            if since is None:
+                return False
+            t0, yaw0, pos0 = since
+            pos = perception.position_m
+            return now_s - t0 > after and (
+                abs(wrap(perception.yaw_rad - yaw0)) > STUCK_TURN_RAD
+                or (pos0 is not None and pos is not None and math.dist(pos0, pos) > STUCK_MOVE_M)
+            )
+
+        # The same readings, or no new scan at all (a sensor that stopped, whatever it
+        # last showed).
+        stuck = unchanged_while_moving(self._scan_changed) or unchanged_while_moving(
+            self._scan_fresh
         )
-        stuck = now_s - t0 > after and moved
         if stuck != self.range_stuck:
             self.range_stuck = stuck
             if stuck:
                 log.warning(
-                    "robot %d: range readings unchanged for %.1f s while moving: the sensor "
-                    "is stuck; ignoring it and following the neighbours",
+                    "robot %d: range readings unchanged for over %.1f s while moving: the "
+                    "sensor is stuck; ignoring it and following the neighbours",
                     self.robot_id,
-                    now_s - t0,
+                    after,
                 )
             else:
                 log.warning("robot %d: range readings change again: sensor trusted", self.robot_id)

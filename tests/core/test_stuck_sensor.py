@@ -50,8 +50,19 @@ def test_a_robot_standing_still_or_in_open_space_is_not_stuck() -> None:
     run(r, [scan(1.0)] * 120, [0.0] * 120)  # not turning, not moving: nothing to tell
     assert not r.range_stuck
     r = controller()
-    empty = RangeScan(ANGLES, np.full(ANGLES.shape, math.inf))
-    run(r, [empty] * 120, [0.002 * k for k in range(120)])  # no return anywhere
+    # No return anywhere, in a new scan each time (a working sensor in open space).
+    empty = [RangeScan(ANGLES, np.full(ANGLES.shape, math.inf)) for _ in range(120)]
+    run(r, empty, [0.002 * k for k in range(120)])
+    assert not r.range_stuck
+
+
+def test_a_sensor_that_stopped_delivering_scans_is_stuck_whatever_it_last_showed() -> None:
+    r = controller()
+    last = RangeScan(ANGLES, np.full(ANGLES.shape, math.inf))  # it saw nothing, then stopped
+    run(r, [last] * 120, [0.002 * k for k in range(120)])
+    assert r.range_stuck
+    r = controller()
+    run(r, [RangeScan.empty()] * 120, [0.002 * k for k in range(120)])  # no range sensor
     assert not r.range_stuck
 
 
