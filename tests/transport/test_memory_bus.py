@@ -89,3 +89,27 @@ def test_ring_selection_takes_one_neighbour_on_each_side():
         net.step()
         heard = eps[0].heard(pos[0], 0.0, centre_m=(0.0, 0.0))
         assert sorted(x.robot_id for x in heard) == expected, selection
+
+
+def test_jitter_delays_each_message_within_its_bounds_and_overtaken_ones_are_not_delivered():
+    net = InMemoryNetwork("t", 2, latency_ticks=2, jitter_ticks=4, seed=3)
+    a, b = net.endpoint(0), net.endpoint(1)
+    delivered: dict[int, int] = {}  # seq -> tick first heard
+    for tick in range(400):
+        a.publish(env(0, tick + 1, tick / 60, (0.0, 0.0)))
+        for m in b.heard((0.0, 0.0), tick / 60):
+            delivered.setdefault(m.seq, tick)
+        net.step()
+    delays = [t - (seq - 1) for seq, t in delivered.items()]
+    assert min(delays) >= 2 and max(delays) <= 6, (min(delays), max(delays))
+    assert len(set(delays)) >= 3  # the delay varies: jitter, not a fixed latency
+    seqs = sorted(delivered)
+    # Newer messages overtake older ones, which are then never delivered.
+    assert len(seqs) < 400 and seqs == sorted(delivered, key=delivered.get)
+
+
+def test_jitter_must_not_be_negative():
+    import pytest
+
+    with pytest.raises(ValueError, match="jitter_ticks"):
+        InMemoryNetwork("t", 2, jitter_ticks=-1)
