@@ -48,7 +48,8 @@ def test_beam_faults_hit_about_the_given_share(field, check) -> None:
     got = frames(SensorFaults(**{field: 0.4}))
     base = clean()
     hit = sum(
-        int((check(f.scan.ranges_m) & ~check(g.scan.ranges_m)).sum()) for f, g in zip(got, base)
+        int((check(f.scan.ranges_m) & ~check(g.scan.ranges_m)).sum())
+        for f, g in zip(got, base, strict=True)
     )
     beams = sum(int((~check(g.scan.ranges_m)).sum()) for g in base)
     assert 0.3 < hit / beams < 0.5, hit / beams
@@ -85,7 +86,8 @@ def test_light_faults_add_noise_and_lose_readings() -> None:
 def test_faults_are_seeded() -> None:
     a, b = frames(SensorFaults(range_nan=0.3), seed=5), frames(SensorFaults(range_nan=0.3), seed=5)
     assert all(
-        np.array_equal(x.scan.ranges_m, y.scan.ranges_m, equal_nan=True) for x, y in zip(a, b)
+        np.array_equal(x.scan.ranges_m, y.scan.ranges_m, equal_nan=True)
+        for x, y in zip(a, b, strict=True)
     )
 
 
