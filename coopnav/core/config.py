@@ -50,12 +50,12 @@ class SensingConfig(_Model):
     footprint_margin_m: float = Field(
         0.15, ge=0.0, le=2.0, description="how far the robots stick out of the payload"
     )
-    range_stuck_after_s: float | None = Field(
+    range_stuck_after_s: float = Field(
         1.0,
-        gt=0.0,
-        description="a range scan that has not changed for this long while the robot turned "
-        "or moved is a stuck sensor: the robot then ignores it and follows its neighbours "
-        "instead of proposing a heading of its own (None: never)",
+        ge=0.0,
+        description="a range scan that has not changed (or no new scan) for this long while "
+        "the robot turned or moved is a stuck sensor: the robot then ignores it and follows "
+        "its neighbours instead of proposing a heading of its own (0: never)",
     )
 
     @model_validator(mode="after")
@@ -202,6 +202,16 @@ class BacktrackConfig(_Model):
         "stuck and backtracks (0 disables; needs a position estimate)",
     )
     stall_distance_m: float = Field(0.05, gt=0.0, le=5.0)
+    give_up_after_stalls: int = Field(
+        6,
+        ge=0,
+        le=1000,
+        description="a robot stuck this many times within give_up_window_s (each time "
+        "driving but not moving, stall_window_s) is pressed against what the team cannot "
+        "get past: it stops driving for good (drive 0, steering straight) rather than push "
+        "into it again; 0 never gives up",
+    )
+    give_up_window_s: float = Field(60.0, gt=0.0, le=3600.0)
     turn_stall_window_s: float = Field(
         4.0,
         ge=0.0,

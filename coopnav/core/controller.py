@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -106,6 +107,8 @@ class RobotController:
         # When the scan's readings last changed, and the pose then (stuck-sensor watch).
         self._scan_changed: tuple[float, float, tuple[float, float] | None] | None = None
         self.range_stuck = False
+        self.gave_up = False  # stopped for good: the team cannot get past (stalls)
+        self._stalls: deque[float] = deque()
         self._scan_blank = True
         self._scan_fresh: tuple[float, float, tuple[float, float] | None] | None = None
 
@@ -208,13 +211,34 @@ class RobotController:
         )
         return seen, judged
 
+    def _count_stall(self, now_s: float) -> None:
+        """Stuck again: after ``give_up_after_stalls`` within ``give_up_window_s`` the team
+        cannot get past what holds it, and pushing on only presses it into an obstacle
+        again: this robot stops driving for good."""
+        cfg = self.cfg.backtrack
+        if not cfg.give_up_after_stalls or self.gave_up:
+            return
+        stalls = self._stalls
+        stalls.append(now_s)
+        while stalls and now_s - stalls[0] > cfg.give_up_window_s:
+            stalls.popleft()
+        if len(stalls) >= cfg.give_up_after_stalls:
+            self.gave_up = True
+            log.warning(
+                "robot %d: stuck %d times in %.0f s: the team cannot get past here; "
+                "stopping (drive 0) rather than pushing on",
+                self.robot_id,
+                len(stalls),
+                now_s - stalls[0],
+            )
+
     def _watch_range(self, perception: Perception, now_s: float) -> None:
         """A range sensor whose readings stay the same while the robot turns or moves is
         stuck (``sensing.range_stuck_after_s``): its scan no longer says where obstacles
         are. It is trusted again as soon as its readings change. (One stuck showing no
         return at all cannot be told from open space.)"""
         after = self.cfg.sensing.range_stuck_after_s
-        if after is None:
+        if not after:
             return
 
         def unchanged_while_moving(since: tuple[float, float, Any] | None) -> bool:
@@ -260,6 +284,8 @@ class RobotController:
         generation, so the team turns round with it. (Acting on every reading in the way
         made teams between two obstacles turn round and back every few rounds.) Outside
         an episode, so do the stall checks."""
+        if self.gave_up:
+            return  # stopped for good: it starts no episode of its own
         episodes = self.episodes
         active = episodes.active(now_s)
         if obstacle is not None and obstacle.too_close:
@@ -280,6 +306,7 @@ class RobotController:
             # Driving but not moving: pressed against something no working
             # sensor sees (a failed robot's side is blind). Back off.
             self._start_backtrack(now_s, -1)
+            self._count_stall(now_s)
         elif tolerant:
             assert self.theta_social_rad is not None
             if self.stall.turn_stalled(wrap(self.theta_social_rad - team_yaw), now_s):
@@ -352,6 +379,8 @@ class RobotController:
         command, error = self.motion.command(
             result.theta_social_rad, team_yaw, self.mounting.placement, state, episodes.direction
         )
+        if self.gave_up:
+            command = dataclasses.replace(command, steering_rad=0.0, drive_force_n=0.0)
         message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
         self._last_message = message
         return ControlOutput(

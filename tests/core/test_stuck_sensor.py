@@ -67,7 +67,7 @@ def test_a_sensor_that_stopped_delivering_scans_is_stuck_whatever_it_last_showed
 
 
 def test_the_watch_can_be_turned_off() -> None:
-    cfg = ControllerConfig.model_validate({"sensing": {"range_stuck_after_s": None}})
+    cfg = ControllerConfig.model_validate({"sensing": {"range_stuck_after_s": 0.0}})
     r = controller(cfg)
     run(r, [scan(1.0)] * 120, [0.002 * k for k in range(120)])
     assert not r.range_stuck
