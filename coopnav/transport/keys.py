@@ -91,7 +91,7 @@ def world_presence_key(team: str) -> str:
 
 
 def robot_id_of(key_expr: str) -> int | None:
-    """The robot number in ``coopnav/v1/<team>/robot/<id>/...`` (``None`` if not one)."""
+    """The robot number in ``coopnav/v2/<team>/robot/<id>/...`` (``None`` if not one)."""
     parts = key_expr.split("/")
     if len(parts) < 6 or parts[3] != "robot":
         return None

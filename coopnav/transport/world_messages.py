@@ -259,7 +259,7 @@ class ReportMessage(Strict):
 
 
 class EndMessage(Strict):
-    """The world server ended the run (``coopnav/v1/<team>/world/end``)."""
+    """The world server ended the run (``coopnav/v2/<team>/world/end``)."""
 
     v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
