@@ -234,9 +234,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     import time
 
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from sim_harness.bench import BENCHES, SCHEMES, execute, plan, summarise
     from sim_harness.bench_report import write_outputs
 
@@ -265,26 +262,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         for j in plan(b, scheme, args.seed, args.quick, config, selection, args.repeats, sizes)
     ]
     t0 = time.perf_counter()
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("[bold]bench"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[last]}"),
-        TimeElapsedColumn(),
-        console=console,
-        disable=args.json and not console.is_terminal,
-    ) as bar:
-        task = bar.add_task("bench", total=len(jobs), last="")
-
-        def done(row: dict[str, Any]) -> None:
-            r = row["result"]
-            bar.update(
-                task,
-                advance=1,
-                last=f"{row['key']}: {'reached' if r['reached'] else 'NOT reached'}",
-            )
-
+    bar, done = _bench_progress(args, len(jobs))
+    with bar:
         rows = execute(jobs, args.out, args.jobs, args.resume, on_done=done)
     wall = time.perf_counter() - t0
     summaries = {

@@ -158,6 +158,43 @@ class RobotHAL(abc.ABC):
     def _write(self, cmd: ActuatorCommand) -> None: ...
 
 
+class WrappedHAL(RobotHAL):
+    """A HAL in front of another (``inner``) that changes what it reads: the lifecycle,
+    the clock, the commands and the safe stop are the inner HAL's. Subclasses implement
+    ``_read`` (sensor noise, injected sensor faults)."""
+
+    def __init__(self, inner: RobotHAL) -> None:
+        super().__init__(inner.limits, inner.range_reach_m)
+        self.inner = inner
+
+    def configure(self) -> None:
+        self.inner.configure()
+        self.limits, self.range_reach_m = self.inner.limits, self.inner.range_reach_m
+        super().configure()
+
+    def activate(self) -> None:
+        self.inner.activate()
+        super().activate()
+
+    def deactivate(self) -> None:
+        super().deactivate()
+        self.inner.deactivate()
+
+    def close(self) -> None:
+        super().close()
+        self.inner.close()
+
+    def now_s(self) -> float:
+        return self.inner.now_s()
+
+    def _write(self, cmd: ActuatorCommand) -> None:
+        self.inner.write(cmd)
+
+    def safe_stop(self) -> None:
+        self.inner.safe_stop()
+        self.last_command = ActuatorCommand.stop()
+
+
 REFERENCE_LIMITS = ActuatorLimits(
     math.radians(REFERENCE_STEERING_LIMIT_DEG), REFERENCE_MAX_DRIVE_FORCE_N
 )

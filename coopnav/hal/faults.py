@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from coopnav.core.types import LightReading, RangeScan
-from coopnav.hal.base import ActuatorCommand, RobotHAL, SensorFrame
+from coopnav.hal.base import RobotHAL, SensorFrame, WrappedHAL
 
 
 class SensorFaults(BaseModel):
@@ -37,12 +37,11 @@ class SensorFaults(BaseModel):
     light_lost: float = Field(0.0, ge=0.0, le=1.0, description="a light reading is missing")
 
 
-class FaultyHAL(RobotHAL):
+class FaultyHAL(WrappedHAL):
     """Delegates to ``inner`` and corrupts its readings as ``faults`` says."""
 
     def __init__(self, inner: RobotHAL, faults: SensorFaults, seed: int) -> None:
-        super().__init__(inner.limits, inner.range_reach_m)
-        self.inner = inner
+        super().__init__(inner)
         self.faults = faults
         self._rng = np.random.default_rng(seed)
         self._scan_in: RangeScan | None = None
@@ -50,26 +49,6 @@ class FaultyHAL(RobotHAL):
         self._stuck: RangeScan | None = None
         self._light_in: LightReading | None = None
         self._light_out: LightReading | None = None
-
-    def configure(self) -> None:
-        self.inner.configure()
-        self.limits, self.range_reach_m = self.inner.limits, self.inner.range_reach_m
-        super().configure()
-
-    def activate(self) -> None:
-        self.inner.activate()
-        super().activate()
-
-    def deactivate(self) -> None:
-        super().deactivate()
-        self.inner.deactivate()
-
-    def close(self) -> None:
-        super().close()
-        self.inner.close()
-
-    def now_s(self) -> float:
-        return self.inner.now_s()
 
     def _corrupt(self, scan: RangeScan) -> RangeScan:
         f = self.faults
@@ -112,10 +91,3 @@ class FaultyHAL(RobotHAL):
             else:
                 self._light_out = light
         return SensorFrame(frame.stamp_s, out, self._light_out, frame.yaw_rad, frame.position_m)
-
-    def _write(self, cmd: ActuatorCommand) -> None:
-        self.inner.write(cmd)
-
-    def safe_stop(self) -> None:
-        self.inner.safe_stop()
-        self.last_command = ActuatorCommand.stop()

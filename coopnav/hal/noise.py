@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from coopnav.core.types import LightReading, RangeScan
-from coopnav.hal.base import ActuatorCommand, RobotHAL, SensorFrame
+from coopnav.hal.base import RobotHAL, SensorFrame, WrappedHAL
 
 
 class NoiseConfig(BaseModel):
@@ -22,7 +22,7 @@ class NoiseConfig(BaseModel):
     heading_std_deg: float = Field(0.5, ge=0.0)
 
 
-class NoisyHAL(RobotHAL):
+class NoisyHAL(WrappedHAL):
     """Delegates to ``inner`` and perturbs its readings.
 
     A reading that the inner sensor has not updated since the last read (a
@@ -34,8 +34,7 @@ class NoisyHAL(RobotHAL):
     _BLOCK = 1024
 
     def __init__(self, inner: RobotHAL, noise: NoiseConfig, seed: int) -> None:
-        super().__init__(inner.limits, inner.range_reach_m)
-        self.inner = inner
+        super().__init__(inner)
         self.noise = noise
         self._rng = np.random.default_rng(seed)
         self._z = self._rng.standard_normal(self._BLOCK)  # scalar draws, taken in order
@@ -51,26 +50,6 @@ class NoisyHAL(RobotHAL):
             self._zi = 0
         self._zi += 1
         return float(self._z[self._zi - 1])
-
-    def configure(self) -> None:
-        self.inner.configure()
-        self.limits, self.range_reach_m = self.inner.limits, self.inner.range_reach_m
-        super().configure()
-
-    def activate(self) -> None:
-        self.inner.activate()
-        super().activate()
-
-    def deactivate(self) -> None:
-        super().deactivate()
-        self.inner.deactivate()
-
-    def close(self) -> None:
-        super().close()
-        self.inner.close()
-
-    def now_s(self) -> float:
-        return self.inner.now_s()
 
     def _read(self) -> SensorFrame:
         f = self.inner.read()
@@ -98,10 +77,3 @@ class NoisyHAL(RobotHAL):
             yaw += math.radians(n.heading_std_deg) * self._normal()
         assert self._scan_out is not None
         return SensorFrame(f.stamp_s, self._scan_out, self._light_out, yaw, f.position_m)
-
-    def _write(self, cmd: ActuatorCommand) -> None:
-        self.inner.write(cmd)
-
-    def safe_stop(self) -> None:
-        self.inner.safe_stop()
-        self.last_command = ActuatorCommand.stop()
