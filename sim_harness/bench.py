@@ -384,15 +384,32 @@ def load_done(path: Path) -> dict[str, dict[str, Any]]:
     return done
 
 
+EXECUTORS = ("local", "dask")
+
+
 def execute(
     jobs: list[Job],
     out_dir: Path,
     n_jobs: int,
     resume: bool,
     on_done: Callable[[dict[str, Any]], None] | None = None,
+    executor: str = "local",
+    scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run the jobs (skipping finished ones with ``resume``); rows in plan order."""
+    """Run the jobs (skipping finished ones with ``resume``); rows in plan order.
+
+    ``executor``: ``local``, a pool of ``n_jobs`` processes on this machine; ``dask``,
+    tasks on a Dask distributed cluster (the scheduler at ``scheduler``, such as
+    ``tcp://host:8786``, or a local cluster of ``n_jobs`` single-threaded worker
+    processes when none is given). Each run is deterministic given its job, so the
+    rows do not depend on the executor; each is appended to ``runs.jsonl`` as it
+    finishes, whichever ran it."""
     import multiprocessing as mp
+
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
+    if scheduler is not None and executor != "dask":
+        raise ValueError("a scheduler address is for the dask executor")
 
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
@@ -412,7 +429,10 @@ def execute(
         for j in jobs:
             if j.key in done and on_done is not None:
                 on_done(done[j.key])
-        if n_jobs <= 1 or len(todo) <= 1:
+        if executor == "dask":
+            if todo:
+                _run_on_dask(todo, n_jobs, scheduler, keep)
+        elif n_jobs <= 1 or len(todo) <= 1:
             for j in todo:
                 keep(run_job(j))
         else:
@@ -421,6 +441,46 @@ def execute(
                 for row in pool.imap_unordered(run_job, todo):
                     keep(row)
     return [done[j.key] for j in jobs]
+
+
+def _run_on_dask(
+    jobs: list[Job],
+    n_jobs: int,
+    scheduler: str | None,
+    keep: Callable[[dict[str, Any]], None],
+) -> None:
+    """Each job a task on a Dask cluster; rows kept as the tasks finish. A task whose
+    worker dies is run again elsewhere by the scheduler (``distributed``'s
+    ``allowed-failures``)."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise ValueError("the dask executor needs Dask: pip install 'coopnav[cluster]'") from None
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO is per worker
+    cluster = None
+    try:
+        if scheduler is None:
+            cluster = LocalCluster(
+                n_workers=max(1, n_jobs),
+                threads_per_worker=1,  # pybullet: one simulation per process at a time
+                processes=True,
+                dashboard_address=None,
+            )
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout=10)
+            except OSError as exc:
+                raise ValueError(f"no Dask scheduler at {scheduler}: {exc}") from None
+        with client:
+            futures = [client.submit(run_job, j, key=f"coopnav-run-{j.key}") for j in jobs]
+            for fut in as_completed(futures):
+                keep(fut.result())
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 def fmt(x: Any, pct: bool = False, digits: int = 1) -> str:

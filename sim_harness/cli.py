@@ -234,7 +234,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     import time
 
-    from sim_harness.bench import BENCHES, SCHEMES, execute, plan, summarise
+    from sim_harness.bench import BENCHES, SCHEMES, plan, summarise
     from sim_harness.bench_report import write_outputs
 
     if args.bench == "faults":
@@ -264,7 +264,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     bar, done = _bench_progress(args, len(jobs))
     with bar:
-        rows = execute(jobs, args.out, args.jobs, args.resume, on_done=done)
+        rows = _execute(args, jobs, done)
     wall = time.perf_counter() - t0
     summaries = {
         label: {
@@ -310,6 +310,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _execute(args: argparse.Namespace, jobs: list, done: Callable[[dict[str, Any]], None]) -> list:
+    """``bench.execute`` with the command's executor options (a bad one is a user error)."""
+    from sim_harness.bench import execute
+
+    if args.scheduler is not None and args.executor != "dask":
+        raise UserError("--scheduler is for --executor dask")
+    try:
+        return execute(jobs, args.out, args.jobs, args.resume, done, args.executor, args.scheduler)
+    except ValueError as exc:
+        if "dask" in str(exc).lower() or "scheduler" in str(exc).lower():
+            raise UserError(str(exc)) from None
+        raise
+
+
 def _bench_progress(args: argparse.Namespace, total: int):
     """A progress bar on stderr (off with --json when stderr is not a terminal) and the
     callback that advances it with each finished run."""
@@ -343,7 +357,6 @@ def _bench_faults(args: argparse.Namespace) -> int:
     import time
 
     from sim_harness import faults_bench as fb
-    from sim_harness.bench import execute
 
     if args.jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {args.jobs}")
@@ -362,7 +375,7 @@ def _bench_faults(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     bar, done = _bench_progress(args, len(jobs))
     with bar:
-        rows = execute(jobs, args.out, args.jobs, args.resume, on_done=done)
+        rows = _execute(args, jobs, done)
     wall = time.perf_counter() - t0
     summary = fb.summarise(conds, rows)
     meta = {
@@ -700,6 +713,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="bench faults: only these conditions, comma-separated (e.g. loss-30,sensor-stuck)",
     )
     bench.add_argument("--jobs", type=int, default=1, help="parallel processes")
+    bench.add_argument(
+        "--executor",
+        choices=["local", "dask"],
+        default="local",
+        help="local: --jobs processes on this machine; dask: tasks on a Dask cluster "
+        "(--scheduler, or a local cluster of --jobs workers); docs/experiments.md",
+    )
+    bench.add_argument(
+        "--scheduler", help="the Dask scheduler's address, e.g. tcp://host:8786 (--executor dask)"
+    )
     bench.add_argument("--seed", type=int, default=1, help="chooses arenas and noise")
     bench.add_argument("--quick", action="store_true", help="a small version (tests, CI)")
     bench.add_argument(
