@@ -395,6 +395,7 @@ def execute(
     on_done: Callable[[dict[str, Any]], None] | None = None,
     executor: str = "local",
     scheduler: str | None = None,
+    stats: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Run the jobs (skipping finished ones with ``resume``); rows in plan order.
 
@@ -403,7 +404,8 @@ def execute(
     ``tcp://host:8786``, or a local cluster of ``n_jobs`` single-threaded worker
     processes when none is given). Each run is deterministic given its job, so the
     rows do not depend on the executor; each is appended to ``runs.jsonl`` as it
-    finishes, whichever ran it."""
+    finishes, whichever ran it. ``stats`` (if given) gets ``rerun``: the runs started
+    again because the worker running them died (dask)."""
     import multiprocessing as mp
 
     if executor not in EXECUTORS:
@@ -430,8 +432,9 @@ def execute(
             if j.key in done and on_done is not None:
                 on_done(done[j.key])
         if executor == "dask":
-            if todo:
-                _run_on_dask(todo, n_jobs, scheduler, keep)
+            rerun = _run_on_dask(todo, n_jobs, scheduler, keep) if todo else 0
+            if stats is not None:
+                stats["rerun"] = rerun
         elif n_jobs <= 1 or len(todo) <= 1:
             for j in todo:
                 keep(run_job(j))
@@ -448,10 +451,10 @@ def _run_on_dask(
     n_jobs: int,
     scheduler: str | None,
     keep: Callable[[dict[str, Any]], None],
-) -> None:
+) -> int:
     """Each job a task on a Dask cluster; rows kept as the tasks finish. A task whose
     worker dies is run again elsewhere by the scheduler (``distributed``'s
-    ``allowed-failures``)."""
+    ``allowed-failures``); how many were is returned."""
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -478,6 +481,14 @@ def _run_on_dask(
             futures = [client.submit(run_job, j, key=f"coopnav-run-{j.key}") for j in jobs]
             for fut in as_completed(futures):
                 keep(fut.result())
+            keys = {f.key for f in futures}
+            # The scheduler counts, per task, the workers that died while running it.
+            died = client.run_on_scheduler(
+                lambda dask_scheduler: {
+                    k: ts.suspicious for k, ts in dask_scheduler.tasks.items() if k in keys
+                }
+            )
+            return sum(died.values())
     finally:
         if cluster is not None:
             cluster.close()

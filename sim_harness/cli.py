@@ -263,8 +263,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     ]
     t0 = time.perf_counter()
     bar, done = _bench_progress(args, len(jobs))
+    run_stats: dict[str, Any] = {}
     with bar:
-        rows = _execute(args, jobs, done)
+        rows = _execute(args, jobs, done, run_stats)
     wall = time.perf_counter() - t0
     summaries = {
         label: {
@@ -292,6 +293,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "sizes": list(sizes) if sizes else None,
         "neighbour_selection": args.neighbour_selection,
         "jobs": args.jobs,
+        "executor": args.executor,
+        "rerun": run_stats.get("rerun", 0),
         "wall_time_s": wall,
         "runs": len(rows),
     }
@@ -303,21 +306,30 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(json.dumps({**primary, "by_column": summaries, "meta": meta}))
     else:
         print((args.out / "summary.md").read_text())
+        rerun = f" ({meta['rerun']} run again: their worker died)" if meta["rerun"] else ""
         print(
-            f"{len(rows)} runs in {wall:.0f} s; results in {args.out}/results.json, "
+            f"{len(rows)} runs in {wall:.0f} s{rerun}; results in {args.out}/results.json, "
             f"{len(figures)} figures in {args.out}/"
         )
     return 0
 
 
-def _execute(args: argparse.Namespace, jobs: list, done: Callable[[dict[str, Any]], None]) -> list:
-    """``bench.execute`` with the command's executor options (a bad one is a user error)."""
+def _execute(
+    args: argparse.Namespace,
+    jobs: list,
+    done: Callable[[dict[str, Any]], None],
+    stats: dict[str, Any] | None = None,
+) -> list:
+    """``bench.execute`` with the command's executor options (a bad one is a user error);
+    ``stats`` gets ``rerun`` (runs started again because their worker died)."""
     from sim_harness.bench import execute
 
     if args.scheduler is not None and args.executor != "dask":
         raise UserError("--scheduler is for --executor dask")
     try:
-        return execute(jobs, args.out, args.jobs, args.resume, done, args.executor, args.scheduler)
+        return execute(
+            jobs, args.out, args.jobs, args.resume, done, args.executor, args.scheduler, stats
+        )
     except ValueError as exc:
         if "dask" in str(exc).lower() or "scheduler" in str(exc).lower():
             raise UserError(str(exc)) from None
@@ -374,8 +386,9 @@ def _bench_faults(args: argparse.Namespace) -> int:
     jobs = fb.plan(conds, args.seed, args.quick)
     t0 = time.perf_counter()
     bar, done = _bench_progress(args, len(jobs))
+    run_stats: dict[str, Any] = {}
     with bar:
-        rows = _execute(args, jobs, done)
+        rows = _execute(args, jobs, done, run_stats)
     wall = time.perf_counter() - t0
     summary = fb.summarise(conds, rows)
     meta = {
@@ -383,6 +396,8 @@ def _bench_faults(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "quick": args.quick,
         "jobs": args.jobs,
+        "executor": args.executor,
+        "rerun": run_stats.get("rerun", 0),
         "wall_time_s": wall,
         "runs": len(rows),
     }

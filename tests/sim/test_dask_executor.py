@@ -63,3 +63,99 @@ def test_executor_options_are_checked(tmp_path: Path) -> None:
     assert p.returncode == 2 and "--executor dask" in p.stderr, p.stderr
     p = bench("--executor", "dask", "--scheduler", "tcp://127.0.0.1:9")
     assert p.returncode == 2 and "no Dask scheduler at tcp://127.0.0.1:9" in p.stderr, p.stderr
+
+
+def test_a_worker_killed_mid_bench_loses_only_its_run_which_is_run_again(tmp_path: Path) -> None:
+    """A real scheduler and two real workers (``dask scheduler``, ``dask worker``); one
+    worker is killed while it runs a task. The bench finishes every run and reports
+    the one run again."""
+    import os
+    import signal
+    import time
+
+    from distributed import Client
+
+    from sim_harness.processes import free_tcp_port
+
+    dask = str(Path(sys.executable).parent / "dask")
+    port = free_tcp_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [
+        subprocess.Popen(
+            [
+                dask,
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--dashboard-address",
+                ":0",
+                "--no-show",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [dask, "worker", address, "--nthreads", "1", "--no-dashboard"],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+            out = tmp_path / "bench"
+            bench = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "sim_harness.cli",
+                    "bench",
+                    "success",
+                    "--quick",
+                    "--negotiation",
+                    "paper",
+                    "--config",
+                    "defaults",
+                    "--executor",
+                    "dask",
+                    "--scheduler",
+                    address,
+                    "--out",
+                    str(out),
+                    "--json",
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+            )
+            # Once both workers run a task, kill the process of one of them.
+            end = time.monotonic() + 60
+            while time.monotonic() < end:
+                busy = [w for w, keys in client.processing().items() if keys]
+                if len(busy) == 2:
+                    break
+                time.sleep(0.05)
+            assert len(busy) == 2, client.processing()
+            pids = client.run(os.getpid)
+            os.kill(pids[busy[0]], signal.SIGKILL)
+            stdout, _ = bench.communicate(timeout=300)
+        assert bench.returncode == 0
+        result = json.loads(stdout.splitlines()[-1])
+        assert result["meta"]["rerun"] >= 1, result["meta"]
+        # Every run once: the defaults on the two goals.
+        lines = (out / "runs.jsonl").read_text().splitlines()
+        keys = {json.loads(ln)["key"] for ln in lines}
+        assert len(keys) == len(lines) == result["meta"]["runs"] == 2, keys
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
