@@ -30,6 +30,7 @@ bench: setup
 	$(PY) benchmarks/sim_speed.py
 	$(PY) benchmarks/transport_latency.py
 	$(PY) benchmarks/mavlink_path.py
+	$(PY) benchmarks/executor_scaling.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis
