@@ -387,6 +387,10 @@ def load_done(path: Path) -> dict[str, dict[str, Any]]:
 EXECUTORS = ("local", "dask")
 
 
+class ExecutorError(ValueError):
+    """An executor that cannot run: unknown, Dask missing, or no scheduler there."""
+
+
 def execute(
     jobs: list[Job],
     out_dir: Path,
@@ -409,9 +413,9 @@ def execute(
     import multiprocessing as mp
 
     if executor not in EXECUTORS:
-        raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
+        raise ExecutorError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
     if scheduler is not None and executor != "dask":
-        raise ValueError("a scheduler address is for the dask executor")
+        raise ExecutorError("a scheduler address is for the dask executor")
 
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
@@ -458,7 +462,9 @@ def _run_on_dask(
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise ValueError("the dask executor needs Dask: pip install 'coopnav[cluster]'") from None
+        raise ExecutorError(
+            "the dask executor needs Dask: pip install 'coopnav[cluster]'"
+        ) from None
     import logging
 
     logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO is per worker
@@ -476,7 +482,7 @@ def _run_on_dask(
             try:
                 client = Client(scheduler, timeout=10)
             except OSError as exc:
-                raise ValueError(f"no Dask scheduler at {scheduler}: {exc}") from None
+                raise ExecutorError(f"no Dask scheduler at {scheduler}: {exc}") from None
         with client:
             futures = [client.submit(run_job, j, key=f"coopnav-run-{j.key}") for j in jobs]
             for fut in as_completed(futures):

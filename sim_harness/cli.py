@@ -232,7 +232,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    import time
 
     from sim_harness.bench import BENCHES, SCHEMES, plan, summarise
     from sim_harness.bench_report import write_outputs
@@ -261,12 +260,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         for b in benches
         for j in plan(b, scheme, args.seed, args.quick, config, selection, args.repeats, sizes)
     ]
-    t0 = time.perf_counter()
-    bar, done = _bench_progress(args, len(jobs))
-    run_stats: dict[str, Any] = {}
-    with bar:
-        rows = _execute(args, jobs, done, run_stats)
-    wall = time.perf_counter() - t0
+    rows, wall, rerun = _run_jobs(args, jobs)
     summaries = {
         label: {
             b: summarise(
@@ -294,7 +288,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "neighbour_selection": args.neighbour_selection,
         "jobs": args.jobs,
         "executor": args.executor,
-        "rerun": run_stats.get("rerun", 0),
+        "rerun": rerun,
         "wall_time_s": wall,
         "runs": len(rows),
     }
@@ -314,26 +308,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _execute(
-    args: argparse.Namespace,
-    jobs: list,
-    done: Callable[[dict[str, Any]], None],
-    stats: dict[str, Any] | None = None,
-) -> list:
-    """``bench.execute`` with the command's executor options (a bad one is a user error);
-    ``stats`` gets ``rerun`` (runs started again because their worker died)."""
-    from sim_harness.bench import execute
+def _run_jobs(args: argparse.Namespace, jobs: list) -> tuple[list, float, int]:
+    """The jobs run with the command's executor options, under a progress bar: the rows,
+    the wall time and how many runs started again because their worker died. A bad
+    executor option is a user error."""
+    import time
+
+    from sim_harness.bench import ExecutorError, execute
 
     if args.scheduler is not None and args.executor != "dask":
         raise UserError("--scheduler is for --executor dask")
+    stats: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    bar, done = _bench_progress(args, len(jobs))
     try:
-        return execute(
-            jobs, args.out, args.jobs, args.resume, done, args.executor, args.scheduler, stats
-        )
-    except ValueError as exc:
-        if "dask" in str(exc).lower() or "scheduler" in str(exc).lower():
-            raise UserError(str(exc)) from None
-        raise
+        with bar:
+            rows = execute(
+                jobs, args.out, args.jobs, args.resume, done, args.executor, args.scheduler, stats
+            )
+    except ExecutorError as exc:
+        raise UserError(str(exc)) from None
+    return rows, time.perf_counter() - t0, stats.get("rerun", 0)
 
 
 def _bench_progress(args: argparse.Namespace, total: int):
@@ -366,7 +361,6 @@ def _bench_progress(args: argparse.Namespace, total: int):
 def _bench_faults(args: argparse.Namespace) -> int:
     """``bench faults``: the team under message loss, latency, sensor faults and failed
     robots (sim_harness.faults_bench)."""
-    import time
 
     from sim_harness import faults_bench as fb
 
@@ -384,12 +378,7 @@ def _bench_faults(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(f"--conditions: {exc}") from None
     jobs = fb.plan(conds, args.seed, args.quick)
-    t0 = time.perf_counter()
-    bar, done = _bench_progress(args, len(jobs))
-    run_stats: dict[str, Any] = {}
-    with bar:
-        rows = _execute(args, jobs, done, run_stats)
-    wall = time.perf_counter() - t0
+    rows, wall, rerun = _run_jobs(args, jobs)
     summary = fb.summarise(conds, rows)
     meta = {
         "bench": "faults",
@@ -397,7 +386,7 @@ def _bench_faults(args: argparse.Namespace) -> int:
         "quick": args.quick,
         "jobs": args.jobs,
         "executor": args.executor,
-        "rerun": run_stats.get("rerun", 0),
+        "rerun": rerun,
         "wall_time_s": wall,
         "runs": len(rows),
     }

@@ -76,6 +76,14 @@ MAX_CANDIDATES = 4  # incarnations that asked for one robot's frames, served at 
 CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long after
 
 
+# An agent's messages to the server, by the last part of their key.
+_AGENT_MESSAGES: dict[str, type[ActMessage] | type[ReportMessage] | type[JoinMessage]] = {
+    "act": ActMessage,
+    "report": ReportMessage,
+    "join": JoinMessage,
+}
+
+
 @dataclass
 class Served:
     """One robot the server serves, and what its agent last did."""
@@ -147,13 +155,15 @@ class WorldServer:
             self._cv.notify_all()
 
     def _on_agent_message(self, sample: zenoh.Sample) -> None:
+        """An agent's ``act``, ``report`` or ``join``: checked, decoded and queued."""
         data = self._payload(sample)
         if data is None:
             return
         key_expr = str(sample.key_expr)
-        model: type[ActMessage] | type[ReportMessage] = (
-            ActMessage if key_expr.endswith("/act") else ReportMessage
-        )
+        kind = key_expr.rsplit("/", 1)[-1]
+        model = _AGENT_MESSAGES.get(kind)
+        if model is None:
+            return  # not a key the server subscribed to for this
         try:
             msg = decode_world(data, model)
         except MessageError as exc:
@@ -162,21 +172,7 @@ class WorldServer:
         if msg.team != self.team or msg.robot_id != keys.robot_id_of(key_expr):
             self._queue("drop", "key_mismatch")
             return
-        self._queue("act" if model is ActMessage else "report", msg)
-
-    def _on_join(self, sample: zenoh.Sample) -> None:
-        data = self._payload(sample)
-        if data is None:
-            return
-        try:
-            msg = decode_world(data, JoinMessage)
-        except MessageError as exc:
-            self._queue("drop", exc.reason)
-            return
-        if msg.team != self.team or msg.robot_id != keys.robot_id_of(str(sample.key_expr)):
-            self._queue("drop", "key_mismatch")
-            return
-        self._queue("join", msg)
+        self._queue(kind, msg)
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         who = keys.presence_of(str(sample.key_expr))
@@ -206,12 +202,13 @@ class WorldServer:
             self.faults.append(f"robot {k} at t={self.world.t_s:.2f}s: {why}")
             log.warning("robot %d is a failed robot: %s", k, why)
 
-    def _take(self, msg: ActMessage | ReportMessage, last_tick: int) -> Served | None:
+    def _take(self, msg: ActMessage | ReportMessage) -> Served | None:
         """The served robot ``msg`` answers for, or ``None`` with the drop counted."""
         s = self.served.get(msg.robot_id)
         if s is None:
             self.dropped["not_served"] += 1
             return None
+        last_tick = s.act_tick if isinstance(msg, ActMessage) else s.report_tick
         if msg.run != self.run_id:
             self.dropped["wrong_run"] += 1  # another run's answer (a replay)
             return None
@@ -261,8 +258,7 @@ class WorldServer:
             elif kind == "join":
                 self._take_join(item)
             elif kind == "act":
-                s = self.served.get(item.robot_id)
-                s = self._take(item, s.act_tick if s is not None else -1)
+                s = self._take(item)
                 if s is None:
                     continue
                 s.act_tick = item.tick
@@ -274,8 +270,7 @@ class WorldServer:
                 s.last_answer_wall_s = time.monotonic()
                 s.left_wall_s = None
             else:  # report
-                s = self.served.get(item.robot_id)
-                s = self._take(item, s.report_tick if s is not None else -1)
+                s = self._take(item)
                 if s is None:
                     continue
                 s.report, s.report_tick, s.bus = item.report, item.tick, item.bus
@@ -401,7 +396,7 @@ class WorldServer:
             s.liveliness().declare_token(keys.world_presence_key(team)),
             s.declare_subscriber(keys.act_wildcard(team), self._on_agent_message),
             s.declare_subscriber(keys.report_wildcard(team), self._on_agent_message),
-            s.declare_subscriber(keys.join_wildcard(team), self._on_join),
+            s.declare_subscriber(keys.join_wildcard(team), self._on_agent_message),
             s.liveliness().declare_subscriber(
                 keys.agent_presence_wildcard(team), self._on_presence, history=True
             ),
