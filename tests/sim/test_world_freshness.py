@@ -43,9 +43,12 @@ def test_an_agent_slower_to_answer_than_the_frames_last_is_still_served(tmp_path
         try:
             while True:
                 link.actuate(0, ActuatorCommand(0.0, 5.0))
-                link.report(REPORT)
                 if len(ticks) == 5:
-                    link.actuate(0, ActuatorCommand(0.0, 5.0))  # the same tick again
+                    # The same tick's command again, before the report that lets the world
+                    # step (after it, the command would be late rather than a repeat).
+                    link.actuate(0, ActuatorCommand(0.0, 5.0))
+                    time.sleep(0.05)  # both commands are in before the report (another key)
+                link.report(REPORT)
                 link.sense(0)
                 ticks.append(link.tick)
         except RunEnded:
