@@ -1,10 +1,10 @@
 """The paper's four experiments as one rerunnable command (``coopnav-sim bench``).
 
 Every run is independent and deterministic given its parameters, so the runs
-go to a process pool in any order and the results do not depend on the job
-count. Each finished run is appended to ``runs.jsonl`` in the output folder;
-``--resume`` skips the runs already there, so an interrupted bench loses
-nothing it finished.
+go to a process pool or a Dask cluster (sim_harness.executor) in any order and
+the results do not depend on the executor or the job count. Each finished run
+is appended to ``runs.jsonl`` in the output folder; ``--resume`` skips the runs
+already there, so an interrupted bench loses nothing it finished.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from typing import Any
 
 from coopnav.core import ControllerConfig
 from sim_harness.arena import Arena, Goal, Light, Obstacle, Pose, random_arena
+from sim_harness.executor import Runner
 from sim_harness.metrics import mean_or_none
 
 BENCHES = ("success", "scalability", "robustness", "convergence")
@@ -57,6 +58,9 @@ class Job:
     jitter_ticks: int = 0
     sensor: str = ""
     condition: str = ""
+    # Configuration fields replaced for this run (``coopnav-sim sweep`` and ``tune``): a
+    # JSON object of dotted field names and values, keys sorted ("" = none).
+    overrides: str = ""
 
     @property
     def key(self) -> str:
@@ -65,6 +69,9 @@ class Job:
             variant += f"+{self.selection}"
         if self.condition:
             variant += f"+{self.condition}"
+        if self.overrides:
+            fields = json.loads(self.overrides)
+            variant += "+[" + ",".join(f"{k}={json.dumps(v)}" for k, v in fields.items()) + "]"
         return (
             f"{self.bench}/{self.scheme}{variant}/{self.arena}/g{self.goal}/n{self.robots}"
             f"/f{self.fail}/s{self.seed}"
@@ -209,7 +216,7 @@ def run_job(job: Job) -> dict[str, Any]:
     """Run one job in this process; returns a JSON-able result row."""
     import tempfile
 
-    from coopnav.core.config import load_config
+    from coopnav.core.config import load_config, with_overrides
     from sim_harness.metrics import step_series
     from sim_harness.record import load_record
     from sim_harness.run import RunSpec, run_team
@@ -219,6 +226,8 @@ def run_job(job: Job) -> dict[str, Any]:
     if job.selection:
         negotiation["neighbour_selection"] = job.selection
     cfg = cfg.with_negotiation(**negotiation)
+    if job.overrides:
+        cfg = with_overrides(cfg, json.loads(job.overrides), source=f"run {job.key}")
     arena = arena_for(job.arena)
     row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
     faults = {}
@@ -384,13 +393,6 @@ def load_done(path: Path) -> dict[str, dict[str, Any]]:
     return done
 
 
-EXECUTORS = ("local", "dask")
-
-
-class ExecutorError(ValueError):
-    """An executor that cannot run: unknown, Dask missing, or no scheduler there."""
-
-
 def execute(
     jobs: list[Job],
     out_dir: Path,
@@ -400,104 +402,45 @@ def execute(
     executor: str = "local",
     scheduler: str | None = None,
     stats: dict[str, Any] | None = None,
+    runner: Runner | None = None,
 ) -> list[dict[str, Any]]:
     """Run the jobs (skipping finished ones with ``resume``); rows in plan order.
 
-    ``executor``: ``local``, a pool of ``n_jobs`` processes on this machine; ``dask``,
-    tasks on a Dask distributed cluster (the scheduler at ``scheduler``, such as
-    ``tcp://host:8786``, or a local cluster of ``n_jobs`` single-threaded worker
-    processes when none is given). Each run is deterministic given its job, so the
-    rows do not depend on the executor; each is appended to ``runs.jsonl`` as it
-    finishes, whichever ran it. ``stats`` (if given) gets ``rerun``: the runs started
-    again because the worker running them died (dask)."""
-    import multiprocessing as mp
-
-    if executor not in EXECUTORS:
-        raise ExecutorError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
-    if scheduler is not None and executor != "dask":
-        raise ExecutorError("a scheduler address is for the dask executor")
-
+    The runs go to ``runner`` if given (kept open by the caller for several batches),
+    else to a runner of ``executor`` (``local`` or ``dask``, sim_harness.executor) with
+    ``n_jobs`` workers and the Dask ``scheduler``, closed at the end. Each row is
+    appended to ``runs.jsonl`` as it finishes, whichever ran it. ``stats`` (if given)
+    gets ``rerun``: the runs started again because the worker running them died."""
+    own = runner is None
+    if runner is None:
+        runner = Runner(executor, n_jobs, scheduler)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
     done = load_done(log) if resume else {}
     if not resume and log.exists():
         log.unlink()
     todo = [j for j in jobs if j.key not in done]
-    with log.open("a") as f:
-
-        def keep(row: dict[str, Any]) -> None:
-            done[row["key"]] = row
-            f.write(json.dumps(row) + "\n")
-            f.flush()
-            if on_done is not None:
-                on_done(row)
-
-        for j in jobs:
-            if j.key in done and on_done is not None:
-                on_done(done[j.key])
-        if executor == "dask":
-            rerun = _run_on_dask(todo, n_jobs, scheduler, keep) if todo else 0
-            if stats is not None:
-                stats["rerun"] = rerun
-        elif n_jobs <= 1 or len(todo) <= 1:
-            for j in todo:
-                keep(run_job(j))
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(min(n_jobs, len(todo)), maxtasksperchild=8) as pool:
-                for row in pool.imap_unordered(run_job, todo):
-                    keep(row)
-    return [done[j.key] for j in jobs]
-
-
-def _run_on_dask(
-    jobs: list[Job],
-    n_jobs: int,
-    scheduler: str | None,
-    keep: Callable[[dict[str, Any]], None],
-) -> int:
-    """Each job a task on a Dask cluster; rows kept as the tasks finish. A task whose
-    worker dies is run again elsewhere by the scheduler (``distributed``'s
-    ``allowed-failures``); how many were is returned."""
+    rerun_before = runner.rerun
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise ExecutorError(
-            "the dask executor needs Dask: pip install 'coopnav[cluster]'"
-        ) from None
-    import logging
+        with log.open("a") as f:
 
-    logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO is per worker
-    cluster = None
-    try:
-        if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=max(1, n_jobs),
-                threads_per_worker=1,  # pybullet: one simulation per process at a time
-                processes=True,
-                dashboard_address=None,
-            )
-            client = Client(cluster)
-        else:
-            try:
-                client = Client(scheduler, timeout=10)
-            except OSError as exc:
-                raise ExecutorError(f"no Dask scheduler at {scheduler}: {exc}") from None
-        with client:
-            futures = [client.submit(run_job, j, key=f"coopnav-run-{j.key}") for j in jobs]
-            for fut in as_completed(futures):
-                keep(fut.result())
-            keys = {f.key for f in futures}
-            # The scheduler counts, per task, the workers that died while running it.
-            died = client.run_on_scheduler(
-                lambda dask_scheduler: {
-                    k: ts.suspicious for k, ts in dask_scheduler.tasks.items() if k in keys
-                }
-            )
-            return sum(died.values())
+            def keep(row: dict[str, Any]) -> None:
+                done[row["key"]] = row
+                f.write(json.dumps(row) + "\n")
+                f.flush()
+                if on_done is not None:
+                    on_done(row)
+
+            for j in jobs:
+                if j.key in done and on_done is not None:
+                    on_done(done[j.key])
+            runner.run(todo, keep)
     finally:
-        if cluster is not None:
-            cluster.close()
+        if own:
+            runner.close()
+    if stats is not None:
+        stats["rerun"] = stats.get("rerun", 0) + runner.rerun - rerun_before
+    return [done[j.key] for j in jobs]
 
 
 def fmt(x: Any, pct: bool = False, digits: int = 1) -> str:

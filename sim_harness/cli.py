@@ -18,6 +18,7 @@ exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import signal
@@ -30,13 +31,10 @@ from typing import Any
 
 from coopnav.core.config import ConfigError, ControllerConfig, load_config
 from coopnav.transport.zenoh_session import add_zenoh_options
+from sim_harness.errors import UserError
 
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
 SIM_EXTRA = frozenset({"pybullet", "matplotlib", "mcap", "rich"})
-
-
-class UserError(Exception):
-    """Reported without a traceback, exit status 2."""
 
 
 def _progress_bar(enabled: bool):
@@ -312,29 +310,52 @@ def _run_jobs(args: argparse.Namespace, jobs: list) -> tuple[list, float, int]:
     """The jobs run with the command's executor options, under a progress bar: the rows,
     the wall time and how many runs started again because their worker died. A bad
     executor option is a user error."""
-    import time
+    from sim_harness.bench import execute
 
-    from sim_harness.bench import ExecutorError, execute
+    t0 = time.perf_counter()
+    with _runner(args, jobs) as runner:
+        stats: dict[str, Any] = {}
+        bar, done = _bench_progress(args, len(jobs))
+        with _executor_errors(), bar:
+            rows = execute(jobs, args.out, args.jobs, args.resume, done, stats=stats, runner=runner)
+    return rows, time.perf_counter() - t0, stats.get("rerun", 0)
+
+
+def _runner(args: argparse.Namespace, jobs: list):  # -> sim_harness.executor.Runner
+    """The command's executor (``--executor``, ``--jobs``, ``--scheduler``), its cluster
+    already starting in the background when there are runs to do. A bad option is a
+    user error."""
+    from sim_harness.bench import load_done
+    from sim_harness.executor import Runner
 
     if args.scheduler is not None and args.executor != "dask":
         raise UserError("--scheduler is for --executor dask")
-    stats: dict[str, Any] = {}
-    t0 = time.perf_counter()
-    bar, done = _bench_progress(args, len(jobs))
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be at least 1, got {args.jobs}")
+    with _executor_errors():
+        runner = Runner(args.executor, args.jobs, args.scheduler)
+        done = load_done(args.out / "runs.jsonl") if args.resume else {}
+        if any(j.key not in done for j in jobs):
+            runner.start()
+    return runner
+
+
+@contextlib.contextmanager
+def _executor_errors():
+    """An executor that cannot run (Dask missing, no scheduler) is a user error."""
+    from sim_harness.executor import ExecutorError
+
     try:
-        with bar:
-            rows = execute(
-                jobs, args.out, args.jobs, args.resume, done, args.executor, args.scheduler, stats
-            )
+        yield
     except ExecutorError as exc:
         raise UserError(str(exc)) from None
-    return rows, time.perf_counter() - t0, stats.get("rerun", 0)
 
 
 def _bench_progress(args: argparse.Namespace, total: int):
     """A progress bar on stderr (off with --json when stderr is not a terminal) and the
     callback that advances it with each finished run."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     console = Console(stderr=True)
@@ -351,9 +372,9 @@ def _bench_progress(args: argparse.Namespace, total: int):
 
     def done(row: dict[str, Any]) -> None:
         r = row["result"]
-        bar.update(
-            task, advance=1, last=f"{row['key']}: {'reached' if r['reached'] else 'NOT reached'}"
-        )
+        outcome = "reached" if r["reached"] else "NOT reached"
+        # A sweep's key holds its setting in brackets, which rich would take for markup.
+        bar.update(task, advance=1, last=f"{escape(row['key'])}: {outcome}")
 
     return bar, done
 

@@ -116,8 +116,8 @@ def test_core_imports_no_io_library() -> None:
     """coopnav/core: its own imports are pure (the standard library's computing modules,
     numpy, pydantic, itself), and importing it loads none of the I/O libraries."""
     allowed = {
-        "__future__", "abc", "collections", "dataclasses", "enum", "functools", "itertools",
-        "json", "logging", "math", "tomllib", "typing", "pathlib", "numpy", "pydantic",
+        "__future__", "abc", "collections", "dataclasses", "difflib", "enum", "functools",
+        "itertools", "json", "logging", "math", "tomllib", "typing", "pathlib", "numpy", "pydantic",
         "pydantic_core", "coopnav",
     }  # fmt: skip
     core = Path(coopnav.__file__).parent / "core"
