@@ -7,8 +7,11 @@
     coopnav-sim world --robots N --team T [--arena FILE | --arena-seed N] [--goal K]
                       [--lockstep | --realtime] [--zenoh-config FILE] [--out DIR] [--json]
     coopnav-sim replay RECORD [--tolerance-m X] [--json]
-    coopnav-sim bench {success,scalability,robustness,convergence,all} [--jobs N] [--seed S]
-                      [--quick] [--negotiation LIST] [--resume] [--out DIR] [--json]
+    coopnav-sim bench {success,scalability,robustness,convergence,all,faults} [--jobs N]
+                      [--executor local|dask] [--scheduler ADDRESS] [--seed S] [--quick]
+                      [--negotiation LIST] [--resume] [--out DIR] [--json]
+    coopnav-sim sweep --param FIELD=VALUES ... [--experiment E] [--executor ...] --out DIR
+    coopnav-sim tune --param FIELD=RANGE ... --trials N [--storage URL] [--executor ...]
 
 User errors (a malformed arena or config file, an impossible option) are
 reported as ``error: ...`` naming the file, the field and the problem, with
@@ -34,7 +37,7 @@ from coopnav.transport.zenoh_session import add_zenoh_options
 from sim_harness.errors import UserError
 
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
-SIM_EXTRA = frozenset({"pybullet", "matplotlib", "mcap", "rich"})
+SIM_EXTRA = frozenset({"pybullet", "matplotlib", "mcap", "rich", "tomli_w"})
 
 
 def _progress_bar(enabled: bool):
@@ -783,6 +786,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", type=Path, default=Path("out/bench"))
     bench.add_argument("--json", action="store_true", help="print the summaries as one JSON line")
     bench.set_defaults(func=cmd_bench)
+    from sim_harness.search_cli import add_commands
+
+    add_commands(sub)
     return ap
 
 

@@ -1,0 +1,481 @@
+"""Parameter sweeps (``coopnav-sim sweep``) and what they share with tuning
+(``coopnav-sim tune``, sim_harness.tune): the ``--param`` syntax, validated
+against the controller's configuration model before anything runs; the runs of
+one setting of the parameters (an experiment's bench, its configuration
+overridden); the objective; the outputs.
+
+A sweep is a grid: every combination of the parameters' values, each run as the
+chosen experiment's bench. All the grid's runs go to the executor at once, are
+kept in ``runs.jsonl`` as they finish (``--resume`` skips those already there),
+and are summarised per setting: a Markdown table, a heat map (two parameters) or
+line plots (one; for more, each parameter's mean over the others), and the best
+setting written as a ready configuration file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from coopnav.core.config import (
+    ConfigError,
+    ControllerConfig,
+    field_value,
+    load_config,
+    with_overrides,
+)
+from sim_harness.bench import BENCHES, Job, fmt, plan, summarise
+
+# The metrics of each experiment's summary a sweep can show or optimise.
+METRICS: dict[str, tuple[str, ...]] = {
+    "success": (
+        "collision_free_rate",
+        "minor_or_better_rate",
+        "minor_only_rate",
+        "failed_rate",
+        "reached_rate",
+        "completion_time_mean_s",
+        "collisions_major",
+        "collisions_minor",
+    ),
+    "scalability": ("completed_rate", "collisions_major", "collisions_minor"),
+    "robustness": (
+        "completed_rate",
+        "max_failed_survived",
+        "collisions_major",
+        "collisions_minor",
+    ),
+    "convergence": (
+        "cooperation",
+        "convergence_error_deg",
+        "convergence_error_max_deg",
+        "cooperation_whole_run",
+        "completed_rate",
+        "collisions_major",
+    ),
+}
+# What the table and the figure show by default, besides the objective.
+DEFAULT_METRICS: dict[str, tuple[str, ...]] = {
+    "success": ("collision_free_rate", "minor_or_better_rate", "completion_time_mean_s"),
+    "scalability": ("completed_rate", "collisions_major"),
+    "robustness": ("completed_rate", "collisions_major"),
+    "convergence": ("cooperation", "convergence_error_deg"),
+}
+RATES = {m for ms in METRICS.values() for m in ms if m.endswith("_rate") or m == "cooperation"}
+MAX_POINTS = 10_000  # a grid larger than this is a typo, not a plan
+
+
+class ParamError(ValueError):
+    """A ``--param`` (or another sweep option) that cannot be used; the message names it."""
+
+
+# -- --param ------------------------------------------------------------------------------
+
+
+def split_values(text: str) -> list[str]:
+    """``a,b,[1,2],"x,y"`` -> ``["a", "b", "[1,2]", '"x,y"']``: commas inside brackets or
+    quotes do not split."""
+    out, depth, quote, cur = [], 0, "", []
+    for ch in text:
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+            continue
+        cur.append(ch)
+    out.append("".join(cur).strip())
+    return out
+
+
+def parse_value(token: str) -> Any:
+    """A value as JSON (numbers, true/false, lists, quoted strings), else the text itself."""
+    try:
+        return json.loads(token)
+    except json.JSONDecodeError:
+        return token
+
+
+def parse_number(token: str, what: str, spec: str) -> float:
+    try:
+        x = float(token)
+    except ValueError:
+        raise ParamError(f"--param {spec}: {what} {token!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ParamError(f"--param {spec}: {what} must be finite, got {token!r}")
+    return x
+
+
+def split_spec(spec: str, base: ControllerConfig) -> tuple[str, str, Any]:
+    """``PATH=VALUES`` -> (path, values text, the field's current value)."""
+    path, eq, values = spec.partition("=")
+    path = path.strip()
+    if not eq or not values.strip():
+        raise ParamError(
+            f"--param {spec!r}: give FIELD=VALUES, e.g. negotiation.beta=0.02,0.05 or "
+            "negotiation.gamma=0.1:0.5:5"
+        )
+    try:
+        current = field_value(base, path)
+    except ConfigError as exc:
+        raise ParamError(f"--param {spec}: {exc}") from None
+    return path, values.strip(), current
+
+
+def is_int_field(current: Any) -> bool:
+    return isinstance(current, int) and not isinstance(current, bool)
+
+
+def _clean(x: float) -> float:
+    """0.30000000000000004 -> 0.3: grid points as a person would write them."""
+    return float(f"{x:.12g}")
+
+
+@dataclass(frozen=True)
+class GridParam:
+    """One swept field and its values."""
+
+    path: str
+    values: tuple[Any, ...]
+
+
+def parse_grid_param(spec: str, base: ControllerConfig) -> GridParam:
+    """``PATH=V1,V2,...`` (values as JSON, else text) or ``PATH=LO:HI:N[:log]`` (N evenly
+    or, with ``log``, geometrically spaced points from LO to HI; an integer field's
+    points are rounded and repeats dropped). Each value is checked against the model."""
+    path, text, current = split_spec(spec, base)
+    parts = text.split(":")
+    if len(parts) in (3, 4) and "," not in text and not text.startswith(("[", '"')):
+        lo, hi = parse_number(parts[0], "LO", spec), parse_number(parts[1], "HI", spec)
+        try:
+            n = int(parts[2])
+        except ValueError:
+            raise ParamError(f"--param {spec}: N {parts[2]!r} is not a whole number") from None
+        log = len(parts) == 4
+        if log and parts[3] != "log":
+            raise ParamError(f"--param {spec}: the 4th part may only be 'log', got {parts[3]!r}")
+        if n < 2:
+            raise ParamError(f"--param {spec}: LO:HI:N needs N >= 2 points, got {n}")
+        if hi <= lo:
+            raise ParamError(f"--param {spec}: HI ({hi:g}) must be greater than LO ({lo:g})")
+        if log and lo <= 0:
+            raise ParamError(f"--param {spec}: a log range needs LO > 0, got {lo:g}")
+        if log:
+            pts = [lo * (hi / lo) ** (k / (n - 1)) for k in range(n)]
+        else:
+            pts = [lo + (hi - lo) * k / (n - 1) for k in range(n)]
+        values: list[Any] = (
+            list(dict.fromkeys(round(p) for p in pts))
+            if is_int_field(current)
+            else [_clean(p) for p in pts]
+        )
+    else:
+        values = [parse_value(t) for t in split_values(text)]
+        if any(t == "" for t in split_values(text)):
+            raise ParamError(f"--param {spec}: an empty value in the list")
+        if len(set(map(json.dumps, values))) != len(values):
+            raise ParamError(f"--param {spec}: a value given twice")
+    for v in values:
+        check_value(base, path, v, spec)
+    return GridParam(path, tuple(values))
+
+
+def check_value(base: ControllerConfig, path: str, value: Any, spec: str) -> None:
+    """A value the field itself refuses (its type, its bounds) is an error of ``spec``;
+    a rule between fields (d_safe_m below d_max_m) is for the whole setting to meet,
+    with the other parameters' values (``grid``)."""
+    try:
+        with_overrides(base, {path: value}, source=f"--param {spec}")
+    except ConfigError as exc:
+        # The message's lines are "source: field.path: problem" (format_validation_error).
+        mine = [ln for ln in str(exc).splitlines() if f": {path}: " in ln]
+        if mine:
+            raise ParamError("\n".join(mine)) from None
+
+
+def _check(base: ControllerConfig, overrides: Mapping[str, Any], spec: str) -> ControllerConfig:
+    try:
+        return with_overrides(base, overrides, source=f"--param {spec}")
+    except ConfigError as exc:
+        raise ParamError(str(exc)) from None
+
+
+def grid(params: Sequence[GridParam], base: ControllerConfig) -> list[dict[str, Any]]:
+    """Every combination of the parameters' values (the first parameter varies slowest),
+    each checked as a whole configuration (e.g. d_safe_m below d_max_m)."""
+    paths = [p.path for p in params]
+    if len(set(paths)) != len(paths):
+        dup = next(p for p in paths if paths.count(p) > 1)
+        raise ParamError(f"--param {dup} given twice: give all its values in one --param")
+    size = math.prod(len(p.values) for p in params)
+    if size > MAX_POINTS:
+        raise ParamError(f"the grid has {size} settings; at most {MAX_POINTS}")
+    points = [
+        dict(zip(paths, vals, strict=True))
+        for vals in itertools.product(*(p.values for p in params))
+    ]
+    for pt in points:
+        _check(base, pt, label(pt))  # the rules between fields
+    return points
+
+
+# -- the runs of one setting --------------------------------------------------------------
+
+
+def label(point: Mapping[str, Any]) -> str:
+    """``negotiation.beta=0.05,negotiation.gamma=0.2``: a setting, in tables and files."""
+    return ",".join(f"{k}={_show(v)}" for k, v in point.items())
+
+
+def _show(v: Any) -> str:
+    return v if isinstance(v, str) else json.dumps(v)
+
+
+def cell(v: Any) -> str:
+    """A value in a table: a tuner's float to 4 significant digits (files keep it whole)."""
+    return f"{v:.4g}" if isinstance(v, float) else _show(v)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """What each setting runs: one bench of the paper's protocol on a base configuration."""
+
+    bench: str = "success"
+    seed: int = 1
+    quick: bool = False
+    config: str = ""  # the base configuration file ("" = the defaults)
+    repeats: int | None = None
+    sizes: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.bench not in BENCHES:
+            raise ParamError(f"--experiment {self.bench!r}: choose from {', '.join(BENCHES)}")
+
+    def base(self) -> ControllerConfig:
+        return load_config(self.config) if self.config else ControllerConfig()
+
+    def jobs(self, point: Mapping[str, Any]) -> list[Job]:
+        """The bench's runs with the configuration overridden by ``point``."""
+        cfg = with_overrides(self.base(), point, source=label(point))
+        overrides = json.dumps(dict(point), sort_keys=True) if point else ""
+        return [
+            dataclasses.replace(j, overrides=overrides)
+            for j in plan(
+                self.bench,
+                cfg.negotiation.scheme,
+                self.seed,
+                self.quick,
+                self.config,
+                repeats=self.repeats,
+                sizes=self.sizes,
+            )
+        ]
+
+
+# -- the objective ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Objective:
+    """What the best setting maximises. ``score``: per run, 1 if the team reached the
+    goal, less ``penalty_major`` if it collided hard (a major collision) or else less
+    ``penalty_minor`` if it only grazed (minor collisions), averaged over the runs; or
+    ``max:METRIC`` / ``min:METRIC``, one of the experiment's summary metrics."""
+
+    spec: str = "score"
+    penalty_major: float = 1.0
+    penalty_minor: float = 0.25
+
+    def check(self, bench: str) -> None:
+        if not (math.isfinite(self.penalty_major) and self.penalty_major >= 0):
+            raise ParamError(f"--penalty-major must be >= 0, got {self.penalty_major}")
+        if not (math.isfinite(self.penalty_minor) and self.penalty_minor >= 0):
+            raise ParamError(f"--penalty-minor must be >= 0, got {self.penalty_minor}")
+        if self.spec == "score":
+            return
+        sense, _, metric = self.spec.partition(":")
+        if sense not in ("max", "min") or metric not in METRICS[bench]:
+            raise ParamError(
+                f"--objective {self.spec!r}: give 'score', or max:METRIC or min:METRIC with "
+                f"a metric of {bench}: {', '.join(METRICS[bench])}"
+            )
+
+    @property
+    def name(self) -> str:
+        return self.spec.partition(":")[2] if ":" in self.spec else "score"
+
+    def value(self, bench: str, rows: Sequence[dict[str, Any]]) -> float | None:
+        """The objective to maximise (a minimised metric with its sign turned), or None
+        when the metric is undefined (e.g. no run reached the goal to time)."""
+        if self.spec == "score":
+            return score(rows, self.penalty_major, self.penalty_minor)
+        sense, _, metric = self.spec.partition(":")
+        v = summarise(bench, list(rows)).get(metric)
+        if v is None:
+            return None
+        return float(v) if sense == "max" else -float(v)
+
+    def shown(self, value: float | None) -> float | None:
+        """The objective as the metric reads (the sign of a minimised one turned back)."""
+        if value is None or not self.spec.startswith("min:"):
+            return value
+        return -value
+
+
+def score(rows: Sequence[dict[str, Any]], penalty_major: float, penalty_minor: float) -> float:
+    total = 0.0
+    for r in rows:
+        res = r["result"]
+        total += 1.0 if res["reached"] else 0.0
+        if res["collisions"]["major"] > 0:
+            total -= penalty_major
+        elif res["collisions"]["minor"] > 0:
+            total -= penalty_minor
+    return total / len(rows) if rows else float("nan")
+
+
+# -- outputs ------------------------------------------------------------------------------
+
+
+def evaluate(
+    experiment: Experiment,
+    objective: Objective,
+    points: Sequence[Mapping[str, Any]],
+    rows: Sequence[dict[str, Any]],
+) -> list[dict[str, Any]]:
+    """Per setting: its overrides, runs, objective and summary (rows matched by key)."""
+    by_key = {r["key"]: r for r in rows}
+    out = []
+    for pt in points:
+        mine = [by_key[j.key] for j in experiment.jobs(pt)]
+        out.append(
+            {
+                "overrides": dict(pt),
+                "runs": len(mine),
+                "objective": objective.value(experiment.bench, mine),
+                "summary": summarise(experiment.bench, mine),
+            }
+        )
+    return out
+
+
+def best_of(results: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """The setting with the highest objective (the first in grid order on a tie)."""
+    scored = [r for r in results if r["objective"] is not None and not math.isnan(r["objective"])]
+    return max(scored, key=lambda r: r["objective"]) if scored else None
+
+
+def write_config(config: ControllerConfig, path: Path, header: Sequence[str] = ()) -> None:
+    """A configuration as a TOML file that ``--config`` reads back as the same
+    configuration (unset optional fields are left out: TOML has no null)."""
+    import tomli_w
+
+    text = tomli_w.dumps(config.model_dump(mode="json", exclude_none=True))
+    lines = [f"# {h}" for h in header]
+    path.write_text("\n".join([*lines, text]) if lines else text)
+    if load_config(path) != config:  # the file must say exactly this configuration
+        raise RuntimeError(f"{path}: the written configuration does not read back the same")
+
+
+def table(
+    params: Sequence[str],
+    results: Sequence[dict[str, Any]],
+    objective: Objective,
+    metrics: Sequence[str],
+    best: dict[str, Any] | None,
+) -> str:
+    """One Markdown row per setting: the parameters, runs, objective, metrics."""
+    obj = f"objective ({objective.spec})"
+    head = [*params, "runs", obj, *metrics, "best"]
+    out = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in results:
+        cells = [_show(r["overrides"][p]) for p in params]
+        cells += [str(r["runs"]), fmt(objective.shown(r["objective"]), digits=3)]
+        cells += [fmt(r["summary"].get(m), pct=m in RATES) for m in metrics]
+        cells.append("★" if r is best else "")
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def plot(
+    params: Sequence[GridParam],
+    results: Sequence[dict[str, Any]],
+    objective: Objective,
+    metrics: Sequence[str],
+    path: Path,
+    title: str,
+) -> None:
+    """A heat map per metric (two parameters) or line plots (one; for more, each
+    parameter's mean over the others' values)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = [f"objective ({objective.name})", *metrics]
+
+    def value(r: dict[str, Any], k: int) -> float:
+        v = objective.shown(r["objective"]) if k == 0 else r["summary"].get(names[k])
+        return float("nan") if v is None else float(v)
+
+    if len(params) == 2:
+        a, b = params
+        fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
+        for k, ax in enumerate(axes[0]):
+            z = np.full((len(b.values), len(a.values)), np.nan)
+            for r in results:
+                i = a.values.index(r["overrides"][a.path])
+                j = b.values.index(r["overrides"][b.path])
+                z[j, i] = value(r, k)
+            im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(a.values)), [_show(v) for v in a.values], rotation=45)
+            ax.set_yticks(range(len(b.values)), [_show(v) for v in b.values])
+            ax.set_xlabel(a.path)
+            ax.set_ylabel(b.path)
+            ax.set_title(names[k], fontsize=9)
+            for (j, i), v in np.ndenumerate(z):
+                if not np.isnan(v):
+                    shade = "k" if im.norm(v) > 0.6 else "w"  # readable on the cell's colour
+                    ax.text(i, j, f"{v:.2g}", ha="center", va="center", color=shade, fontsize=7)
+            fig.colorbar(im, ax=ax, shrink=0.8)
+    else:
+        fig, axes = plt.subplots(
+            len(names),
+            len(params),
+            figsize=(4.2 * len(params), 2.4 * len(names)),
+            squeeze=False,
+            sharex="col",
+        )
+        for c, p in enumerate(params):
+            for k in range(len(names)):
+                ys = []
+                for v in p.values:
+                    vals = [value(r, k) for r in results if r["overrides"][p.path] == v]
+                    vals = [x for x in vals if not math.isnan(x)]
+                    ys.append(sum(vals) / len(vals) if vals else float("nan"))
+                ax = axes[k][c]
+                numeric = all(isinstance(v, int | float) for v in p.values)
+                xs = list(p.values) if numeric else list(range(len(p.values)))
+                ax.plot(xs, ys, "o-")
+                if not numeric:
+                    ax.set_xticks(xs, [_show(v) for v in p.values])
+                ax.set_ylabel(names[k], fontsize=8)
+                ax.grid(alpha=0.3)
+            axes[-1][c].set_xlabel(p.path + (" (mean over the others)" if len(params) > 1 else ""))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

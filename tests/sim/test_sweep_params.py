@@ -1,0 +1,248 @@
+"""The --param syntax of sweep and tune, checked against the configuration model
+before anything runs; the objective; the best configuration file; overrides reach
+the runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from coopnav.core.config import ConfigError, ControllerConfig, field_value, load_config
+from sim_harness import sweep as sw
+from sim_harness import tune as tn
+from sim_harness.cli import main
+
+BASE = ControllerConfig()
+
+
+def test_lists_and_ranges_give_the_values_a_person_would_write() -> None:
+    p = sw.parse_grid_param("negotiation.beta=0.02,0.05,0.1", BASE)
+    assert p == sw.GridParam("negotiation.beta", (0.02, 0.05, 0.1))
+    assert sw.parse_grid_param("negotiation.gamma=0.1:0.5:5", BASE).values == (
+        0.1,
+        0.2,
+        0.3,
+        0.4,
+        0.5,
+    )
+    assert sw.parse_grid_param("negotiation.beta=0.01:1:3:log", BASE).values == (0.01, 0.1, 1.0)
+    # An integer field's points are whole numbers, each once.
+    assert sw.parse_grid_param("negotiation.max_neighbours=1:3:5", BASE).values == (1, 2, 3)
+    assert sw.parse_grid_param("negotiation.scheme=paper,average", BASE).values == (
+        "paper",
+        "average",
+    )
+    assert sw.parse_grid_param("sensing.footprint_clearance=true,false", BASE).values == (
+        True,
+        False,
+    )
+    assert sw.split_values('a,[1,2],"x,y"') == ["a", "[1,2]", '"x,y"']
+
+
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [
+        ("negotiation.betta=0.1", "unknown field 'betta' in negotiation"),
+        ("negotiation.betta=0.1", "did you mean negotiation.beta?"),
+        ("negotiation=0.1", "negotiation is a section"),
+        ("negotiation.beta.x=1", "negotiation.beta is a value, it has no field 'x'"),
+        ("negotiation.beta=2", "--param negotiation.beta=2: negotiation.beta: Input should be"),
+        ("negotiation.beta=0.1,x", "negotiation.beta: Input should be a valid number"),
+        ("negotiation.scheme=paper,bogus", "negotiation.scheme: Input should be"),
+        ("negotiation.beta", "give FIELD=VALUES"),
+        ("negotiation.beta=", "give FIELD=VALUES"),
+        ("negotiation.beta=0.1:0.5:1", "needs N >= 2 points"),
+        ("negotiation.beta=0.5:0.1:3", "HI (0.1) must be greater than LO (0.5)"),
+        ("negotiation.beta=0.1:x:3", "HI 'x' is not a number"),
+        ("negotiation.beta=0.1:0.5:3:lin", "may only be 'log'"),
+        ("negotiation.beta=0:0.5:3:log", "a log range needs LO > 0"),
+        ("negotiation.beta=0.1,0.1", "a value given twice"),
+        ("negotiation.beta=0.1,,0.2", "an empty value"),
+    ],
+)
+def test_a_bad_grid_param_is_named(spec: str, says: str) -> None:
+    with pytest.raises(sw.ParamError, match=None) as exc:
+        sw.parse_grid_param(spec, BASE)
+    assert says in str(exc.value), str(exc.value)
+
+
+def test_every_combination_is_checked_as_a_whole_configuration() -> None:
+    # Each value is valid alone; d_safe_m 1.5 with d_max_m 1.0 is not.
+    params = [
+        sw.parse_grid_param("sensing.d_max_m=1.0,2.0", BASE),
+        sw.parse_grid_param("sensing.d_safe_m=0.3,1.5", BASE),
+    ]
+    with pytest.raises(sw.ParamError) as exc:
+        sw.grid(params, BASE)
+    assert "sensing.d_max_m=1.0,sensing.d_safe_m=1.5" in str(exc.value)
+    assert "must be smaller than d_max_m" in str(exc.value)
+    ok = sw.grid([*params[:1], sw.parse_grid_param("sensing.d_safe_m=0.2,0.3", BASE)], BASE)
+    assert ok[0] == {"sensing.d_max_m": 1.0, "sensing.d_safe_m": 0.2}
+    assert len(ok) == 4
+    with pytest.raises(sw.ParamError, match="given twice"):
+        sw.grid(params[:1] * 2, BASE)
+
+
+def test_tune_spaces() -> None:
+    assert tn.parse_space_param("negotiation.beta=0.01:0.3", BASE) == tn.SpaceParam(
+        "negotiation.beta", 0.01, 0.3
+    )
+    p = tn.parse_space_param("negotiation.max_neighbours=1:4", BASE)
+    assert p.integer and p.distribution().low == 1 and p.distribution().high == 4
+    assert tn.parse_space_param("negotiation.beta=0.01:0.3:log", BASE).distribution().log
+    assert tn.parse_space_param("negotiation.scheme=paper,average", BASE).choices == (
+        "paper",
+        "average",
+    )
+    for spec, says in [
+        ("negotiation.beta=0.01:3", "negotiation.beta: Input should be less than or equal to 1"),
+        ("negotiation.max_neighbours=1:2.5", "is a whole number"),
+        ("negotiation.scheme=0:1", "is not a number"),
+        ("negotiation.gama=0.1:0.2", "did you mean negotiation.gamma?"),
+        ("negotiation.influence.low=[1,2]", "Optuna's choices are numbers"),
+    ]:
+        with pytest.raises(sw.ParamError) as exc:
+            tn.parse_space_param(spec, BASE)
+        assert says in str(exc.value), (spec, str(exc.value))
+
+
+def test_field_value_and_overrides() -> None:
+    assert field_value(BASE, "negotiation.influence.high") == BASE.negotiation.influence.high
+    cfg = sw.with_overrides(BASE, {"negotiation.beta": 0.1, "backtrack.duration_s": 2.0})
+    assert cfg.negotiation.beta == 0.1 and cfg.backtrack.duration_s == 2.0
+    assert cfg.negotiation.gamma == BASE.negotiation.gamma
+    with pytest.raises(ConfigError, match="unknown field"):
+        sw.with_overrides(BASE, {"nope": 1})
+
+
+def _row(key: str, reached: bool, major: int = 0, minor: int = 0) -> dict:
+    return {
+        "key": key,
+        "result": {
+            "reached": reached,
+            "collisions": {"major": major, "minor": minor},
+            "completion_time_s": 10.0 if reached else None,
+        },
+    }
+
+
+def test_the_score_rewards_arrival_and_penalises_collisions() -> None:
+    rows = [_row("a", True), _row("b", True, minor=2), _row("c", True, major=1), _row("d", False)]
+    # 1 + (1 - 0.25) + (1 - 1) + 0, over 4 runs.
+    assert sw.score(rows, 1.0, 0.25) == pytest.approx(1.75 / 4)
+    assert sw.score(rows, 0.0, 0.0) == pytest.approx(3 / 4)
+    o = sw.Objective("min:collisions_major")
+    o.check("success")
+    with pytest.raises(sw.ParamError, match="a metric of success"):
+        sw.Objective("max:cooperation").check("success")
+    with pytest.raises(sw.ParamError, match="--penalty-major"):
+        sw.Objective(penalty_major=-1).check("success")
+
+
+def test_the_best_config_file_reads_back_as_the_same_configuration(tmp_path: Path) -> None:
+    cfg = sw.with_overrides(load_config("configs/paper.toml"), {"negotiation.gamma": 0.35})
+    sw.write_config(cfg, tmp_path / "best.toml", ["a header line"])
+    assert (tmp_path / "best.toml").read_text().startswith("# a header line\n")
+    assert load_config(tmp_path / "best.toml") == cfg
+
+
+def test_a_job_runs_with_its_overrides(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim_harness.run as run_mod
+    from sim_harness.bench import run_job
+
+    seen = {}
+
+    def fake_run_team(spec, progress=None):  # only what run_job reads back
+        seen["config"] = spec.config
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(run_mod, "run_team", fake_run_team)
+    exp = sw.Experiment("convergence", quick=True, repeats=1)
+    (job,) = exp.jobs({"negotiation.gamma": 0.35, "negotiation.scheme": "average"})
+    assert "negotiation.gamma=0.35" in job.key and job.scheme == "average"
+    with pytest.raises(RuntimeError, match="stop here"):
+        run_job(job)
+    assert seen["config"].negotiation.gamma == 0.35
+    assert seen["config"].negotiation.scheme == "average"
+    # Without overrides the key and the config are the bench's own.
+    (plain,) = exp.jobs({})
+    assert plain.overrides == "" and "[" not in plain.key
+
+
+def test_tune_asks_an_interrupted_trial_again_first(tmp_path: Path) -> None:
+    exp = sw.Experiment("success", quick=True, repeats=1)
+    space = [tn.parse_space_param("negotiation.beta=0.01:0.3", BASE)]
+    url = tn.storage_url(tmp_path, None)
+    study = tn.open_study(url, "t", 1, {"x": 1})
+    ran: list[str] = []
+
+    def interrupted(jobs: list) -> list:
+        ran.extend(j.key for j in jobs)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tn.tune(study, space, exp, sw.Objective(), 2, 1, interrupted)
+
+    def arrives(jobs: list) -> list:
+        ran.extend(j.key for j in jobs)
+        return [_row(j.key, True) for j in jobs]
+
+    study = tn.open_study(url, "t", 1, {"x": 1})  # another process, later
+    tn.tune(study, space, exp, sw.Objective(), 2, 1, arrives)
+    per_trial = len(exp.jobs({}))
+    assert ran[:per_trial] == ran[per_trial : 2 * per_trial]  # asked again first
+    assert len(tn.complete_trials(study)) == 2 and len(set(ran)) == 2 * per_trial
+    with pytest.raises(tn.StudyMismatchError, match="differs in: x"):
+        tn.open_study(url, "t", 1, {"x": 2})
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["sweep", "--param", "negotiation.betta=0.1"], "did you mean negotiation.beta?"),
+        (["sweep", "--param", "negotiation.beta=0.1", "--metric", "nope"], "--metric 'nope'"),
+        (["sweep", "--param", "negotiation.beta=0.1", "--objective", "max:x"], "--objective"),
+        (["sweep", "--param", "negotiation.beta=0.1", "--repeats", "0"], "--repeats"),
+        (["sweep", "--param", "negotiation.beta=0.1", "--jobs", "0"], "--jobs"),
+        (["tune", "--param", "negotiation.beta=0.1:2", "--trials", "2"], "less than or equal"),
+        (["tune", "--param", "negotiation.beta=0.1:0.2", "--trials", "0"], "--trials"),
+    ],
+)
+def test_bad_search_options_exit_2_naming_them(
+    argv: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and says in err, err
+    assert not (tmp_path / "o" / "runs.jsonl").exists()
+
+
+def test_metrics_named_for_sweeps_are_in_the_summaries() -> None:
+    from sim_harness.bench import summarise
+
+    rows = [
+        {
+            "key": "k",
+            "job": {"robots": 3, "fail": 0},
+            "avoidance": {
+                "convergence_error_deg": 1.0,
+                "convergence_error_max_deg": 2.0,
+                "cooperation": 0.9,
+                "steps": 3,
+            },
+            "result": {
+                "reached": True,
+                "collisions": {"major": 0, "minor": 0},
+                "completion_time_s": 10.0,
+                "heading_error_deg": 1.0,
+                "convergence_error_deg": 1.0,
+                "cooperation": 0.9,
+            },
+        }
+    ]
+    for bench, metrics in sw.METRICS.items():
+        got = summarise(bench, rows)
+        assert set(metrics) <= set(got), (bench, set(metrics) - set(got))
+    json.dumps(rows)
