@@ -3,10 +3,11 @@
 The quick success and robustness benches (the defaults, 4 and 2 runs per course: 16
 runs), once with ``--jobs 2``
 (a local process pool) and once through a local Dask cluster of 2 single-threaded
-worker processes (``--executor dask --jobs 2``), interleaved twice so both see the
-machine in the same state; the time of each is the faster of its two. The two
-benches' rows must be the same, run for run (the executor changes nothing but
-where a run runs).
+worker processes (``--executor dask --jobs 2``), interleaved three times so both
+see the machine in the same state; the time of each is the fastest of its three
+(a run's time varies by a quarter from one round to the next on a shared
+machine). The two benches' rows must be the same, run for run (the executor
+changes nothing but where a run runs).
 
     python benchmarks/executor_scaling.py
 
@@ -29,6 +30,7 @@ from targets import Target, report
 
 TIMING = {"wall_time_s", "rtf", "wall_breakdown_s"}
 REPEATS = {"success": "4", "robustness": "2"}
+ROUNDS = 3
 
 
 def bench(out: Path, *executor: str) -> float:
@@ -74,7 +76,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="coopnav-executors-") as d:
         root = Path(d)
         jobs_s, dask_s = [], []
-        for k in range(2):
+        for k in range(ROUNDS):
             jobs_s.append(bench(root / f"jobs{k}"))
             dask_s.append(bench(root / f"dask{k}", "--executor", "dask"))
         same = rows(root / "jobs0") == rows(root / "dask0")

@@ -354,16 +354,15 @@ def _executor_errors():
         raise UserError(str(exc)) from None
 
 
-def _bench_progress(args: argparse.Namespace, total: int):
-    """A progress bar on stderr (off with --json when stderr is not a terminal) and the
-    callback that advances it with each finished run."""
+def counting_bar(args: argparse.Namespace, label: str):  # -> rich.progress.Progress
+    """A progress bar on stderr counting finished items, with a ``last`` field for the
+    latest; off with --json when stderr is not a terminal."""
     from rich.console import Console
-    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     console = Console(stderr=True)
-    bar = Progress(
-        TextColumn("[bold]bench"),
+    return Progress(
+        TextColumn(f"[bold]{label}"),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("{task.fields[last]}"),
@@ -371,6 +370,14 @@ def _bench_progress(args: argparse.Namespace, total: int):
         console=console,
         disable=args.json and not console.is_terminal,
     )
+
+
+def _bench_progress(args: argparse.Namespace, total: int):
+    """A progress bar on stderr (off with --json when stderr is not a terminal) and the
+    callback that advances it with each finished run."""
+    from rich.markup import escape
+
+    bar = counting_bar(args, "bench")
     task = bar.add_task("bench", total=total, last="")
 
     def done(row: dict[str, Any]) -> None:
@@ -740,17 +747,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--conditions",
         help="bench faults: only these conditions, comma-separated (e.g. loss-30,sensor-stuck)",
     )
-    bench.add_argument("--jobs", type=int, default=1, help="parallel processes")
-    bench.add_argument(
-        "--executor",
-        choices=["local", "dask"],
-        default="local",
-        help="local: --jobs processes on this machine; dask: tasks on a Dask cluster "
-        "(--scheduler, or a local cluster of --jobs workers); docs/experiments.md",
-    )
-    bench.add_argument(
-        "--scheduler", help="the Dask scheduler's address, e.g. tcp://host:8786 (--executor dask)"
-    )
+    add_executor_options(bench)
     bench.add_argument("--seed", type=int, default=1, help="chooses arenas and noise")
     bench.add_argument("--quick", action="store_true", help="a small version (tests, CI)")
     bench.add_argument(
@@ -790,6 +787,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_commands(sub)
     return ap
+
+
+def add_executor_options(p: argparse.ArgumentParser) -> None:
+    """Where the runs of bench, sweep and tune go: --jobs, --executor, --scheduler."""
+    p.add_argument("--jobs", type=int, default=1, help="parallel processes (or local workers)")
+    p.add_argument(
+        "--executor",
+        choices=["local", "dask"],
+        default="local",
+        help="local: --jobs processes on this machine; dask: tasks on a Dask cluster "
+        "(--scheduler, or a local cluster of --jobs workers); docs/experiments.md",
+    )
+    p.add_argument(
+        "--scheduler", help="the Dask scheduler's address, e.g. tcp://host:8786 (--executor dask)"
+    )
 
 
 def _terminate(signum: int, _frame: object) -> None:

@@ -102,9 +102,9 @@ def _search_options(p: argparse.ArgumentParser, grid: bool) -> None:
         default=0.25,
         help="score: off a run with only minor collisions",
     )
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes or local workers")
-    p.add_argument("--executor", choices=["local", "dask"], default="local")
-    p.add_argument("--scheduler", help="the Dask scheduler's address (--executor dask)")
+    from sim_harness.cli import add_executor_options
+
+    add_executor_options(p)
     p.add_argument("--out", type=Path, default=Path("out/sweep" if grid else "out/tune"))
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
@@ -215,11 +215,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         },
     }
     (out / "sweep.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return _print(args, summary, out / "sweep.md", f"results {out}/sweep.json")
+
+
+def _print(args: argparse.Namespace, result: dict[str, Any], table: Path, more: str) -> int:
+    """The JSON line (--json), or the table and where the outputs are."""
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(result))
     else:
-        print((out / "sweep.md").read_text())
-        print(f"table {out}/sweep.md, plot {out}/sweep.png, results {out}/sweep.json")
+        print(table.read_text())
+        plot = table.with_suffix(".png")
+        print(f"table {table}, plot {plot}, {more}")
     return 0
 
 
@@ -297,19 +303,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def _trial_progress(args: argparse.Namespace, total: int, done: int) -> Any:
     import contextlib
 
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from sim_harness.cli import counting_bar
 
-    console = Console(stderr=True)
-    bar = Progress(
-        TextColumn("[bold]tune"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[last]}"),
-        TimeElapsedColumn(),
-        console=console,
-        disable=args.json and not console.is_terminal,
-    )
+    bar = counting_bar(args, "tune")
 
     @contextlib.contextmanager
     def cm():
@@ -387,12 +383,7 @@ def _tune_report(
             "summary": best.user_attrs.get("summary"),
         },
     }
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print((out / "tune.md").read_text())
-        print(f"table {out}/tune.md, plot {out}/tune.png, best config {out}/best.toml")
-    return 0
+    return _print(args, result, out / "tune.md", f"best config {out}/best.toml")
 
 
 def _plot_history(trials: list, objective: Any, path: Path, title: str) -> None:

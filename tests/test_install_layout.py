@@ -167,3 +167,19 @@ def test_nothing_under_coopnav_imports_the_harness_and_transport_not_the_hal() -
             if rel.startswith("coopnav/hal/") and mod.startswith("coopnav.agent"):
                 offenders.append((rel, mod))
     assert offenders == []
+
+
+def test_tune_and_the_dask_executor_without_their_extras_say_what_to_install(
+    tmp_path: Path,
+) -> None:
+    for argv, extra in (
+        (["tune", "--param", "negotiation.beta=0.01:0.3", "--trials", "1"], "coopnav[tune]"),
+        (["bench", "success", "--quick", "--executor", "dask"], "coopnav[cluster]"),
+    ):
+        r = _run(
+            "import sys\nfrom sim_harness.cli import main\n"
+            f"sys.exit(main({[*argv, '--out', str(tmp_path / 'o')]!r}))",
+            ["optuna", "dask", "distributed"],
+        )
+        assert r.returncode == 2, r.stderr
+        assert extra in r.stderr, r.stderr
