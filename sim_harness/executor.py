@@ -41,9 +41,6 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.memory.target": False,
 }
 
-log = logging.getLogger(__name__)
-
-
 class ExecutorError(ValueError):
     """An executor that cannot run: unknown, Dask missing, or no scheduler there."""
 
@@ -84,13 +81,6 @@ class Runner:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-    @property
-    def workers(self) -> int:
-        """How many runs go at once (a remote cluster's workers' threads once connected)."""
-        if self._client is not None and self.scheduler is not None:
-            return max(1, sum(self._client.nthreads().values()))
-        return self.n_jobs
 
     def start(self) -> None:
         """Begin starting the Dask cluster (or connecting) in the background, so it comes
