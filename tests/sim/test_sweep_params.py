@@ -246,3 +246,40 @@ def test_metrics_named_for_sweeps_are_in_the_summaries() -> None:
         got = summarise(bench, rows)
         assert set(metrics) <= set(got), (bench, set(metrics) - set(got))
     json.dumps(rows)
+
+
+@pytest.mark.parametrize("n_params", [1, 2, 3])
+def test_the_plot_has_a_panel_per_metric_for_any_number_of_parameters(
+    n_params: int, tmp_path: Path
+) -> None:
+    import matplotlib.image
+
+    specs = [
+        "negotiation.beta=0.02,0.1",
+        "negotiation.gamma=0.1,0.2,0.4",
+        "negotiation.scheme=paper,none",
+    ]
+    params = [sw.parse_grid_param(s, BASE) for s in specs[:n_params]]
+    points = sw.grid(params, BASE)
+    results = [
+        {
+            "overrides": pt,
+            "runs": 2,
+            "objective": k / len(points),
+            "summary": {
+                "collision_free_rate": 0.5,
+                "completion_time_mean_s": None if k == 0 else k,
+            },
+        }
+        for k, pt in enumerate(points)
+    ]
+    metrics = ["collision_free_rate", "completion_time_mean_s"]
+    path = tmp_path / "sweep.png"
+    sw.plot(params, results, sw.Objective(), metrics, path, "title")
+    height, width = matplotlib.image.imread(path).shape[:2]
+    if n_params == 2:  # a heat map per metric, side by side
+        assert width > 2.5 * height
+    else:  # a row per metric (the objective and the two), a column per parameter
+        assert height > 1.5 * width / n_params
+    table = sw.table([p.path for p in params], results, sw.Objective(), metrics, results[-1])
+    assert table.count("\n") == 2 + len(points) and table.count("★") == 1
