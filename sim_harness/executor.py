@@ -41,6 +41,7 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.memory.target": False,
 }
 
+
 class ExecutorError(ValueError):
     """An executor that cannot run: unknown, Dask missing, or no scheduler there."""
 

@@ -355,16 +355,19 @@ def evaluate(
     points: Sequence[Mapping[str, Any]],
     rows: Sequence[dict[str, Any]],
 ) -> list[dict[str, Any]]:
-    """Per setting: its overrides, runs, objective and summary (rows matched by key)."""
+    """Per setting: its overrides, runs, objective, summary and the mean completion time
+    of its runs that reached the goal (rows matched by key)."""
     by_key = {r["key"]: r for r in rows}
     out = []
     for pt in points:
         mine = [by_key[j.key] for j in experiment.jobs(pt)]
+        times = [r["result"]["completion_time_s"] for r in mine if r["result"]["reached"]]
         out.append(
             {
                 "overrides": dict(pt),
                 "runs": len(mine),
                 "objective": objective.value(experiment.bench, mine),
+                "completion_time_mean_s": sum(times) / len(times) if times else None,
                 "summary": summarise(experiment.bench, mine),
             }
         )
@@ -372,9 +375,20 @@ def evaluate(
 
 
 def best_of(results: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
-    """The setting with the highest objective (the first in grid order on a tie)."""
+    """The setting with the highest objective; on a tie (a score that saturates: every
+    run arrived without collision) the one whose runs arrived soonest on average, then
+    the first in grid order."""
     scored = [r for r in results if r["objective"] is not None and not math.isnan(r["objective"])]
-    return max(scored, key=lambda r: r["objective"]) if scored else None
+    if not scored:
+        return None
+    top = max(r["objective"] for r in scored)
+    tied = [r for r in scored if r["objective"] >= top - 1e-12]
+    return min(
+        tied,
+        key=lambda r: (
+            math.inf if r.get("completion_time_mean_s") is None else r["completion_time_mean_s"]
+        ),
+    )
 
 
 def write_config(config: ControllerConfig, path: Path, header: Sequence[str] = ()) -> None:

@@ -283,3 +283,13 @@ def test_the_plot_has_a_panel_per_metric_for_any_number_of_parameters(
         assert height > 1.5 * width / n_params
     table = sw.table([p.path for p in params], results, sw.Objective(), metrics, results[-1])
     assert table.count("\n") == 2 + len(points) and table.count("★") == 1
+
+
+def test_the_best_setting_is_the_highest_objective_then_the_soonest_arrival() -> None:
+    def res(obj: float | None, t: float | None) -> dict:
+        return {"objective": obj, "completion_time_mean_s": t}
+
+    results = [res(1.0, 95.0), res(0.9, 50.0), res(1.0, 88.0), res(None, None), res(1.0, 88.0)]
+    assert sw.best_of(results) is results[2]
+    assert sw.best_of([res(0.5, None), res(0.5, 80.0)])["completion_time_mean_s"] == 80.0
+    assert sw.best_of([res(None, None)]) is None
