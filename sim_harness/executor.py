@@ -30,15 +30,22 @@ TASKS_PER_CHILD = 8
 # are forked from this process, which has Dask imported and no simulation open:
 # spawned, each would start an interpreter and import Dask again, a second per
 # bench command (fork is unsafe on macOS, which keeps spawn). A run is one CPU-bound
-# task, so the workers' statistical profiler (a thread sampling every 10 ms) and
-# memory spilling only take CPU from it. docs/experiments.md gives the settings
-# for a cluster started by hand.
+# task, and on a machine with as many workers as cores whatever else the cluster does
+# comes out of the runs' time: so no statistical profiler (a thread sampling every
+# 10 ms) and no memory spilling, and the event loops' self-checks (every 20 ms in the
+# scheduler, each nanny and each worker), their system monitors (every 0.5 s) and the
+# nannies' memory checks (every 0.1 s) run once a second. Together these took about
+# a second of CPU per 16 s of a 2-worker bench in the submitting process alone.
+# docs/experiments.md gives the settings for a cluster started by hand.
 LOCAL_CLUSTER_CONFIG = {
     "distributed.scheduler.worker-saturation": 1.0,
     "distributed.worker.multiprocessing-method": "fork" if sys.platform == "linux" else "spawn",
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.spill": False,
     "distributed.worker.memory.target": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
 }
 
 
