@@ -136,6 +136,7 @@ def _experiment(args: argparse.Namespace) -> Any:  # (Experiment, base config, O
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from sim_harness import sweep as sw
+    from sim_harness.bench import load_done
     from sim_harness.cli import _run_jobs
     from sim_harness.errors import UserError
 
@@ -153,6 +154,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"{', '.join(sw.METRICS[exp.bench])}"
         )
     jobs = [j for pt in points for j in exp.jobs(pt)]
+    kept = (
+        len(set(load_done(args.out / "runs.jsonl")) & {j.key for j in jobs}) if args.resume else 0
+    )
     rows, wall, rerun = _run_jobs(args, jobs)
     results = sw.evaluate(exp, objective, points, rows)
     best = sw.best_of(results)
@@ -173,7 +177,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             if objective.spec == "score"
             else ""
         )
-        + f". {len(rows)} runs in {wall:.0f} s ({args.executor} executor"
+        + f". {len(rows)} runs"
+        + (f" ({kept} kept from an earlier command)" if kept else "")
+        + f"; {len(rows) - kept} in {wall:.0f} s ({args.executor} executor"
         + (f", {rerun} run again: their worker died" if rerun else "")
         + ").",
         "",
@@ -208,6 +214,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "seed": exp.seed,
             "quick": exp.quick,
             "runs": len(rows),
+            "kept": kept,
             "wall_time_s": wall,
             "executor": args.executor,
             "jobs": args.jobs,
