@@ -453,3 +453,10 @@ def fmt(x: Any, pct: bool = False, digits: int = 1) -> str:
     if isinstance(x, float):
         return f"{x:.{digits}f}"
     return str(x)
+
+
+def rerun_note(rerun: int) -> str:
+    """`` (2 runs started again: their worker died)``, or nothing."""
+    if not rerun:
+        return ""
+    return f" ({rerun} run{'s' if rerun != 1 else ''} started again: their worker died)"

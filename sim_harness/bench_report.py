@@ -12,10 +12,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sim_harness.bench import PAPER, fmt
+from sim_harness.bench import PAPER, fmt, rerun_note
 
 
-def markdown(summaries: dict[str, dict[str, Any]], wall_s: float) -> str:
+def markdown(summaries: dict[str, dict[str, Any]], wall_s: float, rerun: int = 0) -> str:
     schemes = list(summaries)
     head = "| figure | paper (published) | " + " | ".join(schemes) + " |"
     sep = "| --- | --- | " + " | ".join("---" for _ in schemes) + " |"
@@ -99,7 +99,7 @@ def markdown(summaries: dict[str, dict[str, Any]], wall_s: float) -> str:
                     f" | {fmt(g.get('missed_closest_mean_m'))} |"
                 )
             out.append("")
-    out.append(f"Wall time of this bench: {wall_s:.0f} s.")
+    out.append(f"Wall time of this bench: {wall_s:.0f} s{rerun_note(rerun)}.")
     return "\n".join(out) + "\n"
 
 
@@ -238,5 +238,5 @@ def write_outputs(
             indent=1,
         )
     )
-    (out_dir / "summary.md").write_text(markdown(summaries, wall_s))
+    (out_dir / "summary.md").write_text(markdown(summaries, wall_s, meta.get("rerun", 0)))
     return plots(summaries, rows, out_dir)

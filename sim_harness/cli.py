@@ -234,7 +234,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
 
-    from sim_harness.bench import BENCHES, SCHEMES, plan, summarise
+    from sim_harness.bench import BENCHES, SCHEMES, plan, rerun_note, summarise
     from sim_harness.bench_report import write_outputs
 
     if args.bench == "faults":
@@ -301,9 +301,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(json.dumps({**primary, "by_column": summaries, "meta": meta}))
     else:
         print((args.out / "summary.md").read_text())
-        rerun = f" ({meta['rerun']} run again: their worker died)" if meta["rerun"] else ""
         print(
-            f"{len(rows)} runs in {wall:.0f} s{rerun}; results in {args.out}/results.json, "
+            f"{len(rows)} runs in {wall:.0f} s{rerun_note(rerun)}; results in "
+            f"{args.out}/results.json, "
             f"{len(figures)} figures in {args.out}/"
         )
     return 0
@@ -424,7 +424,7 @@ def _bench_faults(args: argparse.Namespace) -> int:
     (args.out / "results.json").write_text(
         json.dumps({"meta": meta, "summary": summary, "runs": rows}, indent=1)
     )
-    (args.out / "summary.md").write_text(fb.markdown(summary, wall))
+    (args.out / "summary.md").write_text(fb.markdown(summary, wall, rerun))
     fb.plot(summary, args.out / "faults.png")
     if args.json:
         print(json.dumps({**fb.round_rates(summary), "meta": meta}))

@@ -171,7 +171,9 @@ class Runner:
             self._client = dd.Client(self._cluster)
         else:
             try:
-                self._client = dd.Client(self.scheduler, timeout=10)
+                # Waits up to Dask's connect timeout (distributed.comm.timeouts.connect,
+                # 30 s; DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT in the environment).
+                self._client = dd.Client(self.scheduler)
             except OSError as exc:
                 raise ExecutorError(f"no Dask scheduler at {self.scheduler}: {exc}") from None
 

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.core import ControllerConfig
-from sim_harness.bench import Job, fmt
+from sim_harness.bench import Job, fmt, rerun_note
 from sim_harness.metrics import mean_or_none
 
 CONTROL_HZ = 60  # ticks per second of the default physics (latency is given in ticks)
@@ -194,7 +194,7 @@ def summarise(conds: Iterable[Condition], rows: list[dict[str, Any]]) -> dict[st
     return out
 
 
-def markdown(summary: dict[str, Any], wall_s: float) -> str:
+def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0) -> str:
     lines = [
         "# coopnav under faults",
         "",
@@ -218,7 +218,7 @@ def markdown(summary: dict[str, Any], wall_s: float) -> str:
         f"- runs that did not finish and ended in a major collision: "
         f"{summary['unfinished_with_major_collision']}"
     )
-    lines += ["", f"{summary['runs']} runs in {wall_s:.0f} s.", ""]
+    lines += ["", f"{summary['runs']} runs in {wall_s:.0f} s{rerun_note(rerun)}.", ""]
     return "\n".join(lines)
 
 

@@ -4,6 +4,7 @@ loopback): the same runs as the local pool, run for run; resume; clear errors.""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,7 +21,7 @@ def comparable(rows: list[dict]) -> dict[str, dict]:
 
 def test_a_bench_on_dask_equals_the_same_bench_in_local_processes(tmp_path: Path) -> None:
     jobs = plan("success", "paper", seed=1, quick=True)[:2]
-    local = execute(jobs, tmp_path / "local", 1, resume=False)
+    local = execute(jobs, tmp_path / "local", 2, resume=False)
     seen: list[str] = []
     on_dask = execute(
         jobs,
@@ -57,6 +58,8 @@ def test_executor_options_are_checked(tmp_path: Path) -> None:
             capture_output=True,
             text=True,
             timeout=120,
+            # Nothing listens there: give up after a second instead of Dask's 30.
+            env={**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"},
         )
 
     p = bench("--scheduler", "tcp://127.0.0.1:9")
@@ -147,6 +150,7 @@ def test_a_worker_killed_mid_bench_loses_only_its_run_which_is_run_again(tmp_pat
         assert bench.returncode == 0
         result = json.loads(stdout.splitlines()[-1])
         assert result["meta"]["rerun"] >= 1, result["meta"]
+        assert "started again: their worker died" in (out / "summary.md").read_text()
         # Every run once: the defaults on the two goals.
         lines = (out / "runs.jsonl").read_text().splitlines()
         keys = {json.loads(ln)["key"] for ln in lines}
