@@ -469,7 +469,7 @@ def plot(
         fig, axes = plt.subplots(
             len(names),
             len(params),
-            figsize=(4.2 * len(params), 2.4 * len(names)),
+            figsize=(max(6.0, 4.2 * len(params)), 2.4 * len(names)),
             squeeze=False,
             sharex="col",
         )

@@ -280,7 +280,8 @@ def test_the_plot_has_a_panel_per_metric_for_any_number_of_parameters(
     if n_params == 2:  # a heat map per metric, side by side
         assert width > 2.5 * height
     else:  # a row per metric (the objective and the two), a column per parameter
-        assert height > 1.5 * width / n_params
+        rows, cols = 1 + len(metrics), n_params
+        assert height / width == pytest.approx(2.4 * rows / max(6.0, 4.2 * cols), rel=0.05)
     table = sw.table([p.path for p in params], results, sw.Objective(), metrics, results[-1])
     assert table.count("\n") == 2 + len(points) and table.count("★") == 1
 
