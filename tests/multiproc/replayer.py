@@ -1,7 +1,7 @@
 """A peer on the team's network that captures what the team says and says it again.
 
     python replayer.py CONFIG TEAM SECONDS [--capture FILE] [--replay FILE]
-                       [--echo DELAY_S] [--presence]
+                       [--echo DELAY_S] [--presence] [--ready FILE]
 
 It holds no team key; it sees the payloads as they travel (tags included) and
 sends them back unchanged on their own keys, as a hostile peer with a
@@ -13,6 +13,8 @@ recording of the team would:
 - ``--echo DELAY_S``: every payload of this run again, DELAY_S later.
 - ``--presence``: declare and undeclare, every 0.2 s, a liveliness token on
   the key of every presence token seen (the world's and each agent's).
+- ``--ready FILE``: made once the peer hears the team (a presence token), so the
+  caller can start the agents with the peer already listening.
 
 SIGTERM ends it early (the capture is still written). Its last stdout line is
 JSON: what it captured and sent, by message kind.
@@ -77,6 +79,17 @@ def main() -> None:
             f"{keys.PRESENCE_PREFIX}/{team}/**", on_token, history=True
         ),
     ]
+    ready = opt("--ready")
+    if ready is not None:
+        # Ready once this peer hears the team (the world's presence token): its
+        # subscriptions then reach the agents before they start and ask for frames.
+        until = time.monotonic() + 20.0
+        while time.monotonic() < until:
+            with lock:
+                if tokens:
+                    break
+            time.sleep(0.01)
+        Path(ready).touch()
     old: list[tuple[str, bytes]] = []
     if replay is not None:
         for line in Path(replay).read_text().splitlines():

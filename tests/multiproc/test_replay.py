@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -47,7 +48,14 @@ def _run(team: Team, key: list[str], *peer_args: str) -> tuple[dict, list[dict],
     """One run of a 3-robot team with a hostile peer; the world's result, the agents'
     statuses and what the peer did."""
     world = team.world("--arena", str(team.dir / "arena.json"), "--lockstep", *key)
-    peer = _replayer(team, *peer_args)
+    ready = team.dir / f"peer-ready-{len(team.procs)}"
+    peer = _replayer(team, *peer_args, "--ready", str(ready))
+    # The agents start once the peer hears the team, so it sees every message from
+    # their first (an agent asks for frames only until the first one comes).
+    end = time.monotonic() + 30
+    while not ready.exists() and time.monotonic() < end and peer.poll() is None:
+        time.sleep(0.05)
+    assert ready.exists(), "the hostile peer did not come up"
     agents = [team.agent(k, *key) for k in range(3)]
     code, result = last_json(world, RUN_TIMEOUT_S)
     assert code == 0, result
