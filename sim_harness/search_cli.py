@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -262,6 +263,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
             raise sw.ParamError(f"--parallel-trials must be at least 1, got {args.parallel_trials}")
     except sw.ParamError as exc:
         raise UserError(str(exc)) from None
+    for note in tn.space_warnings(space, base):
+        print(f"warning: {note}", file=sys.stderr)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     url = tn.storage_url(out, args.storage)

@@ -21,6 +21,7 @@ integers), ``PATH=LO:HI:log`` (log-uniform), ``PATH=V1,V2,...`` (one of these).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import threading
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from coopnav.core.config import ConfigError, ControllerConfig
+from coopnav.core.config import ConfigError, ControllerConfig, with_overrides
 from sim_harness.sweep import (
     Experiment,
     Objective,
@@ -116,6 +117,40 @@ def parse_space_param(spec: str, base: ControllerConfig) -> SpaceParam:
     if len(set(map(json.dumps, choices))) != len(choices):
         raise ParamError(f"--param {spec}: a value given twice")
     return SpaceParam(path, choices=choices)
+
+
+def _extremes(p: SpaceParam) -> tuple[Any, ...]:
+    if p.choices:
+        return p.choices
+    return (int(p.low), int(p.high)) if p.integer else (p.low, p.high)
+
+
+def space_warnings(space: Sequence[SpaceParam], base: ControllerConfig) -> list[str]:
+    """The ends and choices that the rules between fields (``d_safe_m`` below
+    ``d_max_m``) refuse whatever the other parameters' ends or choices are: the
+    trials drawn there fail. Not an error: a range's other part may be fine."""
+    notes: list[str] = []
+    for i, p in enumerate(space):
+        others = [q for j, q in enumerate(space) if j != i]
+        if math.prod(len(_extremes(q)) for q in others) > 256:
+            continue
+        for v in _extremes(p):
+            problem = ""
+            for combo in itertools.product(*(_extremes(q) for q in others)):
+                overrides = {q.path: c for q, c in zip(others, combo, strict=True)}
+                overrides[p.path] = v
+                try:
+                    with_overrides(base, overrides, source="--param")
+                except ConfigError as exc:
+                    problem = problem or str(exc).splitlines()[0].removeprefix("--param: ")
+                    continue
+                break
+            else:
+                notes.append(
+                    f"--param {p.as_text()}: {p.path}={json.dumps(v)} is refused ({problem}); "
+                    "the trials drawn there will fail"
+                )
+    return notes
 
 
 def storage_url(out: Path, storage: str | None) -> str:

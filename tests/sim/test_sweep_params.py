@@ -108,6 +108,18 @@ def test_tune_spaces() -> None:
         assert says in str(exc.value), (spec, str(exc.value))
 
 
+def test_tune_warns_of_ends_the_rules_between_fields_always_refuse() -> None:
+    def warnings(*specs: str) -> list[str]:
+        return tn.space_warnings([tn.parse_space_param(s, BASE) for s in specs], BASE)
+
+    # d_max_m is 1.5 in the defaults: the high end is refused, the low end is not.
+    (note,) = warnings("sensing.d_safe_m=0.1:9")
+    assert "sensing.d_safe_m=9.0 is refused" in note and "d_max_m (1.5)" in note
+    # Tuned together, d_max_m's upper end lets every d_safe_m run: nothing to say.
+    assert warnings("sensing.d_safe_m=0.1:9", "sensing.d_max_m=1:10") == []
+    assert warnings("negotiation.beta=0.01:0.3", "negotiation.scheme=paper,average") == []
+
+
 def test_field_value_and_overrides() -> None:
     assert field_value(BASE, "negotiation.influence.high") == BASE.negotiation.influence.high
     cfg = sw.with_overrides(BASE, {"negotiation.beta": 0.1, "backtrack.duration_s": 2.0})
