@@ -7,6 +7,8 @@ import sys
 import pytest
 
 from sim_harness.bench import BENCHES, PAPER_CONFIG, execute, plan, summarise
+from sim_harness.cli import _bench_columns
+from sim_harness.errors import UserError
 
 
 @pytest.fixture(scope="module")
@@ -20,6 +22,8 @@ def quick_all(tmp_path_factory):
             "bench",
             "all",
             "--quick",
+            "--config",
+            "defaults",  # one column: test_baselines_run_on_the_same_courses runs two
             "--jobs",
             "2",
             "--out",
@@ -64,26 +68,35 @@ def test_summary_json_has_the_documented_keys_and_sane_rates(quick_all):
 
 def test_every_planned_run_is_accounted_for(quick_all):
     out, s = quick_all
-    # Two columns by default: the paper's scheme only (configs/paper.toml), the defaults.
-    planned = {
-        j.key
-        for config in (str(PAPER_CONFIG), "")
-        for b in BENCHES
-        for j in plan(b, "paper", 1, quick=True, config=config)
-    }
+    planned = {j.key for b in BENCHES for j in plan(b, "paper", 1, quick=True, config="")}
     results = json.loads((out / "results.json").read_text())
     assert {r["key"] for r in results["runs"]} == planned
     assert s["meta"]["runs"] == len(planned)
-    assert sum(s[b]["runs"] for b in BENCHES) == len(planned) // 2  # the defaults' column
-    assert set(s["by_column"]) == {"configs/paper.toml", "defaults"}
+    assert sum(s[b]["runs"] for b in BENCHES) == len(planned)
+    assert set(s["by_column"]) == {"defaults"}
     lines = (out / "runs.jsonl").read_text().splitlines()
     assert len(lines) == len(planned)
+
+
+def test_without_config_the_columns_are_the_papers_scheme_and_the_defaults():
+    assert _bench_columns(None, ["paper"]) == [
+        ("configs/paper.toml", str(PAPER_CONFIG.resolve()), "paper"),
+        ("defaults", "", "paper"),
+    ]
+    assert [c[0] for c in _bench_columns(None, ["paper", "none"])] == [
+        "configs/paper.toml, paper",
+        "configs/paper.toml, none",
+        "defaults, paper",
+        "defaults, none",
+    ]
+    with pytest.raises(UserError, match="the same configuration twice"):
+        _bench_columns(["defaults", "defaults"], ["paper"])
 
 
 def test_outputs_markdown_and_figures(quick_all):
     out, _ = quick_all
     md = (out / "summary.md").read_text()
-    assert "| figure | paper (published) | configs/paper.toml | defaults |" in md
+    assert "| figure | paper (published) | defaults |" in md
     assert "| success: runs without collision | 88% |" in md
     assert "degree of cooperation" in md
     for fig in (
