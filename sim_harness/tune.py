@@ -264,12 +264,18 @@ def tune(
     if parallel < 1:
         raise ParamError(f"--parallel-trials must be at least 1, got {parallel}")
     dists = {p.path: p.distribution() for p in space}
-    asked, most = 0, 2 * trials + 10  # trials whose objective is undefined do not count
+    asked, refused, most = 0, 0, 2 * trials + 10  # failed trials do not count
     while (left := trials - len(complete_trials(study))) > 0:
         if asked >= most:
+            why = (
+                f"{refused} of them settings the rules between fields refuse: narrow the "
+                "--param ranges"
+                if refused > asked // 2
+                else "is the objective right for these runs?"
+            )
             raise ParamError(
                 f"{asked} trials asked and still fewer than {trials} with a defined "
-                f"{objective.name}: is the objective right for these runs?"
+                f"{objective.name}; {why}"
             )
         asked += min(parallel, left)
         optuna.storages.fail_stale_trials(study)
@@ -280,6 +286,7 @@ def tune(
                 jobs[t.number] = experiment.jobs(t.params)
             except ConfigError as exc:  # a combination the rules between fields refuse
                 t.set_user_attr("reason", str(exc))
+                refused += 1
                 batch.remove(t)
                 frozen = study.tell(t, state=TrialState.FAIL)
                 if on_trial is not None:

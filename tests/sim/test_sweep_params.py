@@ -210,6 +210,24 @@ def test_tune_asks_an_interrupted_trial_again_first(tmp_path: Path) -> None:
         tn.open_study(url, "t", 1, {"x": 2})
 
 
+def test_tune_gives_up_on_a_space_the_rules_between_fields_mostly_refuse(tmp_path: Path) -> None:
+    exp = sw.Experiment("success", quick=True, repeats=1)
+    # d_max_m is 1.5: all but the bottom 1 % of this range is refused.
+    space = [tn.parse_space_param("sensing.d_safe_m=0.01:100", BASE)]
+    study = tn.open_study(tn.storage_url(tmp_path, None), "t", 1, {"x": 1})
+    ran: list[str] = []
+
+    def arrives(jobs: list) -> list:
+        ran.extend(j.key for j in jobs)
+        return [_row(j.key, True) for j in jobs]
+
+    with pytest.raises(sw.ParamError, match="rules between fields refuse: narrow the --param"):
+        tn.tune(study, space, exp, sw.Objective(), 5, 1, arrives)
+    failed = [t for t in study.trials if t.state.name == "FAIL"]
+    assert len(failed) >= 15 and all("d_max_m" in t.user_attrs["reason"] for t in failed)
+    assert len(ran) == len(exp.jobs({})) * (len(study.trials) - len(failed))  # none ran
+
+
 @pytest.mark.parametrize(
     ("argv", "says"),
     [
