@@ -97,9 +97,13 @@ def test_two_sessions_negotiate_and_a_bye_is_a_departure(sessions) -> None:
     sa, sb = sessions
     a = ZenohBus(sa, "t", 0, 11, key=KEY)
     b = ZenohBus(sb, "t", 1, 22, key=KEY)
-    # Until b has verified a's incarnation, a's messages are not taken.
-    a.publish(env(0, 1, inc=11))
-    assert wait_until(lambda: b.stats.dropped["unverified"] > 0 or b.verified(), every=b.poll)
+    # Until b has verified a's incarnation, a's messages are not taken. (Sent until one
+    # arrives: the sessions may not have found each other yet.)
+    assert wait_until(
+        lambda: b.stats.dropped["unverified"] > 0,
+        every=lambda: (a.publish(env(0, 1, inc=11)), b.poll()),
+    )
+    assert b.stats.received == 0 and b.heard((0.0, 0.0), 0.0) == []
     meet(a, b)
     assert b.verified() == {0: 11} and a.verified() == {1: 22}
     got = wait_heard(b, 1, resend=lambda: a.publish(env(0, 2, time.monotonic(), inc=11)))
