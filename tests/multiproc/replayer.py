@@ -110,7 +110,7 @@ def main() -> None:
             for key, data in due:
                 s.put(key, data)
                 counts["sent"][kind_of(key)] += 1
-            for _ in range(min(len(old), 20)):  # an earlier run's messages, in turn
+            for _ in range(min(len(old), 4)):  # an earlier run's messages, in turn: ~2000 a second
                 key, data = old[i % len(old)]
                 i += 1
                 s.put(key, data)
