@@ -11,33 +11,6 @@ from sim_harness.cli import _bench_columns
 from sim_harness.errors import UserError
 
 
-@pytest.fixture(scope="module")
-def quick_all(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench")
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim_harness.cli",
-            "bench",
-            "all",
-            "--quick",
-            "--config",
-            "defaults",  # one column: test_baselines_run_on_the_same_courses runs two
-            "--jobs",
-            "2",
-            "--out",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr[-2000:]
-    return out, json.loads(p.stdout.strip().splitlines()[-1])
-
-
 def test_summary_json_has_the_documented_keys_and_sane_rates(quick_all):
     _, s = quick_all
     for key in (

@@ -19,9 +19,14 @@ def comparable(rows: list[dict]) -> dict[str, dict]:
     return {r["key"]: {k: v for k, v in r["result"].items() if k not in TIMING} for r in rows}
 
 
-def test_a_bench_on_dask_equals_the_same_bench_in_local_processes(tmp_path: Path) -> None:
-    jobs = plan("success", "paper", seed=1, quick=True)[:2]
-    local = execute(jobs, tmp_path / "local", 2, resume=False)
+def test_a_bench_on_dask_equals_the_same_bench_in_local_processes(
+    tmp_path: Path, quick_all: tuple[Path, dict]
+) -> None:
+    jobs = plan("success", "paper", seed=1, quick=True)
+    # The same runs in local processes (--jobs 2): the quick benches' fixture ran them.
+    ran = json.loads((quick_all[0] / "results.json").read_text())["runs"]
+    local = [r for r in ran if r["key"] in {j.key for j in jobs}]
+    assert len(local) == len(jobs) == 2
     seen: list[str] = []
     on_dask = execute(
         jobs,
