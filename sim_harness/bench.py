@@ -212,8 +212,10 @@ def _plan(
     return jobs
 
 
-def run_job(job: Job) -> dict[str, Any]:
-    """Run one job in this process; returns a JSON-able result row."""
+def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
+    """Run one job in this process; returns a JSON-able result row. ``config`` is
+    ``job.config`` loaded already (where the command runs: a Dask worker on another
+    machine need not have the file)."""
     import tempfile
 
     from coopnav.core.config import load_config, with_overrides
@@ -221,7 +223,10 @@ def run_job(job: Job) -> dict[str, Any]:
     from sim_harness.record import load_record
     from sim_harness.run import RunSpec, run_team
 
-    cfg = load_config(job.config) if job.config else ControllerConfig()
+    if config is not None:
+        cfg = config
+    else:
+        cfg = load_config(job.config) if job.config else ControllerConfig()
     negotiation = {"scheme": job.scheme}
     if job.selection:
         negotiation["neighbour_selection"] = job.selection

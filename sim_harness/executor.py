@@ -190,7 +190,11 @@ class Runner:
             self._connect()
         dd = _import_dask()
         client = self._client
-        futures = [client.submit(run_job, j, key=f"coopnav-run-{j.key}") for j in jobs]
+        configs = configs_of(jobs)
+        futures = [
+            client.submit(run_job, j, configs.get(j.config), key=f"coopnav-run-{j.key}")
+            for j in jobs
+        ]
         for fut in dd.as_completed(futures):
             keep(fut.result())
         keys = {f.key for f in futures}
@@ -202,6 +206,14 @@ class Runner:
             }
         )
         self.rerun += sum(died.values())
+
+
+def configs_of(jobs: Sequence[Job]) -> dict[str, Any]:
+    """Each configuration file the jobs name, loaded once here: its contents travel to
+    the workers with the runs, so a worker needs no copy of the file."""
+    from coopnav.core.config import load_config
+
+    return {c: load_config(c) for c in sorted({j.config for j in jobs if j.config})}
 
 
 def _import_dask() -> Any:

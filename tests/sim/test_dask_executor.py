@@ -9,7 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from coopnav.core import ControllerConfig
 from sim_harness.bench import execute, plan
+from sim_harness.sweep import write_config
 
 # What a run's result holds that depends on the machine's speed, not on the run.
 TIMING = {"wall_time_s", "rtf", "wall_breakdown_s"}
@@ -20,12 +24,29 @@ def comparable(rows: list[dict]) -> dict[str, dict]:
 
 
 def test_a_bench_on_dask_equals_the_same_bench_in_local_processes(
-    tmp_path: Path, quick_all: tuple[Path, dict]
+    tmp_path: Path, quick_all: tuple[Path, dict], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    jobs = plan("success", "paper", seed=1, quick=True)
-    # The same runs in local processes (--jobs 2): the quick benches' fixture ran them.
+    """The quick success bench on a local cluster of worker processes, with the defaults
+    given as a configuration file that only this process may read: the file's contents
+    travel with the runs (a worker on another machine has no copy of it)."""
+    import coopnav.core.config as config_mod
+
+    cfg_file = tmp_path / "mine.toml"
+    write_config(ControllerConfig(), cfg_file)
+    here, read = os.getpid(), config_mod.load_config
+
+    def only_here(path: object) -> ControllerConfig:
+        if os.getpid() != here:
+            raise RuntimeError(f"a worker read {path}")
+        return read(path)
+
+    monkeypatch.setattr(config_mod, "load_config", only_here)  # the forked workers' too
+    jobs = plan("success", "paper", seed=1, quick=True, config=str(cfg_file))
+    # The same runs in local processes (--jobs 2) with the defaults: the quick benches'
+    # fixture ran them.
     ran = json.loads((quick_all[0] / "results.json").read_text())["runs"]
-    local = [r for r in ran if r["key"] in {j.key for j in jobs}]
+    local = {r["key"]: r for r in ran}
+    local = [local[j.key.replace("+mine", "")] for j in jobs]
     assert len(local) == len(jobs) == 2
     seen: list[str] = []
     on_dask = execute(
@@ -36,7 +57,7 @@ def test_a_bench_on_dask_equals_the_same_bench_in_local_processes(
         on_done=lambda r: seen.append(r["key"]),
         executor="dask",
     )
-    assert comparable(on_dask) == comparable(local)
+    assert list(comparable(on_dask).values()) == list(comparable(local).values())
     assert sorted(seen) == sorted(j.key for j in jobs)  # each reported as it finished
     lines = (tmp_path / "dask" / "runs.jsonl").read_text().splitlines()
     assert sorted(json.loads(ln)["key"] for ln in lines) == sorted(j.key for j in jobs)
