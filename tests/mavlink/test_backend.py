@@ -16,7 +16,7 @@ from coopnav.hal.mavlink import contract as c
 from coopnav.hal.mavlink.config_mavlink import MavlinkHALConfig
 from coopnav.hal.mavlink.mavlink import MavlinkHAL, open_robot
 from coopnav.hal.registry import RobotContext
-from tests.mavlink.link import free_udp_port, start_bridge, wait_heartbeat, write_key
+from tests.mavlink.link import broken_robot, free_udp_port, start_bridge, wait_heartbeat, write_key
 
 M = c.M
 
@@ -130,6 +130,40 @@ def test_a_robot_that_restarts_is_reconnected_and_rearmed(bridge, tmp_path, fake
             status = again.stop()
     assert status["events"].get("armed", 0) >= 1
     assert status["events"]["commands"] > 10
+
+
+def test_a_robot_that_restarts_streaming_without_heartbeats_is_a_lost_link(
+    bridge, tmp_path, fake_config
+):
+    """Back after a silence, the robot's heartbeat has heartbeat_timeout_s from its first
+    packet (a restarted robot streams before its first heartbeat arrives); one that never
+    sends it is a lost link then."""
+    hal = hal_for(bridge.agent_device, link_timeout_s=10.0, heartbeat_timeout_s=2.0)
+    with hal:
+        hal.activate()
+        hal.read()
+        bridge.popen.send_signal(signal.SIGKILL)
+        bridge.popen.wait()
+        time.sleep(2.5)  # silent for longer than the heartbeat timeout
+        again = start_bridge(
+            tmp_path,
+            hal_config=fake_config,
+            port=bridge.port,
+            name="again",
+            script=broken_robot("no-heartbeat"),
+        )
+        try:
+            # Frames again, the last heartbeat over 2.5 s old: not a lost link yet.
+            hal.read()
+            back = time.monotonic()
+            print("DBG", back - hal._link_back_t, back - hal._robot_hb_t, hal._robot_hb)
+            with pytest.raises(LinkLostError, match=r"no heartbeat from robot 1 in 2 s"):
+                for _ in range(1000):
+                    hal.read()
+            # 2 s from the robot's first packet again (which can come before its frames).
+            assert time.monotonic() - back < 4.0
+        finally:
+            again.stop()
 
 
 def test_no_heartbeat_is_reported_with_what_to_check():

@@ -11,9 +11,11 @@ control loop, so a controller that hangs stops its robot's heartbeat too.
 
 Link loss: no frame for ``link_timeout_s`` (a serial port that vanished is
 reopened meanwhile) or no heartbeat for ``heartbeat_timeout_s`` raises
-``LinkLostError``; the robot's own deadman stops it long before. A recorded
-``.tlog`` given as the device replays the robot's side of the link as fast as
-it is read, on the log's clock; commands go nowhere.
+``LinkLostError`` (after a silence, counted from when the robot's packets came
+again: a robot that restarted streams before its first heartbeat reaches us);
+the robot's own deadman stops it long before. A recorded ``.tlog`` given as
+the device replays the robot's side of the link as fast as it is read, on the
+log's clock; commands go nowhere.
 
 Single-threaded: every packet is read in the caller's thread, inside ``read()``.
 """
@@ -91,6 +93,11 @@ class MavlinkHAL(RobotHAL):
         self._position: tuple[tuple[float, float] | None, float] = (None, -math.inf)
         self._robot_hb_t = -math.inf
         self._robot_hb: Any = None
+        # When the robot's packets last came, and when they came again after a silence
+        # longer than the heartbeat timeout (a robot that restarted, a link back): the
+        # heartbeat's age counts from then at the earliest.
+        self._robot_rx_t = -math.inf
+        self._link_back_t = -math.inf
         self._other_vehicle: Any = None
         self._next_hb = 0.0
         self._next_arm = 0.0
@@ -204,6 +211,10 @@ class MavlinkHAL(RobotHAL):
                 self._other_vehicle = msg
             self.dropped["other_system"] += 1
             return
+        mono = time.monotonic()
+        if mono - self._robot_rx_t > self.cfg.heartbeat_timeout_s:
+            self._link_back_t = mono
+        self._robot_rx_t = mono
         now = self.now_s()
         if kind == "HEARTBEAT":
             if msg.get_srcComponent() == c.ROBOT_COMPONENT:
@@ -410,7 +421,8 @@ class MavlinkHAL(RobotHAL):
                 f"{c.describe(cfg.device)}: no sensor frame from robot {self.target} in "
                 f"{cfg.link_timeout_s:g} s"
             )
-        if not self.replay and time.monotonic() - self._robot_hb_t > cfg.heartbeat_timeout_s:
+        heard_since = max(self._robot_hb_t, self._link_back_t)
+        if not self.replay and time.monotonic() - heard_since > cfg.heartbeat_timeout_s:
             raise LinkLostError(
                 f"{c.describe(cfg.device)}: no heartbeat from robot {self.target} in "
                 f"{cfg.heartbeat_timeout_s:g} s"
