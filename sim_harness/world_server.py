@@ -358,7 +358,12 @@ class WorldServer:
         """Tick 0: offer every robot its first frame until all have answered or time is up."""
         self.tick = 0
         end = time.monotonic() + self.join_timeout_s
-        everyone = lambda: all(s.report_tick >= 0 for s in self.served.values())  # noqa: E731
+        # Both the command and the report (as _answered): they come on two keys, in either
+        # order, and a robot is live from its command. On its report alone the world
+        # would step with that robot failed for the first tick.
+        everyone = lambda: all(  # noqa: E731
+            s.report_tick >= 0 and s.act_tick >= 0 for s in self.served.values()
+        )
         first = True
         while True:
             self._publish_frames(read=first)
@@ -366,7 +371,7 @@ class WorldServer:
             self._wait(min(end, time.monotonic() + 0.2), everyone)
             if everyone() or time.monotonic() >= end:
                 break
-        missing = sorted(k for k, s in self.served.items() if s.report_tick < 0)
+        missing = sorted(k for k, s in self.served.items() if not s.live)
         if missing:
             log.warning(
                 "no agent answered for robots %s within %.0f s; they start as failed robots",

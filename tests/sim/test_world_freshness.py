@@ -62,3 +62,39 @@ def test_an_agent_slower_to_answer_than_the_frames_last_is_still_served(tmp_path
         link.close()
         sa.close()
         ws.close()
+
+
+def test_an_agent_whose_report_arrives_before_its_command_is_not_failed_at_the_start(
+    tmp_path: Path,
+) -> None:
+    """The command and the report of tick 0 come on two keys, here the report first: the
+    world waits for both before its first step, so the robot is never a failed one."""
+    port = free_tcp_port()
+    (tmp_path / "w.json5").write_text(loopback_config_text(port, []))
+    (tmp_path / "a.json5").write_text(loopback_config_text(0, [port]))
+    ws, sa = open_session(tmp_path / "w.json5"), open_session(tmp_path / "a.json5")
+    spec = RunSpec(arena=random_arena(1), robots=3, fail=[1, 2], max_time_s=0.5, plot=False)
+    server = WorldServer(spec, "order", ws, join_timeout_s=30.0)
+    result: dict = {}
+    world = threading.Thread(target=lambda: result.update(server.run()), daemon=True)
+    world.start()
+    link = WorldLink(sa, "order", 0, incarnation=7, frame_timeout_s=5.0)
+    try:
+        assert link.wait_ready(10.0).tick == 0
+        link.sense(0)
+        link.report(REPORT)
+        time.sleep(0.3)  # the server has the report, not yet the command
+        try:
+            while True:
+                link.actuate(0, ActuatorCommand(0.0, 5.0))
+                link.report(REPORT)
+                link.sense(0)
+        except RunEnded:
+            pass
+        world.join(30.0)
+        assert result["ticks"] > 10, result
+        assert result["failed_ids"] == [1, 2], result  # robot 0 never failed
+    finally:
+        link.close()
+        sa.close()
+        ws.close()
