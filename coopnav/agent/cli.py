@@ -290,7 +290,8 @@ class LoopStats:
 
 def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
     """Tick until stopped. A paced backend's read waits for the next period (the world's
-    next frame); otherwise the agent ticks at the backend's period on the wall clock."""
+    next frame); otherwise the agent ticks at the backend's period on the wall clock,
+    on a fixed grid of periods."""
     after = robot.after_tick
     period = None if robot.paced else robot.period_s
     next_t = time.monotonic()
@@ -302,11 +303,14 @@ def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
             after(rec, agent.bus.stats.as_dict())
         if period is None:
             continue
+        # On the period's grid: a tick that starts late (woken late, or the machine busy)
+        # is followed by one on time, so the rate holds. One more than a period behind
+        # starts the grid again from now instead of ticking back to back to catch up.
         next_t += period
         delay = next_t - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        else:
+        elif delay < -period:
             next_t = time.monotonic()
 
 

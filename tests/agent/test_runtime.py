@@ -1,3 +1,4 @@
+import itertools
 import math
 import signal
 
@@ -134,3 +135,47 @@ def test_the_loop_period_is_summarised_in_bounded_memory() -> None:
     stats.tick(t + 5.0)  # beyond the histogram: counted, and the max says how long
     assert stats.as_dict()["period_max_ms"] == 5000.0
     assert stats.counts.size == LoopStats.BINS + 1
+
+
+def test_an_unpaced_loop_keeps_its_rate_when_ticks_run_late(monkeypatch) -> None:
+    """The fake backend's wall-clock loop, on a virtual clock: a tick that overruns its
+    period is followed by one on the grid, so the rate holds; a stall of several periods
+    starts the grid again rather than ticking back to back to catch up."""
+    from types import SimpleNamespace
+
+    from coopnav.agent import cli
+
+    clock = [0.0]
+    monkeypatch.setattr(cli.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(cli.time, "sleep", lambda s: clock.__setitem__(0, clock[0] + s))
+    period = 0.010
+    # Most ticks take 2 ms, every 10th 14 ms (late for the next), one 35 ms (a stall).
+    work = [0.035 if k == 250 else 0.014 if k % 10 == 9 else 0.002 for k in range(500)]
+    starts: list[float] = []
+
+    class Done(Exception):
+        pass
+
+    bus = SimpleNamespace(
+        teammates_heard=lambda: 0, subscribed=lambda: None, stats=SimpleNamespace()
+    )
+
+    def tick():
+        if len(starts) == len(work):
+            raise Done
+        starts.append(clock[0])
+        clock[0] += work[len(starts) - 1]
+        return SimpleNamespace(heard=[])
+
+    agent = SimpleNamespace(tick=tick, bus=bus)
+    robot = SimpleNamespace(after_tick=None, paced=False, period_s=period)
+    with pytest.raises(Done):
+        cli._loop(agent, robot, cli._Seen(), cli.LoopStats())
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
+    # Before the stall and after it, one tick per period on average, to the microsecond.
+    assert (starts[249] - starts[0]) / 249 == pytest.approx(period, abs=1e-6)
+    assert (starts[-1] - starts[251]) / (len(starts) - 252) == pytest.approx(period, abs=1e-6)
+    # Only the tick right after a late one starts at once; none after that to catch up.
+    assert sum(g < period / 2 for g in gaps) == 0
+    assert gaps[250] == pytest.approx(0.035)  # the stall, then the grid from there
+    assert gaps[251] == pytest.approx(period)
