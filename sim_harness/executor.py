@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from coopnav.core import ControllerConfig
     from sim_harness.bench import Job
 
 EXECUTORS = ("local", "dask")
@@ -208,7 +209,7 @@ class Runner:
         self.rerun += sum(died.values())
 
 
-def configs_of(jobs: Sequence[Job]) -> dict[str, Any]:
+def configs_of(jobs: Sequence[Job]) -> dict[str, ControllerConfig]:
     """Each configuration file the jobs name, loaded once here: its contents travel to
     the workers with the runs, so a worker needs no copy of the file."""
     from coopnav.core.config import load_config

@@ -137,7 +137,7 @@ def _experiment(args: argparse.Namespace) -> Any:  # (Experiment, base config, O
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from sim_harness import sweep as sw
-    from sim_harness.bench import load_done
+    from sim_harness.bench import load_done, rerun_note
     from sim_harness.cli import _run_jobs
     from sim_harness.errors import UserError
 
@@ -180,9 +180,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         )
         + f". {len(rows)} runs"
         + (f" ({kept} kept from an earlier command)" if kept else "")
-        + f"; {len(rows) - kept} in {wall:.0f} s ({args.executor} executor"
-        + (f", {rerun} run again: their worker died" if rerun else "")
-        + ").",
+        + f"; {len(rows) - kept} in {wall:.0f} s ({args.executor} executor)"
+        + f"{rerun_note(rerun)}.",
         "",
         sw.table(paths, results, objective, metrics, best),
     ]

@@ -31,6 +31,7 @@ from coopnav.core.config import (
     with_overrides,
 )
 from sim_harness.bench import BENCHES, Job, fmt, plan, summarise
+from sim_harness.metrics import mean_or_none
 
 # The metrics of each experiment's summary a sweep can show or optimise.
 METRICS: dict[str, tuple[str, ...]] = {
@@ -361,13 +362,14 @@ def evaluate(
     out = []
     for pt in points:
         mine = [by_key[j.key] for j in experiment.jobs(pt)]
-        times = [r["result"]["completion_time_s"] for r in mine if r["result"]["reached"]]
         out.append(
             {
                 "overrides": dict(pt),
                 "runs": len(mine),
                 "objective": objective.value(experiment.bench, mine),
-                "completion_time_mean_s": sum(times) / len(times) if times else None,
+                "completion_time_mean_s": mean_or_none(
+                    r["result"]["completion_time_s"] for r in mine if r["result"]["reached"]
+                ),
                 "summary": summarise(experiment.bench, mine),
             }
         )

@@ -337,12 +337,7 @@ class WorldServer:
                     self._cv.wait(timeout=left)
 
     def _answered(self) -> bool:
-        # Both: the command and the report travel on two keys, which Zenoh may deliver
-        # on two threads in either order.
-        tick = self.tick
-        return all(
-            s.report_tick >= tick and s.act_tick >= tick for s in self.served.values() if s.live
-        )
+        return all(_has_answered(s, self.tick) for s in self.served.values() if s.live)
 
     def _records(self) -> dict[int, tuple[TickReport, ActuatorCommand]]:
         """What each live robot's agent did for this tick. In real time an agent may
@@ -358,12 +353,9 @@ class WorldServer:
         """Tick 0: offer every robot its first frame until all have answered or time is up."""
         self.tick = 0
         end = time.monotonic() + self.join_timeout_s
-        # Both the command and the report (as _answered): they come on two keys, in either
-        # order, and a robot is live from its command. On its report alone the world
-        # would step with that robot failed for the first tick.
-        everyone = lambda: all(  # noqa: E731
-            s.report_tick >= 0 and s.act_tick >= 0 for s in self.served.values()
-        )
+        # Every robot, live or not yet: a robot is live from its command, and on its report
+        # alone the world would step with that robot failed for the first tick.
+        everyone = lambda: all(_has_answered(s, 0) for s in self.served.values())  # noqa: E731
         first = True
         while True:
             self._publish_frames(read=first)
@@ -472,3 +464,9 @@ class WorldServer:
         """Serve one run to the agents; the result is ``coopnav-sim run``'s, with the
         server's own fields (events, mode, ticks, drops, each agent's bus counters)."""
         return run_loop(self.spec, self, out_dir, progress)
+
+
+def _has_answered(s: Served, tick: int) -> bool:
+    """Both the command and the report of ``tick``: they travel on two keys, which Zenoh
+    may deliver on two threads in either order."""
+    return s.report_tick >= tick and s.act_tick >= tick
