@@ -1,10 +1,9 @@
 import json
-import subprocess
-import sys
 
 import pytest
 
 from sim_harness.arena import Arena, Goal, Obstacle, Pose
+from tests.sim.sim_cli import sim_cli
 
 
 def arena(obstacles=(), goal=(14.0, 5.0), start=(2.0, 5.0, 0.0), size=(18.0, 10.0)):
@@ -27,24 +26,17 @@ def quick_all(tmp_path_factory):
     """``coopnav-sim bench all --quick`` with the defaults in local processes: its folder
     and its JSON line (test_bench; test_dask_executor compares its rows)."""
     out = tmp_path_factory.mktemp("bench")
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim_harness.cli",
-            "bench",
-            "all",
-            "--quick",
-            "--config",
-            "defaults",  # one column: test_baselines_run_on_the_same_courses runs two
-            "--jobs",
-            "2",
-            "--out",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
+    p = sim_cli(
+        "bench",
+        "all",
+        "--quick",
+        "--config",
+        "defaults",  # one column: test_baselines_run_on_the_same_courses runs two
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        "--json",
         timeout=600,
     )
     assert p.returncode == 0, p.stderr[-2000:]

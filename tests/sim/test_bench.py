@@ -1,14 +1,13 @@
 """The --quick benches: structure, sanity, every run accounted for, determinism, resume."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
 from sim_harness.bench import BENCHES, PAPER_CONFIG, execute, plan, summarise
 from sim_harness.cli import _bench_columns
 from sim_harness.errors import UserError
+from tests.sim.sim_cli import sim_cli
 
 
 def test_summary_json_has_the_documented_keys_and_sane_rates(quick_all):
@@ -120,25 +119,17 @@ def test_baselines_run_on_the_same_courses(tmp_path):
     ferrante = plan("success", "ferrante", 1, quick=True)
     strip = [(j.arena, j.goal, j.robots, j.fail, j.seed) for j in paper]
     assert strip == [(j.arena, j.goal, j.robots, j.fail, j.seed) for j in ferrante]
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim_harness.cli",
-            "bench",
-            "convergence",
-            "--quick",
-            "--negotiation",
-            "paper,none",
-            "--config",
-            "defaults",
-            "--out",
-            str(tmp_path),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    p = sim_cli(
+        "bench",
+        "convergence",
+        "--quick",
+        "--negotiation",
+        "paper,none",
+        "--config",
+        "defaults",
+        "--out",
+        str(tmp_path),
+        "--json",
     )
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads(p.stdout.strip().splitlines()[-1])
@@ -157,20 +148,5 @@ def test_team_sizes_and_repeats_beyond_the_papers() -> None:
 
 
 def test_unknown_scheme_is_a_user_error(tmp_path):
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim_harness.cli",
-            "bench",
-            "success",
-            "--negotiation",
-            "vote",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    p = sim_cli("bench", "success", "--negotiation", "vote", "--out", str(tmp_path), timeout=60)
     assert p.returncode == 2 and "unknown scheme" in p.stderr and "Traceback" not in p.stderr

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from sim_harness import faults_bench as fb
+from tests.sim.sim_cli import sim_cli
 
 
 def test_the_plan_covers_loss_latency_sensors_and_failed_robots() -> None:
@@ -76,24 +75,17 @@ def test_the_summary_finds_where_a_team_can_no_longer_finish() -> None:
 
 def test_bench_faults_writes_its_table_plot_and_json(tmp_path: Path) -> None:
     out = tmp_path / "faults"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim_harness.cli",
-            "bench",
-            "faults",
-            "--quick",
-            "--conditions",
-            "loss-50,sensor-nan",
-            "--jobs",
-            "2",
-            "--out",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
+    p = sim_cli(
+        "bench",
+        "faults",
+        "--quick",
+        "--conditions",
+        "loss-50,sensor-nan",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        "--json",
         timeout=600,
     )
     assert p.returncode == 0, p.stderr[-3000:]
@@ -109,10 +101,5 @@ def test_bench_faults_writes_its_table_plot_and_json(tmp_path: Path) -> None:
     assert "message loss 50%" in table and "half the range beams read NaN" in table
     assert (out / "faults.png").stat().st_size > 10_000
     # Bad input: a clear message, exit 2.
-    bad = subprocess.run(
-        [sys.executable, "-m", "sim_harness.cli", "bench", "faults", "--conditions", "loss-7"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    bad = sim_cli("bench", "faults", "--conditions", "loss-7", timeout=120)
     assert bad.returncode == 2 and "unknown condition" in bad.stderr, bad.stderr

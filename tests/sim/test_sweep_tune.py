@@ -5,31 +5,21 @@ in SQLite and resumed by the same command."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 from coopnav.core.config import ControllerConfig, load_config
 from sim_harness.bench import load_done
 from sim_harness.sweep import Experiment, Objective
+from tests.sim.sim_cli import sim_cli
 
 QUICK = ["--experiment", "convergence", "--quick", "--repeats", "1"]
-
-
-def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "sim_harness.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
 
 
 def test_a_2x2_sweep_on_dask_writes_the_table_the_plot_and_the_best_config(
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "sweep"
-    p = cli(
+    p = sim_cli(
         "sweep",
         "--param",
         "negotiation.beta=0.02,0.1",
@@ -96,7 +86,7 @@ def test_tune_stores_a_study_that_the_same_command_resumes(tmp_path: Path) -> No
         str(out),
         "--json",
     ]
-    p = cli(*args, "--trials", "2")
+    p = sim_cli(*args, "--trials", "2")
     assert p.returncode == 0, p.stderr[-3000:]
     first = json.loads(p.stdout.splitlines()[-1])
     assert first["trials"] == 2 and first["new_trials"] == 2
@@ -105,7 +95,7 @@ def test_tune_stores_a_study_that_the_same_command_resumes(tmp_path: Path) -> No
     study = optuna.load_study(study_name="coopnav-convergence", storage=url)
     assert len(study.trials) == 2
     # Resumed: one more trial; the first two are not run again.
-    p = cli(*args, "--trials", "3")
+    p = sim_cli(*args, "--trials", "3")
     assert p.returncode == 0, p.stderr[-3000:]
     again = json.loads(p.stdout.splitlines()[-1])
     assert again["trials"] == 3 and again["new_trials"] == 1
@@ -125,5 +115,5 @@ def test_tune_stores_a_study_that_the_same_command_resumes(tmp_path: Path) -> No
     rows = [ln for ln in (out / "tune.md").read_text().splitlines() if ln[:3].strip("| ").isdigit()]
     assert len(rows) == 3 and sum("★" in r for r in rows) == 1
     # Another space on the same study is refused before anything runs.
-    p = cli(*args[:2], "negotiation.beta=0.01:0.2", *args[3:], "--trials", "4")
+    p = sim_cli(*args[:2], "negotiation.beta=0.01:0.2", *args[3:], "--trials", "4")
     assert p.returncode == 2 and "differs in: space" in p.stderr, p.stderr
