@@ -156,7 +156,6 @@ def test_a_robot_that_restarts_streaming_without_heartbeats_is_a_lost_link(
             # Frames again, the last heartbeat over 2.5 s old: not a lost link yet.
             hal.read()
             back = time.monotonic()
-            print("DBG", back - hal._link_back_t, back - hal._robot_hb_t, hal._robot_hb)
             with pytest.raises(LinkLostError, match=r"no heartbeat from robot 1 in 2 s"):
                 for _ in range(1000):
                     hal.read()
