@@ -6,6 +6,7 @@ import math
 import signal
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -114,7 +115,9 @@ def test_a_killed_robot_is_a_lost_link(bridge):
         assert time.monotonic() - t < 1.5
 
 
-def test_a_robot_that_restarts_is_reconnected_and_rearmed(bridge, tmp_path, fake_config):
+def test_a_robot_that_restarts_is_reconnected_but_not_rearmed(bridge, tmp_path, fake_config):
+    """A robot that rebooted comes back disarmed: the agent reads it again, but arming it is
+    the operator's call, so no command goes to it."""
     hal = hal_for(bridge.agent_device, link_timeout_s=10.0)
     with hal:
         hal.activate()
@@ -123,13 +126,90 @@ def test_a_robot_that_restarts_is_reconnected_and_rearmed(bridge, tmp_path, fake
         bridge.popen.wait()
         again = start_bridge(tmp_path, hal_config=fake_config, port=bridge.port, name="again")
         try:
-            for _ in range(60):  # the link comes back; the new robot is armed again
+            for _ in range(60):  # the link comes back
                 hal.read()
                 hal.write(ActuatorCommand(0.0, 5.0))
+            assert hal.hold is not None and "was disarmed by someone other" in hal.hold
+            assert hal.counters()["mavlink"]["events"]["commands_held"] > 10
         finally:
             status = again.stop()
-    assert status["events"].get("armed", 0) >= 1
-    assert status["events"]["commands"] > 10
+    assert status["events"].get("armed", 0) == 0
+    assert status["events"].get("commands", 0) == 0
+
+
+def operator(port: int) -> Any:
+    """A ground station on the robot's link (the operator's), as system 255."""
+    return c.open_connection(
+        f"udpout:127.0.0.1:{port}", source_system=255, source_component=M.MAV_COMP_ID_MISSIONPLANNER
+    )
+
+
+def _disarm(conn: Any, target: int, arm: bool = False) -> None:
+    conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    conn.mav.command_long_send(
+        target, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def test_an_operators_disarm_mid_run_is_not_undone(bridge):
+    """The operator disarms the robot while the agent drives it: the robot stays stopped, the
+    agent says why and sends no command until the operator arms it again."""
+    hal = hal_for(bridge.agent_device)
+    gcs = operator(bridge.port)
+    try:
+        with hal:
+            hal.activate()
+            for _ in range(20):
+                hal.read()
+                hal.write(ActuatorCommand(0.0, 8.0))
+            assert hal.hold is None
+            _disarm(gcs, hal.target)
+            for _ in range(60):  # 3 s: the agent never arms it again
+                hal.read()
+                hal.write(ActuatorCommand(0.0, 8.0))
+            held = hal.counters()["mavlink"]
+            assert hal.hold == (
+                "robot 1 was disarmed by someone other than this agent (an operator, or the "
+                "firmware's own checks)"
+            )
+            assert held["events"]["held"] == 1 and held["events"]["commands_held"] >= 50
+            assert not hal._robot_hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+            _disarm(gcs, hal.target, arm=True)  # the operator arms it again
+            for _ in range(20):
+                hal.read()
+                hal.write(ActuatorCommand(0.0, 8.0))
+            assert hal.hold is None and hal.events["resumed"] == 1
+    finally:
+        gcs.close()
+    time.sleep(0.3)
+    status = bridge.stop()
+    # One arm by the agent (at start) and one by the operator; the disarm at close is ours.
+    assert status["events"]["armed"] == 2 and status["events"]["disarmed"] == 2
+
+
+@pytest.mark.parametrize("rearm", [False, True])
+def test_after_the_robots_link_failsafe_the_agent_rearms_only_if_configured(bridge, rearm):
+    """The agent goes silent for longer than HB_LOSS_S (1.5 s): the robot's failsafe stops and
+    disarms it. When heartbeats reach it again, the agent arms it only with
+    rearm_after_failsafe."""
+    hal = hal_for(bridge.agent_device, link_timeout_s=5.0, rearm_after_failsafe=rearm)
+    with hal:
+        hal.activate()
+        for _ in range(10):
+            hal.read()
+            hal.write(ActuatorCommand(0.0, 8.0))
+        time.sleep(2.5)  # no reads, no heartbeats
+        for _ in range(80):
+            hal.read()
+            hal.write(ActuatorCommand(0.0, 8.0))
+        assert hal.events["held"] == 1
+        if rearm:
+            assert hal.hold is None and hal.events["rearm_after_failsafe"] >= 1
+        else:
+            assert "by its link failsafe" in (hal.hold or "")
+    status = bridge.stop()
+    assert status["events"]["heartbeat_failsafe"] == 1
+    assert status["events"]["armed"] == (2 if rearm else 1)
 
 
 def test_a_robot_that_restarts_streaming_without_heartbeats_is_a_lost_link(

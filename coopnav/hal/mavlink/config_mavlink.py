@@ -60,5 +60,27 @@ class MavlinkHALConfig(BaseModel):
     team_size: int | None = Field(
         None, ge=1, description="robots in the team; default: the robot's TEAM_SIZE parameter"
     )
+    autopilot: Literal["auto", "contract", "ardupilot"] = Field(
+        "auto",
+        description="the robot's firmware: 'ardupilot' (stock Rover with the coopnav script: "
+        "docs/ardupilot.md), 'contract' (docs/mavlink.md), or 'auto' from its heartbeat",
+    )
+    rearm_after_failsafe: bool = Field(
+        False,
+        description="arm the robot again after its own link failsafe has cleared; a disarm "
+        "or mode change by anyone else is never undone",
+    )
+    attitude_hz: float = Field(
+        20.0, gt=0.0, le=100.0, description="ArduPilot: the ATTITUDE rate asked for (control rate)"
+    )
+    range_hz: float = Field(
+        5.0, gt=0.0, le=50.0, description="ArduPilot: the DISTANCE_SENSOR rate asked for"
+    )
+    position_hz: float = Field(
+        5.0,
+        ge=0.0,
+        le=50.0,
+        description="ArduPilot: the LOCAL_POSITION_NED rate asked for (0: off)",
+    )
 
     _mounting_numbers = field_validator("mounting", mode="before")(mounting_numbers)

@@ -70,6 +70,37 @@ STATE_CODES = ("forward", "backtrack")
 # Why the bridge applied a command (APPLIED.z).
 APPLIED_COMMAND, APPLIED_DEADMAN, APPLIED_FAILSAFE, APPLIED_DISARMED = 0, 1, 2, 3
 
+# -- stock ArduPilot Rover with the shipped script (docs/ardupilot.md) ---------------
+# The script sends with gcs:send_named_float, so its streams are NAMED_VALUE_FLOATs:
+# LIGHT = the light's bearing (rad, FRD; NaN: not seen), CN_WHY = why the robot applies
+# what it applies (the APPLIED codes above), CN_STEER / CN_THR = the steering and
+# throttle outputs (-1..1, from the servo functions).
+WHY_NAME, STEER_NAME, THROTTLE_NAME = "CN_WHY", "CN_STEER", "CN_THR"
+SCRIPT_PREFIX = "CN_"  # the script's parameter table (param:add_table)
+# The GCS system id whose MANUAL_CONTROL ArduPilot takes: SYSID_MYGCS, renamed
+# MAV_GCS_SYSID in newer releases; both are read.
+GCS_SYSID_PARAMS = ("SYSID_MYGCS", "MAV_GCS_SYSID")
+# Rover's mode numbers (Rover/mode.h, enum Mode::Number).
+ROVER_MANUAL, ROVER_ACRO, ROVER_STEERING, ROVER_HOLD = 0, 1, 3, 4
+# The modes in which Rover drives from MANUAL_CONTROL's y and z (RC overrides).
+ROVER_DRIVING_MODES = frozenset({ROVER_MANUAL, ROVER_ACRO, ROVER_STEERING})
+AUTOPILOTS = ("contract", "ardupilot")
+
+
+def autopilot_of(heartbeat: Any) -> str:
+    """Which path an agent takes with this robot: ``ardupilot`` for a heartbeat whose
+    autopilot is MAV_AUTOPILOT_ARDUPILOTMEGA, else ``contract``."""
+    return "ardupilot" if heartbeat.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA else "contract"
+
+
+def script_param(name: str) -> str:
+    """A contract parameter's name in the ArduPilot script's table (16 characters at most,
+    ArduPilot's limit)."""
+    full = SCRIPT_PREFIX + name
+    if len(full) > 16:
+        raise ValueError(f"{full}: ArduPilot parameter names have at most 16 characters")
+    return full
+
 
 # -- frames -------------------------------------------------------------------
 def yaw_to_ned(yaw_rad: float) -> float:
@@ -203,10 +234,28 @@ def distance_sensors(
     return out
 
 
-def decode_obstacle_distance(msg: Any) -> tuple[RangeScan, float] | None:
-    """(scan in coopnav's body frame, reach in m), or None when the frame is not one
-    this contract defines (MAV_FRAME_BODY_FRD, or 0 for older senders)."""
-    if msg.frame not in (M.MAV_FRAME_BODY_FRD, 0) or msg.max_distance <= 0:
+# OBSTACLE_DISTANCE frames: MAV_FRAME_BODY_FRD sectors turn with the robot; in
+# MAV_FRAME_GLOBAL (0, also what a sender that leaves the field unset means) and
+# MAV_FRAME_LOCAL_NED the sectors are north-aligned (as ArduPilot's AP_Proximity_MAV.cpp
+# reads them: it rotates them by the vehicle's yaw).
+NORTH_ALIGNED_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_LOCAL_NED})
+
+
+def decode_obstacle_distance(
+    msg: Any, yaw_ned_rad: float | None = None
+) -> tuple[RangeScan, float] | None:
+    """(scan in coopnav's body frame, reach in m), or None when it cannot be placed: a
+    frame this contract does not define, or north-aligned sectors without the robot's
+    yaw (NED, rad), by which they are rotated into the body frame."""
+    if msg.max_distance <= 0:
+        return None
+    if msg.frame == M.MAV_FRAME_BODY_FRD:
+        turn_deg = 0.0
+    elif msg.frame in NORTH_ALIGNED_FRAMES and yaw_ned_rad is not None:
+        if not math.isfinite(yaw_ned_rad):
+            return None
+        turn_deg = -math.degrees(yaw_ned_rad)  # north-aligned → clockwise from forward
+    else:
         return None
     inc = msg.increment_f if msg.increment_f > 0 else float(msg.increment)
     if not (0 < inc <= 360.0 and math.isfinite(msg.angle_offset)):
@@ -214,7 +263,7 @@ def decode_obstacle_distance(msg: Any) -> tuple[RangeScan, float] | None:
     cm = np.asarray(msg.distances, dtype=float)
     used = np.flatnonzero(cm != UNKNOWN_CM)
     cm = cm[used]
-    frd = np.radians(msg.angle_offset + used * inc)
+    frd = np.radians(msg.angle_offset + turn_deg + used * inc)
     angles = -np.arctan2(np.sin(frd), np.cos(frd))  # within ±π, whatever the offset
     ranges = cm / 100.0
     ranges[cm > msg.max_distance] = math.inf
@@ -224,7 +273,9 @@ def decode_obstacle_distance(msg: Any) -> tuple[RangeScan, float] | None:
 
 
 def _range_m(cm: int, min_cm: int, max_cm: int) -> float:
-    if cm > max_cm:
+    # Nothing seen: max + 1 in this contract; ArduPilot's proximity sends an empty sector
+    # as exactly max_distance (GCS_Common.cpp, send_proximity). Both read as nothing seen.
+    if cm >= max_cm:
         return math.inf
     if cm < max(min_cm, 1):
         return math.nan  # below the sensor's minimum (0 is "ignore" in ArduPilot)
@@ -253,6 +304,12 @@ def light_vector(light: LightReading | None, time_usec: int) -> Any:
 
 
 def decode_light(msg: Any) -> LightReading | None:
+    """The light from DEBUG_VECT ``LIGHT`` (x bearing, y intensity) or, as the ArduPilot
+    script sends it, NAMED_VALUE_FLOAT ``LIGHT`` (the bearing; NaN: not seen)."""
+    if msg.get_type() == "NAMED_VALUE_FLOAT":
+        if not math.isfinite(msg.value):
+            return None
+        return LightReading(wrap(-msg.value), 1.0)
     if not (msg.y > 0.0 and math.isfinite(msg.x) and math.isfinite(msg.y)):
         return None
     return LightReading(wrap(-msg.x), float(msg.y))
@@ -301,6 +358,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MNT_HWID_M", 0, 0, 1e3, writable=False, help="payload half width (0: unknown)"),
 )
 PARAM_BY_NAME = {p.name: p for p in PARAMS}
+# What stands for the other contract parameters on stock ArduPilot: CTRL_SYSID is
+# SYSID_MYGCS (or MAV_GCS_SYSID), ARM_REQUIRE is ARMING_REQUIRE, and the SR_*_HZ rates
+# are asked for with MAV_CMD_SET_MESSAGE_INTERVAL (the light's, CN_SR_LIGHT_HZ, is the
+# script's own).
+NOT_IN_SCRIPT = ("CTRL_SYSID", "ARM_REQUIRE", "SR_ATT_HZ", "SR_RANGE_HZ", "SR_POS_HZ")
+SCRIPT_PARAMS = tuple(p.name for p in PARAMS if p.name not in NOT_IN_SCRIPT)
 
 
 def param_id(msg: Any) -> str:
