@@ -1,6 +1,7 @@
 """``firmware-bridge``: serve one robot's HAL over MAVLink, as its firmware would.
 
     firmware-bridge --hal {sim,fake} --team T --robot ID --device CONN [--baud B]
+                    [--profile contract|ardupilot [--no-script] [--new-param-names]]
                     [--signing-key FILE] [--tlog FILE] [--param NAME=VALUE ...]
                     [--hal-config FILE] [--zenoh-config FILE] [--team-key FILE]
 
@@ -8,6 +9,12 @@
 (run it with ``--realtime``: firmware runs on the wall clock) as an agent would;
 ``--hal fake`` serves the kinematic test double. The agent's end is
 ``coopnav-agent --hal mavlink --device ...``; the contract is docs/mavlink.md.
+
+``--profile ardupilot`` is a robot that behaves as stock ArduPilot Rover with the
+shipped coopnav.lua and coopnav.param (``firmware_bridge.ardupilot.rover``, each
+behaviour after the ArduPilot source file it follows; docs/ardupilot.md);
+``--no-script`` is the same Rover without the script, ``--new-param-names`` one of a
+release that renamed SYSID_MYGCS to MAV_GCS_SYSID.
 
 Exit status: 0 after SIGINT/SIGTERM or when the world ends the run; 1 when the
 HAL or the link failed; 2 for bad options or files. The last stdout line is a
@@ -43,7 +50,25 @@ def _on_signal(signum: int, _frame: FrameType | None) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="firmware-bridge", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--hal", choices=["sim", "fake"], required=True, help="the robot's HAL")
+    from coopnav.hal.registry import backends
+
+    names = [b.name for b in backends() if b.name != "mavlink"]  # a robot's own HALs
+    ap.add_argument("--hal", choices=names, required=True, help="the robot's HAL")
+    ap.add_argument(
+        "--profile",
+        choices=["contract", "ardupilot"],
+        default="contract",
+        help="the firmware it behaves as: coopnav's contract (default) or stock ArduPilot "
+        "Rover with the coopnav script",
+    )
+    ap.add_argument(
+        "--no-script", action="store_true", help="--profile ardupilot without coopnav.lua"
+    )
+    ap.add_argument(
+        "--new-param-names",
+        action="store_true",
+        help="--profile ardupilot: MAV_GCS_SYSID instead of SYSID_MYGCS",
+    )
     ap.add_argument("--hal-config", type=Path, help="the HAL backend's configuration file")
     ap.add_argument("--team", required=True, help="team name")
     ap.add_argument("--robot", type=int, required=True, help="robot number in the team")
@@ -117,7 +142,22 @@ def run(args: argparse.Namespace) -> int:
         ctx = RobotContext(args.team, args.robot, time.time_ns(), key, session)
         robot = open_robot(hal_cfg, ctx)
         try:
-            bridge = Bridge(robot, args.robot, cfg)
+            if args.profile == "ardupilot":
+                from firmware_bridge.ardupilot.host import LuaMissingError
+                from firmware_bridge.ardupilot.rover import ArduPilotRover
+
+                try:
+                    bridge = ArduPilotRover(
+                        robot,
+                        args.robot,
+                        cfg,
+                        script=not args.no_script,
+                        new_names=args.new_param_names,
+                    )
+                except LuaMissingError as exc:
+                    raise ConfigError(str(exc)) from None
+            else:
+                bridge = Bridge(robot, args.robot, cfg)
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         log.info("robot %d: serving %s on %s", args.robot, args.hal, c.describe(args.device))

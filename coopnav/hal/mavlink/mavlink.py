@@ -154,6 +154,7 @@ class MavlinkHAL(RobotHAL):
         self._next_hb = 0.0
         self._next_arm = 0.0
         self._next_telemetry = 0.0
+        self._next_neutral = 0.0
         self._acks: dict[int, int] = {}
         self._clock = 0.0  # the log's clock, in replay
         self._powered_off = False
@@ -200,7 +201,11 @@ class MavlinkHAL(RobotHAL):
 
     def _heartbeat_if_due(self) -> None:
         now = time.monotonic()
-        if self.replay or now < self._next_hb:
+        if self.replay:
+            return
+        if self.autopilot == "ardupilot" and self.state.value != "active":
+            self._neutral_if_due(now)
+        if now < self._next_hb:
             return
         self._next_hb = now + c.HEARTBEAT_PERIOD_S
         active = self.state.value == "active"
@@ -214,6 +219,15 @@ class MavlinkHAL(RobotHAL):
                 3,
             )
         )
+
+    def _neutral_if_due(self, now: float) -> None:
+        """Neutral MANUAL_CONTROL at 10 Hz until the agent commands: Rover's throttle
+        failsafe holds while no RC input comes (Rover/radio.cpp), and would put the rover
+        back in HOLD as soon as MANUAL is selected (Rover/failsafe.cpp)."""
+        if now < self._next_neutral:
+            return
+        self._next_neutral = now + 0.1
+        self._send(M.MAVLink_manual_control_message(self.target, 0, 0, 0, 0, 0))
 
     def _recv(self, timeout_s: float) -> Any:
         """One packet, or None when nothing came within ``timeout_s``."""
@@ -511,6 +525,7 @@ class MavlinkHAL(RobotHAL):
                 self._limits_from_params()
             else:
                 if self.autopilot == "ardupilot":
+                    self._pump(time.monotonic() + 0.3, lambda: False)  # RC input valid first
                     self._set_mode(c.ROVER_MANUAL)
                 self._arm(True)
                 self._confirm_armed()
