@@ -369,6 +369,12 @@ class MavlinkHAL(RobotHAL):
         if self._robot_hb is None:
             raise self._no_heartbeat(where, cfg.connect_timeout_s)
         hb = self._robot_hb
+        if self.key is None and not self.replay and hb.get_header().incompat_flags & 1:
+            raise c.SignatureRejectedError(
+                f"{where}: robot {self.target} signs its packets (MAVLink 2 signing) and "
+                "refuses unsigned ones: give this agent its key with --signing-key "
+                "(coopnav-signing-setup installs one)"
+            )
         if hb.type != M.MAV_TYPE_GROUND_ROVER:
             raise c.WrongVehicleError(
                 f"{where}: system {self.target} is MAV_TYPE {hb.type}, not a ground rover "
