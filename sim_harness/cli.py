@@ -552,6 +552,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
         out=args.out,
         join_timeout_s=args.join_timeout_s,
         agent_gap_s=args.agent_gap_s,
+        profile=args.profile,
     )
     show = not args.json and sys.stderr.isatty()
     t0 = time.monotonic()
@@ -710,6 +711,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     hil.add_argument("--baud", type=int, default=57600, help="the serial lines' baud rate")
     hil.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file for every link")
+    hil.add_argument(
+        "--profile",
+        choices=["contract", "ardupilot"],
+        default="contract",
+        help="the robots' firmware: coopnav's contract (default), or stock ArduPilot Rover "
+        "with the coopnav script (the agents take their ArduPilot path)",
+    )
     hil.add_argument(
         "--join-timeout-s", type=float, default=60.0, help="wait this long for the stack to start"
     )

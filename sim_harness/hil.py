@@ -56,6 +56,7 @@ class HilSpec:
     out: Path | None = None
     join_timeout_s: float = 60.0
     agent_gap_s: float = 0.0  # start each agent this long after the one before
+    profile: str = "contract"  # the bridges' firmware: "contract" | "ardupilot"
 
 
 @dataclass
@@ -141,6 +142,7 @@ class Hil:
         )
         for k, (bridge_dev, agent_dev) in enumerate(self._links()):
             tlog = ["--tlog", str((s.out or w) / f"bridge{k}.tlog")]
+            agent_tlog = ["--tlog", str((s.out or w) / f"agent{k}.tlog")]
             self._start(
                 f"bridge{k}",
                 [
@@ -157,6 +159,8 @@ class Hil:
                     str(s.baud),
                     "--zenoh-config",
                     str(w / "peer.json5"),
+                    "--profile",
+                    s.profile,
                     *key,
                     *tlog,
                 ],
@@ -182,6 +186,7 @@ class Hil:
                     "--zenoh-config",
                     str(w / "peer.json5"),
                     *key,
+                    *agent_tlog,
                     *s.agent_args,
                 ],
             )
@@ -231,6 +236,7 @@ class Hil:
                 "bridge": {
                     "stopped": b.get("stopped"),
                     "events": b.get("events"),
+                    "profile": b.get("profile", "contract"),
                     **b.get("link", {}),
                 },
                 "agent": {"stopped": a.get("stopped"), **a.get("mavlink", {})},

@@ -55,3 +55,60 @@ def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
     # Each robot's negotiation went over Zenoh between the agents.
     assert (out / "record.mcap").exists() and (out / "bridge0.tlog").stat().st_size > 10_000
     assert result["convergence_error_deg"] < 10.0
+
+
+def test_stock_ardupilot_rovers_reach_the_goal_over_57600_baud_serial_signed(tmp_path):
+    """``--profile ardupilot``: each robot behaves as stock Rover with the shipped script; the
+    agents take their ArduPilot path (MANUAL mode, rates asked, parameters read by name),
+    over pseudo-terminal serial lines at 57600 baud, signed."""
+    from coopnav.hal.mavlink import contract as c
+    from tests.mavlink.link import read_tlog
+
+    key = tmp_path / "link.key"
+    key.write_text(os.urandom(32).hex())
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [
+            str(BIN / "coopnav-sim"),
+            "hil",
+            "--profile",
+            "ardupilot",
+            "--arena",
+            str(short_arena(tmp_path / "short.json")),
+            "--robots",
+            "3",
+            "--serial",
+            "--baud",
+            "57600",
+            "--signing-key",
+            str(key),
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
+    assert lines, p.stderr[-3000:]
+    result = json.loads(lines[-1])
+    hil = result["hil"]
+    assert p.returncode == 0, json.dumps(hil, indent=1)[-4000:]
+    assert result["reached"] and result["collisions"]["major"] == 0
+    assert set(hil["exit_status"].values()) == {0} and hil["transport"] == "serial"
+    for k in ("0", "1", "2"):
+        link = hil["links"][k]
+        assert (
+            link["bridge"]["profile"] == "ardupilot" and link["agent"]["autopilot"] == "ardupilot"
+        )
+        assert link["agent"]["hold"] is None and link["bridge"]["max_tx_utilisation"] <= 0.7
+        assert link["bridge"]["signing"]["forged"] == 0 and link["bridge"]["signing"]["good"] > 100
+        sent = [m for _, m in read_tlog(out / f"agent{k}.tlog") if m.get_srcSystem() == 255]
+        commands = [m for m in sent if m.get_type() == "COMMAND_LONG"]
+        assert any(m.command == c.M.MAV_CMD_DO_SET_MODE and m.param2 == 0 for m in commands)
+        assert {int(m.param1) for m in commands if m.command == 511} >= {30, 132}
+        reads = {c.param_id(m) for m in sent if m.get_type() == "PARAM_REQUEST_READ"}
+        assert "CN_MNT_HLEN_M" in reads and "SYSID_MYGCS" in reads
+        assert not any(m.get_type() == "PARAM_REQUEST_LIST" for m in sent)
