@@ -29,7 +29,7 @@ def conformance(port: int, *extra: str) -> tuple[int, str]:
 def verdicts(out: str) -> dict[str, str]:
     rows = {}
     for line in out.splitlines():
-        for verdict in ("PASS", "FAIL", "skip"):
+        for verdict in ("PASS", "FAIL", "skip", "UNJUDGED"):
             name, sep, _ = line.partition(f"  {verdict}  ")
             if sep:
                 rows[name.strip()] = verdict
@@ -72,3 +72,49 @@ def test_a_robot_that_ignores_the_deadman_fails_the_deadman_check_only(tmp_path)
     assert v["deadman"] == "FAIL", out
     assert "still driving" in out
     assert [n for n, x in v.items() if x == "FAIL"] == ["deadman"], out
+
+
+def test_a_robot_that_never_says_what_it_applies_is_not_judged_rather_than_passed(tmp_path):
+    b = start_bridge(tmp_path, script=broken_robot("no-applied"))
+    try:
+        wait_heartbeat(b.port)
+        code, out = conformance(b.port)
+    finally:
+        b.stop()
+    v = verdicts(out)
+    assert code == 1, out
+    for name in ("command response", "deadman", "foreign commands"):
+        assert v[name] == "UNJUDGED", out
+    assert "neither DEBUG_VECT APPLIED nor SERVO_OUTPUT_RAW" in out
+    assert "INCOMPLETE: " in out and "not judged: command response, deadman" in out
+
+
+def test_stock_ardupilot_with_the_script_passes_judged_by_servo_output_raw(tmp_path):
+    key = write_key(tmp_path / "k")
+    b = start_bridge(tmp_path, "--profile", "ardupilot", "--signing-key", str(key))
+    try:
+        wait_heartbeat(b.port)
+        code, out = conformance(b.port, "--signing-key", str(key))
+    finally:
+        b.stop()
+    v = verdicts(out)
+    assert code == 0, out
+    assert len(v) == 11 and set(v.values()) == {"PASS"}, out
+    assert "(SERVO_OUTPUT_RAW)" in out and "; SERVO_OUTPUT_RAW)" in out  # command, deadman
+
+
+def test_stock_ardupilot_without_the_script_fails_on_one_line(tmp_path):
+    b = start_bridge(tmp_path, "--profile", "ardupilot", "--no-script")
+    try:
+        wait_heartbeat(b.port)
+        code, out = conformance(b.port)
+    finally:
+        b.stop()
+    assert code == 1
+    assert verdicts(out)["coopnav script"] == "FAIL"
+    errors = [ln for ln in out.splitlines() if ln.startswith("error: ")]
+    assert errors == [
+        "error: the coopnav script is not running on this ArduPilot robot: no CN_* parameters "
+        "and no LIGHT stream (copy coopnav.lua to APM/scripts, set SCR_ENABLE = 1, reboot: "
+        "docs/ardupilot.md)"
+    ]
