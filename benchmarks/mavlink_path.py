@@ -15,16 +15,22 @@
   commands, and the bridge applies the command to its HAL. Measured from the
   bridge's own tlog: the ATTITUDE's send stamp to the answering command's
   APPLIED stamp, both on the bridge's clock.
+- ardupilot: the same through the agent's ArduPilot path, against
+  ``firmware-bridge --profile ardupilot`` (stock Rover with the coopnav
+  script: eight-sector proximity at 5 Hz, the light as NAMED_VALUE_FLOAT, the
+  command applied as RC overrides), measured from that bridge's tlog alike.
 - the agent process's CPU share of one core and its resident memory, from
-  /proc, over the same window.
+  /proc, over the same window (the contract path's agent, and the ArduPilot
+  path's).
 
-The two are measured in alternating blocks so that a machine whose speed
-drifts weighs on both alike.
+The three are measured in alternating blocks so that a machine whose speed
+drifts weighs on all alike.
 
 Last line: JSON with pymavlink_p50_us, pymavlink_p99_us, path_p50_us,
 path_p99_us, path_overhead_p50 (path / pymavlink, over the same frames),
 the same three for the frames of a lone ATTITUDE (``*_attitude_*``),
-agent_cpu_pct, agent_rss_mb, and the targets' verdicts.
+agent_cpu_pct, agent_rss_mb, ardupilot_p50_us, ardupilot_p99_us,
+ardupilot_overhead_p50, ardupilot_agent_cpu_pct, and the targets' verdicts.
 
     python benchmarks/mavlink_path.py [--seconds S] [--blocks N]
 """
@@ -159,6 +165,83 @@ def path_latencies(tlog: Path, since_wall_s: float) -> list[tuple[int, float]]:
     return out
 
 
+PATHS = (("contract", []), ("ardupilot", ["--profile", "ardupilot"]))
+
+
+class Stack:
+    """A bridge and its agent, measured block by block from the bridge's tlog."""
+
+    def __init__(self, name: str, tmp: Path, zconf: Path, profile: list[str]) -> None:
+        self.name, self.tmp = name, tmp
+        port = free_udp_port()
+        self.tlog = tmp / f"bridge-{name}.tlog"
+        self.bridge = subprocess.Popen(
+            [
+                str(BIN / "firmware-bridge"),
+                "--hal",
+                "fake",
+                "--team",
+                f"b{name}",
+                "--robot",
+                "0",
+                "--device",
+                f"udpin:127.0.0.1:{port}",
+                "--tlog",
+                str(self.tlog),
+                *profile,
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=open(tmp / f"bridge-{name}.err", "w"),  # noqa: SIM115
+        )
+        time.sleep(1.0)
+        self.agent = subprocess.Popen(
+            [
+                str(BIN / "coopnav-agent"),
+                "--hal",
+                "mavlink",
+                "--device",
+                f"udpout:127.0.0.1:{port}",
+                "--team",
+                f"b{name}",
+                "--robot",
+                "0",
+                "--zenoh-config",
+                str(zconf),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=open(tmp / f"agent-{name}.err", "w"),  # noqa: SIM115
+        )
+        self.path: list[tuple[int, float]] = []
+        self.cpu = self.window = 0.0
+        self.rss: list[float] = []
+
+    def check(self) -> None:
+        if self.agent.poll() is not None:
+            err = (self.tmp / f"agent-{self.name}.err").read_text()[-2000:]
+            raise SystemExit(f"the {self.name} agent exited: {err}")
+
+    def block(self, seconds: float) -> None:
+        wall0, c0, t0 = time.time(), cpu_s(self.agent.pid), time.monotonic()
+        time.sleep(seconds)
+        self.cpu += cpu_s(self.agent.pid) - c0
+        self.window += time.monotonic() - t0
+        self.rss.append(rss_mb(self.agent.pid))
+        time.sleep(0.6)  # the bridge's tlog is flushed every 0.5 s
+        self.path += path_latencies(self.tlog, wall0)
+
+    def cpu_pct(self) -> float:
+        return 100.0 * self.cpu / self.window
+
+    def stop(self) -> None:
+        for p in (self.agent, self.bridge):
+            p.terminate()
+        for p in (self.agent, self.bridge):
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
 def cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICK_S
@@ -177,78 +260,39 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="coopnav-mavlink-bench-"))
     zconf = tmp / "zenoh.json5"
     zconf.write_text(loopback_config_text(0, []))
-    port_b = free_udp_port()
-    tlog = tmp / "bridge.tlog"
-    bridge = subprocess.Popen(
-        [
-            str(BIN / "firmware-bridge"),
-            "--hal",
-            "fake",
-            "--team",
-            "b",
-            "--robot",
-            "0",
-            "--device",
-            f"udpin:127.0.0.1:{port_b}",
-            "--tlog",
-            str(tlog),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=open(tmp / "bridge.err", "w"),  # noqa: SIM115
-    )
-    time.sleep(1.0)
-    agent = subprocess.Popen(
-        [
-            str(BIN / "coopnav-agent"),
-            "--hal",
-            "mavlink",
-            "--device",
-            f"udpout:127.0.0.1:{port_b}",
-            "--team",
-            "b",
-            "--robot",
-            "0",
-            "--zenoh-config",
-            str(zconf),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=open(tmp / "agent.err", "w"),  # noqa: SIM115
-    )
     port_e = free_udp_port()
     floor_conn = c.open_connection(f"udpin:127.0.0.1:{port_e}", source_system=1, source_component=1)
     echo_p = subprocess.Popen([sys.executable, __file__, "--echo", str(port_e)])
     while not c.read_packets(floor_conn):
         select.select([floor_conn.fd], [], [], 5.0)
-    floor: list[tuple[int, float]] = []
-    path: list[tuple[int, float]] = []
-    cpu = 0.0
-    window = 0.0
-    rss = []
+    # One stack at a time (two would take each other's CPU), each in blocks alternating
+    # with the floor's, which is measured anew beside each.
+    stacks: dict[str, Stack] = {}
+    floors: dict[str, list[tuple[int, float]]] = {}
     try:
-        time.sleep(3.0)  # the agent connects, arms and settles
-        if agent.poll() is not None:
-            raise SystemExit(f"the agent exited: {(tmp / 'agent.err').read_text()[-2000:]}")
-        for _ in range(args.blocks):
-            floor += pymavlink_block(floor_conn, args.seconds, 1.0 / 20.0)
-            wall0, c0, t0 = time.time(), cpu_s(agent.pid), time.monotonic()
-            time.sleep(args.seconds)
-            cpu += cpu_s(agent.pid) - c0
-            window += time.monotonic() - t0
-            rss.append(rss_mb(agent.pid))
-            time.sleep(0.6)  # the bridge's tlog is flushed every 0.5 s
-            path += path_latencies(tlog, wall0)
+        for name, profile in PATHS:
+            stack = stacks[name] = Stack(name, tmp, zconf, profile)
+            floors[name] = []
+            try:
+                time.sleep(5.0)  # the agent connects, arms and settles
+                stack.check()
+                for _ in range(args.blocks):
+                    floors[name] += pymavlink_block(floor_conn, args.seconds, 1.0 / 20.0)
+                    stack.block(args.seconds)
+            finally:
+                stack.stop()
     finally:
         floor_conn.mav.srcSystem = 2  # "the end", to the echo
         floor_conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        for p in (agent, bridge):
-            p.terminate()
-        for p in (agent, bridge, echo_p):
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        try:
+            echo_p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            echo_p.kill()
         floor_conn.close()
-    if not path:
+    floor = floors["contract"]
+    path = stacks["contract"].path
+    ap_path = stacks["ardupilot"].path
+    if not path or not ap_path:
         raise SystemExit(f"no command answered a frame; see {tmp}")
     shutil.rmtree(tmp, ignore_errors=True)
 
@@ -261,14 +305,24 @@ def main() -> None:
     p50, p99, pn = pct(path, False)
     a50, a99, an = pct(floor, True)
     q50, q99, qn = pct(path, True)
-    cpu_pct = 100.0 * cpu / window
+    r50, r99, rn = pct(ap_path, False)
+    g50, _g99, _gn = pct(floors["ardupilot"], False)
+    cpu_pct = stacks["contract"].cpu_pct()
+    ap_cpu = stacks["ardupilot"].cpu_pct()
+    rss = stacks["contract"].rss
     print(f"{'':34s} {'p50 µs':>8s} {'p99 µs':>8s} {'frames':>7s}")
     print(f"{'pymavlink ping-pong, same frames':34s} {f50:8.0f} {f99:8.0f} {fn:7d}")
     print(f"{'coopnav path':34s} {p50:8.0f} {p99:8.0f} {pn:7d}")
     print(f"{'pymavlink, a lone ATTITUDE':34s} {a50:8.0f} {a99:8.0f} {an:7d}")
     print(f"{'coopnav path, a lone ATTITUDE':34s} {q50:8.0f} {q99:8.0f} {qn:7d}")
+    print(f"{'coopnav ArduPilot path':34s} {r50:8.0f} {r99:8.0f} {rn:7d}")
     print(f"path / pymavlink (p50): {p50 / f50:.2f} (lone ATTITUDE: {q50 / a50:.2f})")
+    print(f"ArduPilot path / pymavlink beside it (p50 {g50:.0f} µs): {r50 / g50:.2f}")
     print(f"agent at the default control rate: {cpu_pct:.1f}% of one core, {max(rss):.0f} MB")
+    print(
+        f"agent on the ArduPilot path: {ap_cpu:.1f}% of one core, "
+        f"{max(stacks['ardupilot'].rss):.0f} MB"
+    )
     verdicts = report(
         "targets:",
         [
@@ -291,7 +345,12 @@ def main() -> None:
                 "path_overhead_attitude_p50": round(q50 / a50, 3),
                 "agent_cpu_pct": round(cpu_pct, 2),
                 "agent_rss_mb": round(max(rss), 1),
-                "frames": {"pymavlink": fn, "path": pn},
+                "ardupilot_p50_us": round(r50, 1),
+                "ardupilot_p99_us": round(r99, 1),
+                "ardupilot_pymavlink_p50_us": round(g50, 1),
+                "ardupilot_overhead_p50": round(r50 / g50, 3),
+                "ardupilot_agent_cpu_pct": round(ap_cpu, 2),
+                "frames": {"pymavlink": fn, "path": pn, "ardupilot": rn},
                 "verdicts": verdicts,
             }
         )

@@ -385,7 +385,7 @@ class ArduPilotRover(Bridge):
         self.armed = False
         self._update_outputs()
 
-    def _update_outputs(self) -> None:
+    def _update_outputs(self, force: bool = False) -> None:
         """What the motors get: MANUAL/ACRO/STEERING and armed drive from the channels'
         inputs (an override, or the last one when it lapsed with no receiver), anything
         else stops (Rover/mode_manual.cpp, mode_hold.cpp)."""
@@ -402,7 +402,7 @@ class ArduPilotRover(Bridge):
                 steer, thr = max(-1.0, min(1.0, steer)), max(-1.0, min(1.0, thr))
                 cmd = ActuatorCommand(-steer * lim.steering_limit_rad, thr * lim.max_drive_force_n)
                 why = c.APPLIED_COMMAND
-            if cmd != self.cmd or why != self.why:
+            if force or cmd != self.cmd or why != self.why:  # a command is applied as it comes
                 self.cmd, self.why = cmd, why
                 self._apply(cmd, why)
 
@@ -414,7 +414,7 @@ class ArduPilotRover(Bridge):
     def _handle(self, msg: Any, kind: str) -> None:
         src = msg.get_srcSystem()
         gcs = src == self._gcs_sysid()
-        if self.host is not None:
+        if self.host is not None and msg.get_msgId() in self.host.rx_ids:
             from firmware_bridge.ardupilot.host import message_struct
 
             self.host.deliver(message_struct(msg), 1, self.millis())
@@ -461,7 +461,7 @@ class ArduPilotRover(Bridge):
             self.overrides[ch] = (pwm(v), now)
             self.radio_in[ch] = pwm(v)
         self.last_rc_ms = self.millis()
-        self._update_outputs()
+        self._update_outputs(force=True)
 
     def _command_ap(self, msg: Any) -> None:
         if msg.target_system not in (0, self.sysid):
