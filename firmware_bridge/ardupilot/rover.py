@@ -212,6 +212,14 @@ def rover_parameters(new_names: bool = False) -> dict[str, tuple[float, int]]:
         p |= {f"BTN_FUNC{k}": (0, INT16)} if k <= 4 else {}
     for k in range(1, 17):
         p |= {f"MOT_{k}_ORDER": (0, INT8)}
+    items = ("ALTITUDE", "BAT_VOLT", "RSSI", "CURRENT", "BATUSED", "SATS", "FLTMODE", "MESSAGE")
+    items += ("GSPEED", "HORIZON", "HOME", "HEADING", "THROTTLE", "COMPASS", "WIND", "ASPEED")
+    items += ("VSPEED", "ESCTEMP", "ESCRPM", "ESCAMPS", "GPSLAT", "GPSLONG", "ROLL", "PITCH")
+    items += ("TEMP", "HDOP", "WAYPOINT", "XTRACK", "DIST", "STATS")
+    for screen in (1, 2):  # an OSD's screens: each item's enable and place
+        for item in items:
+            for f in ("EN", "X", "Y"):
+                p[f"OSD{screen}_{item}_{f}"] = (0, INT8)
     return p
 
 
