@@ -80,6 +80,7 @@ class ScriptHost:
         self.rx_ids: set[int] = set()
         self.rx: deque[tuple[bytes, int, float]] = deque()
         self.rx_limit = 0
+        self._rx_max_ids = 0
         self.texts: list[tuple[int, str]] = []
         self.errors = 0
         self._install()
@@ -96,11 +97,12 @@ class ScriptHost:
         return fn, float(delay)
 
     def step(self) -> None:
-        """Run every call that is due by the vehicle's clock."""
+        """Run the script's function if it is due by the vehicle's clock; the next call is
+        the delay it returned after this one."""
         now = self.vehicle.millis()
-        while self._fn is not None and now >= self.next_ms:
+        if self._fn is not None and now >= self.next_ms:
             self._fn, delay = self._scheduled(self._fn())
-            self.next_ms = max(self.next_ms + delay, now) if delay > 0 else now + 1
+            self.next_ms = now + max(1.0, delay)
 
     def deliver(self, message: bytes, chan: int, t_ms: float) -> bool:
         """A message the autopilot received, queued for the script if it registered its id
@@ -223,7 +225,7 @@ class ScriptHost:
         self._rx_max_ids = int(num_rx)
 
     def _register(self, msgid: int) -> bool:
-        if int(msgid) in self.rx_ids or len(self.rx_ids) >= getattr(self, "_rx_max_ids", 0):
+        if int(msgid) in self.rx_ids or len(self.rx_ids) >= self._rx_max_ids:
             return False
         self.rx_ids.add(int(msgid))
         return True

@@ -144,3 +144,44 @@ def test_the_docs_list_every_parameter_and_give_the_budget_this_code_computes():
 
     for direction in ("robot→agent", "agent→robot"):
         assert f"**{total(False, direction)} ({total(True, direction)})**" in doc, direction
+
+
+def test_north_aligned_obstacle_distance_is_rotated_by_the_yaw():
+    """MAV_FRAME_GLOBAL sectors point north-aligned (as ArduPilot's AP_Proximity_MAV reads
+    them): with the robot facing east, an obstacle to the north is on its left."""
+    d = [120] + [c.UNKNOWN_CM] * 71
+    msg = M.MAVLink_obstacle_distance_message(1, 0, d, 5, 1, 150, 5.0, 0.0, M.MAV_FRAME_GLOBAL)
+    east = math.pi / 2  # NED yaw: clockwise from north
+    scan, reach = c.decode_obstacle_distance(msg, east)
+    assert reach == 1.5 and scan.angles_rad[0] == pytest.approx(math.pi / 2)
+    assert scan.ranges_m[0] == pytest.approx(1.2)
+    # the same in the body frame is straight ahead; north-aligned without a yaw cannot be placed
+    body = M.MAVLink_obstacle_distance_message(1, 0, d, 5, 1, 150, 5.0, 0.0, M.MAV_FRAME_BODY_FRD)
+    assert c.decode_obstacle_distance(body, east)[0].angles_rad[0] == pytest.approx(0.0)
+    assert c.decode_obstacle_distance(msg, None) is None
+    other = M.MAVLink_obstacle_distance_message(1, 0, d, 5, 1, 150, 5.0, 0.0, M.MAV_FRAME_BODY_NED)
+    assert c.decode_obstacle_distance(other, east) is None
+
+
+def test_an_empty_proximity_sector_at_exactly_max_distance_reads_nothing_seen():
+    msg = M.MAVLink_distance_sensor_message(1, 1, 150, 150, 0, 12, 2, 0)  # ArduPilot's empty
+    angle, r, reach = c.distance_sensor_reading(msg)
+    assert math.isinf(r) and reach == 1.5 and angle == pytest.approx(-math.pi / 2)
+    near = M.MAVLink_distance_sensor_message(1, 1, 150, 149, 0, 12, 2, 0)
+    assert c.distance_sensor_reading(near)[1] == pytest.approx(1.49)
+
+
+def test_staleness_windows_follow_the_rates_received():
+    from coopnav.hal.mavlink.mavlink import RateMeter
+
+    rates = RateMeter()
+    assert rates.window("ATTITUDE", 1.0) == 1.0  # nothing measured: the floor
+    for k in range(10):
+        rates.arrived("ATTITUDE", k * 1.0)  # Rover's default 1 Hz
+        rates.arrived("DISTANCE_SENSOR 10", k * 0.05)  # 20 Hz
+    assert rates.window("ATTITUDE", 1.0) == pytest.approx(3.0)
+    assert rates.window("DISTANCE_SENSOR 10", 0.5) == 0.5  # fast: the floor holds
+    for k in range(10, 14):
+        rates.arrived("ATTITUDE", k * 10.0)
+    assert rates.window("ATTITUDE", 1.0) == 5.0  # at most MAX_FRESH_S
+    assert rates.rates_hz()["DISTANCE_SENSOR 10"] == pytest.approx(20.0)
