@@ -15,6 +15,8 @@ version ArduPilot embeds.
 
 from __future__ import annotations
 
+import signal
+import threading
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -23,6 +25,7 @@ from typing import Any, Protocol
 SCRIPT = Path(__file__).with_name("coopnav.lua")
 PARAM_FILE = Path(__file__).with_name("coopnav.param")
 Check = Callable[[str, tuple[Any, ...]], None]
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 class LuaMissingError(RuntimeError):
@@ -98,11 +101,22 @@ class ScriptHost:
 
     def step(self) -> None:
         """Run the script's function if it is due by the vehicle's clock; the next call is
-        the delay it returned after this one."""
+        the delay it returned after this one.
+
+        SIGINT and SIGTERM wait until the call returns: raised inside a binding, their
+        exception would be caught by the script's own ``pcall`` and the process would not
+        stop."""
         now = self.vehicle.millis()
-        if self._fn is not None and now >= self.next_ms:
+        if self._fn is None or now < self.next_ms:
+            return
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS) if main else None
+        try:
             self._fn, delay = self._scheduled(self._fn())
-            self.next_ms = now + max(1.0, delay)
+        finally:
+            if old is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        self.next_ms = now + max(1.0, delay)
 
     def deliver(self, message: bytes, chan: int, t_ms: float) -> bool:
         """A message the autopilot received, queued for the script if it registered its id

@@ -245,3 +245,16 @@ def test_a_passphrase_gives_the_key_mavproxy_installs(tmp_path):
     )
     key = write_key(tmp_path / "k")  # any agent key file still reads
     assert len(c.read_signing_key(key)) == 32
+
+
+def test_sigterm_stops_the_rover_while_its_script_runs(tmp_path, fake_config):
+    """A signal that lands inside a binding must not be caught by the script's pcall."""
+    import signal
+
+    for k in range(3):
+        b = rover(tmp_path, fake_config, name=f"sig{k}")
+        time.sleep(0.2 + 0.13 * k)
+        t = time.monotonic()
+        status = b.stop(signal.SIGTERM, timeout_s=5.0)
+        assert b.popen.returncode == 0 and status["stopped"] == "signal SIGTERM"
+        assert time.monotonic() - t < 3.0
