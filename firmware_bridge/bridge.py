@@ -135,9 +135,14 @@ class Bridge:
             if not spec.lo <= value <= spec.hi:
                 raise ValueError(f"parameter {name}={value:g} is outside {spec.lo:g}..{spec.hi:g}")
             p[name] = float(value)
+        return p | self._robot_values()
+
+    def _robot_values(self) -> dict[str, float]:
+        """The read-only parameters that describe the robot: its number and team, its
+        limits and reach, its place on the payload (the contract's names)."""
         r, hal = self.robot, self.hal
         m = r.mounting
-        p |= {
+        return {
             "ROBOT_ID": float(self.robot_id),
             "TEAM_SIZE": float(r.team_size or 0),
             "STEER_LIM_DEG": math.degrees(hal.limits.steering_limit_rad),
@@ -149,7 +154,6 @@ class Bridge:
             "MNT_YAW_DEG": math.degrees(m.yaw_rad),
             "MNT_HWID_M": m.half_width_m or 0.0,
         }
-        return p
 
     def _param_value(self, name: str) -> Any:
         names = list(self.params)

@@ -261,32 +261,10 @@ def message_struct(msg: Any, wide_sysid: bool = False) -> bytes:
     import struct
 
     payload = bytes(msg.get_payload() or b"")
-    header = msg.get_header()
-    if wide_sysid:
-        head = struct.pack(
-            "<HBBBBBIBI",
-            msg.get_crc() or 0,
-            0xFD,
-            len(payload),
-            0,
-            0,
-            header.seq,
-            header.srcSystem,
-            header.srcComponent,
-            msg.get_msgId(),
-        )[:15]
-    else:
-        head = struct.pack(
-            "<HBBBBBBB",
-            msg.get_crc() or 0,
-            0xFD,
-            len(payload),
-            0,
-            0,
-            header.seq,
-            header.srcSystem,
-            header.srcComponent,
-        ) + msg.get_msgId().to_bytes(3, "little")
+    h = msg.get_header()
+    head = struct.pack("<HBBBBB", msg.get_crc() or 0, 0xFD, len(payload), 0, 0, h.seq)
+    sysid = struct.pack("<I" if wide_sysid else "<B", h.srcSystem)
+    head += sysid + bytes([h.srcComponent]) + msg.get_msgId().to_bytes(3, "little")
     body = payload.ljust(264, b"\0")
     out = head + body + b"\0" * (2 + 13)
     size = 298 if wide_sysid else 291

@@ -279,20 +279,7 @@ class ArduPilotRover(Bridge):
     def _script_values(self) -> dict[str, float]:
         """The CN_* values a user sets once the script has made them (docs/ardupilot.md):
         the robot's place, limits and team, and the photodiodes on pins 13-16."""
-        r, hal, m = self.robot, self.hal, self.robot.mounting
-        values = {
-            "ROBOT_ID": float(self.robot_id),
-            "TEAM_SIZE": float(r.team_size or 0),
-            "STEER_LIM_DEG": math.degrees(hal.limits.steering_limit_rad),
-            "DRIVE_MAX_N": hal.limits.max_drive_force_n,
-            "RNG_MAX_M": float(hal.range_reach_m or 0.0),
-            "MNT_X_M": m.x_m,
-            "MNT_Y_M": m.y_m,
-            "MNT_HLEN_M": m.half_length_m,
-            "MNT_YAW_DEG": math.degrees(m.yaw_rad),
-            "MNT_HWID_M": m.half_width_m or 0.0,
-            "LGT_N": 4.0,
-        }
+        values = self._robot_values() | {"LGT_N": 4.0}
         values |= {f"LGT_PIN{k}": 12.0 + k for k in range(1, 5)}
         return {c.SCRIPT_PREFIX + k: v for k, v in values.items()}
 

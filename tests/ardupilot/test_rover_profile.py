@@ -16,7 +16,14 @@ from coopnav.hal.mavlink import contract as c
 from coopnav.hal.mavlink.config_mavlink import MavlinkHALConfig
 from coopnav.hal.mavlink.mavlink import MavlinkHAL, open_robot
 from coopnav.hal.registry import RobotContext
-from tests.mavlink.link import BIN, read_tlog, start_bridge, wait_heartbeat, write_key
+from tests.mavlink.link import (
+    BIN,
+    fake_robot_config,
+    read_tlog,
+    start_bridge,
+    wait_heartbeat,
+    write_key,
+)
 
 M = c.M
 pytest.importorskip("lupa.lua54")
@@ -24,13 +31,7 @@ pytest.importorskip("lupa.lua54")
 
 @pytest.fixture
 def fake_config(tmp_path):
-    path = tmp_path / "fake.toml"
-    path.write_text(
-        "start_yaw_deg = 30.0\nlight_x_m = 5.0\nlight_y_m = 5.0\n"
-        "mounting = [0.4, -0.2, 0.5, 90.0]\n"
-        "obstacles = [{x_m = 1.0, y_m = 0.6, radius_m = 0.3}]\n"
-    )
-    return path
+    return fake_robot_config(tmp_path / "fake.toml")
 
 
 def rover(tmp_path, fake_config, *extra: str, name: str = "rover"):

@@ -20,6 +20,17 @@ HERE = Path(__file__).resolve().parent
 M = c.M
 
 
+def fake_robot_config(path: Path) -> Path:
+    """A fake robot facing 30°, the light 15° to its left, an obstacle ahead and to the left,
+    at (0.4, -0.2) on a payload of half length 0.5 m, turned 90° on it."""
+    path.write_text(
+        "start_yaw_deg = 30.0\nlight_x_m = 5.0\nlight_y_m = 5.0\n"
+        "mounting = [0.4, -0.2, 0.5, 90.0]\n"
+        "obstacles = [{x_m = 1.0, y_m = 0.6, radius_m = 0.3}]\n"
+    )
+    return path
+
+
 def write_key(path: Path) -> Path:
     path.write_text(os.urandom(32).hex() + "\n")
     return path

@@ -7,37 +7,22 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+from pathlib import Path
+from typing import Any
 
 from tests.multiproc.team import BIN, ROOT, short_arena
 
 
-def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
-    """The agents start 2.5 s apart, as robots that boot apart: the first ones' robots
-    keep streaming while the world waits for the last controller."""
+def run_hil(tmp_path: Path, *options: str) -> tuple[dict[str, Any], Path]:
+    """``coopnav-sim hil`` on the short course, signed, three robots: its result (the run
+    exited 0, reached the goal without a major collision, every process exited 0) and
+    its --out folder."""
     key = tmp_path / "link.key"
     key.write_text(os.urandom(32).hex())
     out = tmp_path / "out"
-    p = subprocess.run(
-        [
-            str(BIN / "coopnav-sim"),
-            "hil",
-            "--arena",
-            str(short_arena(tmp_path / "short.json")),
-            "--robots",
-            "3",
-            "--signing-key",
-            str(key),
-            "--agent-gap-s",
-            "2.5",
-            "--out",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=240,
-        cwd=ROOT,
-    )
+    argv = [str(BIN / "coopnav-sim"), "hil", "--arena", str(short_arena(tmp_path / "short.json"))]
+    argv += ["--robots", "3", "--signing-key", str(key), "--out", str(out), "--json", *options]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
     lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
     assert lines, p.stderr[-3000:]
     result = json.loads(lines[-1])
@@ -45,6 +30,14 @@ def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
     assert p.returncode == 0, json.dumps(hil, indent=1)[-4000:]
     assert result["reached"] and result["collisions"]["major"] == 0
     assert set(hil["exit_status"].values()) == {0}
+    return result, out
+
+
+def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
+    """The agents start 2.5 s apart, as robots that boot apart: the first ones' robots
+    keep streaming while the world waits for the last controller."""
+    result, out = run_hil(tmp_path, "--agent-gap-s", "2.5")
+    hil = result["hil"]
     for k in ("0", "1", "2"):
         link = hil["links"][k]
         assert link["agent"]["stopped"] == "robot 1 is powering off".replace("1", str(int(k) + 1))
@@ -64,40 +57,9 @@ def test_stock_ardupilot_rovers_reach_the_goal_over_57600_baud_serial_signed(tmp
     from coopnav.hal.mavlink import contract as c
     from tests.mavlink.link import read_tlog
 
-    key = tmp_path / "link.key"
-    key.write_text(os.urandom(32).hex())
-    out = tmp_path / "out"
-    p = subprocess.run(
-        [
-            str(BIN / "coopnav-sim"),
-            "hil",
-            "--profile",
-            "ardupilot",
-            "--arena",
-            str(short_arena(tmp_path / "short.json")),
-            "--robots",
-            "3",
-            "--serial",
-            "--baud",
-            "57600",
-            "--signing-key",
-            str(key),
-            "--out",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
-    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
-    assert lines, p.stderr[-3000:]
-    result = json.loads(lines[-1])
+    result, out = run_hil(tmp_path, "--profile", "ardupilot", "--serial", "--baud", "57600")
     hil = result["hil"]
-    assert p.returncode == 0, json.dumps(hil, indent=1)[-4000:]
-    assert result["reached"] and result["collisions"]["major"] == 0
-    assert set(hil["exit_status"].values()) == {0} and hil["transport"] == "serial"
+    assert hil["transport"] == "serial"
     for k in ("0", "1", "2"):
         link = hil["links"][k]
         assert (
