@@ -50,7 +50,11 @@ def _modules(package: str) -> list[str]:
 
 
 # The mavlink backend's modules that import pymavlink (its [mavlink] extra).
-NEEDS_PYMAVLINK = {"coopnav.hal.mavlink.contract", "coopnav.hal.mavlink.mavlink"}
+NEEDS_PYMAVLINK = {
+    "coopnav.hal.mavlink.contract",
+    "coopnav.hal.mavlink.mavlink",
+    "coopnav.hal.mavlink.signing_setup",
+}
 
 _IMPORT_ALL = """
 import importlib, json

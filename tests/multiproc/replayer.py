@@ -8,8 +8,8 @@ sends them back unchanged on their own keys, as a hostile peer with a
 recording of the team would:
 
 - ``--capture FILE``: every payload on the team's keys, to FILE (one run).
-- ``--replay FILE``: FILE's payloads, over and over, for SECONDS (an earlier
-  run's messages sent into this one).
+- ``--replay FILE``: FILE's payloads, a kind at a time in turn, over and over, for
+  SECONDS (an earlier run's messages sent into this one).
 - ``--echo DELAY_S``: every payload of this run again, DELAY_S later.
 - ``--presence``: declare and undeclare, every 0.2 s, a liveliness token on
   the key of every presence token seen (the world's and each agent's).
@@ -90,11 +90,21 @@ def main() -> None:
                     break
             time.sleep(0.01)
         Path(ready).touch()
-    old: list[tuple[str, bytes]] = []
+    # An earlier run's messages by kind, sent a kind at a time in turn: every kind reaches
+    # the team within the first milliseconds of this run (in the capture's own order its
+    # end came last, at ~2000 a second later than this run's own end).
+    by_kind: dict[str, list[tuple[str, bytes]]] = {}
     if replay is not None:
         for line in Path(replay).read_text().splitlines():
             key, data = json.loads(line)
-            old.append((key, base64.b64decode(data)))
+            by_kind.setdefault(kind_of(key), []).append((key, base64.b64decode(data)))
+    kinds = sorted(by_kind)
+    old_count = sum(len(v) for v in by_kind.values())
+
+    def old_message(i: int) -> tuple[str, bytes]:
+        of_kind = by_kind[kinds[i % len(kinds)]]
+        return of_kind[(i // len(kinds)) % len(of_kind)]
+
     end = time.monotonic() + seconds
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -110,8 +120,8 @@ def main() -> None:
             for key, data in due:
                 s.put(key, data)
                 counts["sent"][kind_of(key)] += 1
-            for _ in range(min(len(old), 4)):  # an earlier run's messages, in turn: ~2000 a second
-                key, data = old[i % len(old)]
+            for _ in range(min(old_count, 4)):  # an earlier run's messages: ~2000 a second
+                key, data = old_message(i)
                 i += 1
                 s.put(key, data)
                 counts["sent"][kind_of(key)] += 1
