@@ -34,7 +34,7 @@ test: setup lint lua-tools
 
 # The fast subset for a developer's loop: no team runs, no processes.
 test-fast: setup
-	$(PY) -m pytest -q tests/core tests/agent tests/hal tests/ardupilot \
+	$(PY) -m pytest -q tests/core tests/agent tests/hal tests/ardupilot/test_script.py \
 	    tests/mavlink/test_contract.py tests/mavlink/test_hostile_input.py \
 	    tests/transport/test_messages.py tests/transport/test_memory_bus.py \
 	    tests/transport/test_mac_spec.py tests/transport/test_hostile_decoders.py
