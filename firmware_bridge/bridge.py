@@ -459,18 +459,31 @@ class Bridge:
                 100 * (1 - c.SPARE),
             )
 
+    # What the heartbeat says of the firmware: its autopilot, its mode, its failsafe.
+    AUTOPILOT = M.MAV_AUTOPILOT_GENERIC
+
+    def _custom_mode(self) -> tuple[int, bool]:
+        """(custom_mode, whether it takes manual input)."""
+        return 0, True
+
+    def _in_failsafe(self) -> bool:
+        return self.failsafe is not None
+
     def _heartbeat_message(self, status: int | None = None) -> Any:
-        mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        custom, manual = self._custom_mode()
+        mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if manual:
+            mode |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.armed:
             mode |= M.MAV_MODE_FLAG_SAFETY_ARMED
         if status is None:
             status = (
                 M.MAV_STATE_CRITICAL
-                if self.failsafe
+                if self._in_failsafe()
                 else (M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY)
             )
         return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, mode, 0, status, 3
+            M.MAV_TYPE_GROUND_ROVER, self.AUTOPILOT, mode, custom, status, 3
         )
 
     def _measure_utilisation(self, now: float) -> None:

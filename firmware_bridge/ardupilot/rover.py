@@ -531,21 +531,13 @@ class ArduPilotRover(Bridge):
         log.info("robot %d: signing key installed", self.robot_id)
 
     # -- the HAL loop ----------------------------------------------------------
-    def _heartbeat_message(self, status: int | None = None) -> Any:
-        mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self.mode in c.ROVER_DRIVING_MODES:
-            mode |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if self.armed:
-            mode |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if status is None:
-            status = (
-                M.MAV_STATE_CRITICAL
-                if self.fs_bits
-                else (M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY)
-            )
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_ARDUPILOTMEGA, mode, self.mode, status, 3
-        )
+    AUTOPILOT = M.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    def _custom_mode(self) -> tuple[int, bool]:
+        return self.mode, self.mode in c.ROVER_DRIVING_MODES
+
+    def _in_failsafe(self) -> bool:
+        return bool(self.fs_bits)
 
     def _stream(self, frame: SensorFrame, now: float) -> None:
         t_ms = int(self.millis()) & 0xFFFFFFFF
