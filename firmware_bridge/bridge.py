@@ -348,17 +348,24 @@ class Bridge:
         self.armed = False
         self._set(ActuatorCommand.stop(), c.APPLIED_DISARMED)
 
-    def _param_read(self, msg: Any) -> None:
-        if msg.target_system not in (0, self.sysid):
-            return
+    def _param_asked(self, msg: Any) -> str | None:
+        """The parameter a PARAM_REQUEST_READ names, by name (index -1) or by index; None
+        (counted) when the robot has no such parameter."""
         names = list(self.params)
         name = c.param_id(msg) if msg.param_index < 0 else None
         if name is None and 0 <= msg.param_index < len(names):
             name = names[msg.param_index]
         if name in self.params:
+            return name
+        self.dropped["unknown_param"] += 1
+        return None
+
+    def _param_read(self, msg: Any) -> None:
+        if msg.target_system not in (0, self.sysid):
+            return
+        name = self._param_asked(msg)
+        if name is not None:
             self.send(self._param_value(name))
-        else:
-            self.dropped["unknown_param"] += 1
 
     def _param_set(self, msg: Any) -> None:
         if msg.target_system not in (0, self.sysid):

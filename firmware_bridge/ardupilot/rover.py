@@ -494,15 +494,10 @@ class ArduPilotRover(Bridge):
         if len(self._read_queue) >= PARAM_QUEUE:
             self.dropped["param_queue_full"] += 1
             return
-        names = list(self.params)
-        name = c.param_id(msg) if msg.param_index < 0 else None
-        if name is None and 0 <= msg.param_index < len(names):
-            name = names[msg.param_index]
-        if name in self.params:
+        name = self._param_asked(msg)  # GCS_Param.cpp: a name not found is not answered
+        if name is not None:
             self._reads += 1
             self._read_queue.append(name)
-        else:
-            self.dropped["unknown_param"] += 1  # GCS_Param.cpp: not found, no answer
 
     def _param_set_ap(self, msg: Any) -> None:
         if msg.target_system not in (0, self.sysid):

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -100,20 +99,14 @@ def broken_robot(fault: str) -> list[str]:
 
 def wait_heartbeat(port: int, timeout_s: float = 15.0) -> None:
     """Block until the bridge on ``port`` answers a heartbeat (it has started)."""
+    from coopnav.hal.mavlink.signing_setup import wait_rover
+
     conn = c.open_connection(
         f"udpout:127.0.0.1:{port}", source_system=200, source_component=c.AGENT_COMPONENT
     )
     try:
-        end = time.monotonic() + timeout_s
-        next_hb = 0.0
-        while time.monotonic() < end:
-            if time.monotonic() >= next_hb:
-                next_hb = time.monotonic() + 0.2
-                conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
-            if msg is not None and msg.type == M.MAV_TYPE_GROUND_ROVER:
-                return
-        raise AssertionError(f"no heartbeat from a bridge on UDP port {port} in {timeout_s} s")
+        if wait_rover(conn, None, timeout_s) is None:
+            raise AssertionError(f"no heartbeat from a bridge on UDP port {port} in {timeout_s} s")
     finally:
         conn.close()
 

@@ -41,7 +41,9 @@ def write_key(path: Path, key: bytes) -> None:
     path.chmod(0o600)
 
 
-def _wait_rover(conn: Any, sysid: int | None, timeout_s: float) -> int | None:
+def wait_rover(conn: Any, sysid: int | None, timeout_s: float) -> int | None:
+    """The system id of the first ground rover (or of rover ``sysid``) whose heartbeat
+    arrives within ``timeout_s``, sending ours meanwhile; None when none does."""
     end = time.monotonic() + timeout_s
     next_hb = 0.0
     while time.monotonic() < end:
@@ -74,7 +76,7 @@ def setup(
     try:
         if old_key is not None:
             c.harden_signing(conn, old_key, c.SigningCounters())
-        target = _wait_rover(conn, robot_sysid, timeout_s)
+        target = wait_rover(conn, robot_sysid, timeout_s)
         if target is None:
             return False, f"{where}: no heartbeat from a ground rover within {timeout_s:g} s"
         stamp = c.signing_now()
@@ -92,7 +94,7 @@ def setup(
     try:
         counters = c.SigningCounters()
         c.harden_signing(conn, key, counters)
-        ok = _wait_rover(conn, target, 5.0) is not None
+        ok = wait_rover(conn, target, 5.0) is not None
     finally:
         conn.close()
     if ok:
