@@ -64,6 +64,7 @@ INT8, INT16, INT32, REAL32 = (
     M.MAV_PARAM_TYPE_INT32,
     M.MAV_PARAM_TYPE_REAL32,
 )
+INT_RANGES = {INT8: (-128, 127), INT16: (-32768, 32767), INT32: (-(2**31), 2**31 - 1)}
 PROXIMITY_SENSOR_ID_START = 10  # AP_Proximity: DISTANCE_SENSOR ids of the sectors
 PARAMS_PER_CALL = 5  # GCS_Param.cpp: parameters sent per call of the queue
 PARAM_QUEUE = 20  # GCS_Param.cpp: queued PARAM_REQUEST_READs
@@ -463,7 +464,9 @@ class ArduPilotRover(Bridge):
             return
         cmd = msg.command
         result = M.MAV_RESULT_UNSUPPORTED
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        if not all(math.isfinite(v) for v in (msg.param1, msg.param2)):
+            result = M.MAV_RESULT_DENIED  # a mode or message id of NaN or infinity: refused
+        elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 >= 0.5:
                 if not self.armed:
                     self.events["armed"] += 1
@@ -480,7 +483,7 @@ class ArduPilotRover(Bridge):
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, us = int(msg.param1), float(msg.param2)
-            if msg_id in self.intervals or us > 0:
+            if msg_id in self.intervals:  # the streams this robot has
                 self.intervals[msg_id] = 0.0 if us < 0 else (1e6 / us if us > 0 else 1.0)
                 self.events["message_interval"] += 1
                 result = M.MAV_RESULT_ACCEPTED
@@ -507,7 +510,11 @@ class ArduPilotRover(Bridge):
             self.dropped["unknown_param"] += 1
             return
         value = float(msg.param_value)
-        self.params[name] = value if self.types[name] == REAL32 else float(round(value))
+        kind = self.types[name]
+        if kind != REAL32:  # an integer parameter keeps its type's range (AP_Param)
+            lo, hi = INT_RANGES[kind]
+            value = float(min(hi, max(lo, round(value))))
+        self.params[name] = value
         self.events["param_set"] += 1
         self.send(self._param_value(name))
 

@@ -259,3 +259,21 @@ def test_sigterm_stops_the_rover_while_its_script_runs(tmp_path, fake_config):
         status = b.stop(signal.SIGTERM, timeout_s=5.0)
         assert b.popen.returncode == 0 and status["stopped"] == "signal SIGTERM"
         assert time.monotonic() - t < 3.0
+
+
+def test_signing_setup_names_what_is_wrong(tmp_path):
+    from sim_harness.processes import free_udp_port
+
+    def setup(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [str(BIN / "coopnav-signing-setup"), *args], capture_output=True, text=True, timeout=30
+        )
+
+    nobody = f"udpout:127.0.0.1:{free_udp_port()}"
+    p = setup("--device", nobody, "--signing-key", str(tmp_path / "k"), "--new", "--timeout-s", "1")
+    assert p.returncode == 1 and "no heartbeat from a ground rover within 1 s" in p.stderr
+    assert len(c.read_signing_key(tmp_path / "k")) == 32  # the new key was written
+    p = setup("--device", nobody, "--signing-key", str(tmp_path / "none"))
+    assert p.returncode == 2 and "--signing-key" in p.stderr and "none" in p.stderr
+    p = setup("--device", "/dev/nonexistent", "--signing-key", str(tmp_path / "k"))
+    assert p.returncode == 2 and "no such port" in p.stderr

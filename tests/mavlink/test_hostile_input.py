@@ -130,3 +130,58 @@ def test_any_command_or_parameter_packet_leaves_the_robot_within_its_contract(
     cmd: ActuatorCommand = BRIDGE.cmd
     assert abs(cmd.steering_rad) <= limits.steering_limit_rad + 1e-9
     assert abs(cmd.drive_force_n) <= limits.max_drive_force_n + 1e-9
+
+
+def _ardupilot_rover():
+    from firmware_bridge.ardupilot.rover import ArduPilotRover
+
+    robot = open_fake(FakeHALConfig(), RobotContext("t", 0, 1))
+    rover = ArduPilotRover(robot, 0, BridgeConfig(device=f"udpin:127.0.0.1:{free_udp_port()}"))
+    rover.hal.activate()
+    return rover
+
+
+@SETTINGS
+@given(
+    st.binary(min_size=1, max_size=16),
+    floats,
+    st.integers(0, 20),
+    i16,
+    i16,
+    i16,
+    st.sampled_from([400, 176, 511, 512, 0, 65535]),
+    floats,
+    floats,
+    st.sampled_from([255, 250, 7]),
+)
+def test_any_packet_leaves_the_ardupilot_profile_within_rovers_behaviour(
+    name, value, ptype, y, z, index, command, param1, param2, src
+):
+    """The profile's own handlers (modes, message intervals, typed parameters, RC overrides):
+    nothing raises, nothing outside a Rover's modes, streams or limits is kept."""
+    rover = ARDUPILOT
+    packets = [
+        M.MAVLink_param_set_message(1, 1, name, value, ptype),
+        M.MAVLink_param_set_message(1, 1, b"FS_ACTION", value, ptype),
+        M.MAVLink_param_request_read_message(1, 1, name, index),
+        M.MAVLink_command_long_message(1, 1, command, 0, param1, param2, 0, 0, 0, 0, 0),
+        M.MAVLink_manual_control_message(1, 0, y, z, 0, 0),
+    ]
+    for p in packets:
+        for m in through_the_wire(p, src=src, comp=191):
+            rover._take(m)
+    assert all(math.isfinite(v) for v in rover.params.values())
+    assert rover.params["FS_ACTION"] == round(rover.params["FS_ACTION"])  # an INT8 stays whole
+    from firmware_bridge.ardupilot.rover import MODES
+
+    assert rover.mode in MODES
+    assert len(rover.intervals) == 4 and all(
+        math.isfinite(hz) and hz >= 0 for hz in rover.intervals.values()
+    )
+    limits = rover.hal.limits
+    assert abs(rover.cmd.steering_rad) <= limits.steering_limit_rad + 1e-9
+    assert abs(rover.cmd.drive_force_n) <= limits.max_drive_force_n + 1e-9
+    assert len(rover._read_queue) <= 20
+
+
+ARDUPILOT = _ardupilot_rover()

@@ -118,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         "--robot-sysid", type=int, help="the robot's system id (default: the first rover)"
     )
     ap.add_argument("--sysid", type=int, default=c.DEFAULT_CONTROLLER_SYSID, help="ours (255)")
+    ap.add_argument(
+        "--timeout-s", type=float, default=10.0, help="wait this long for the robot (10)"
+    )
     args = ap.parse_args(argv)
     try:
         if args.new and args.passphrase:
@@ -135,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             old_key=old,
             robot_sysid=args.robot_sysid,
             sysid=args.sysid,
+            timeout_s=args.timeout_s,
         )
     except (c.SigningKeyError, c.NoSuchDeviceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
