@@ -84,8 +84,6 @@ class ScriptHost:
         self.rx: deque[tuple[bytes, int, float]] = deque()
         self.rx_limit = 0
         self._rx_max_ids = 0
-        self.texts: list[tuple[int, str]] = []
-        self.errors = 0
         self._install()
         returned = self.lua.execute(script.read_text(), str(script))
         self._fn, delay = self._scheduled(returned)
@@ -231,7 +229,6 @@ class ScriptHost:
         self.vehicle.send_named_float(str(name), float(value))
 
     def _text(self, severity: int, text: str) -> None:
-        self.texts.append((int(severity), str(text)))
         self.vehicle.send_text(int(severity), str(text))
 
     def _mavlink_init(self, num_rx: int, queue: int) -> None:

@@ -241,7 +241,6 @@ class ArduPilotRover(Bridge):
         self._vlock = threading.RLock()
         super().__init__(robot, robot_id, cfg)
         self.mode = int(self.params["INITIAL_MODE"])
-        self.mode_reason = "initial"
         self._boot = time.monotonic()
         self.overrides: dict[int, tuple[int, float]] = {}  # channel → (pwm, when)
         self.radio_in: dict[int, int] = {STEER_CH: RADIO_TRIM, THROTTLE_CH: RADIO_TRIM}
@@ -350,7 +349,7 @@ class ArduPilotRover(Bridge):
             if mode != self.mode:
                 self.events[f"mode_{mode}"] += 1
                 log.info("robot %d: mode %d (%s)", self.robot_id, mode, reason)
-            self.mode, self.mode_reason = mode, reason
+            self.mode = mode
             self._update_outputs()
         return True
 

@@ -96,9 +96,6 @@ class RateMeter:
         old = self._period.get(stream)
         self._period[stream] = gap if old is None else 0.8 * old + 0.2 * gap
 
-    def period(self, stream: str) -> float | None:
-        return self._period.get(stream)
-
     def window(self, stream: str, floor_s: float) -> float:
         """How long a reading of ``stream`` stays usable: three of its periods, at least
         ``floor_s`` and at most MAX_FRESH_S."""
@@ -533,7 +530,7 @@ class MavlinkHAL(RobotHAL):
                 if self.autopilot == "ardupilot":
                     self._pump(time.monotonic() + 0.3, lambda: False)  # RC input valid first
                     self._set_mode(c.ROVER_MANUAL)
-                self._arm(True)
+                self._arm()
                 self._confirm_armed()
                 hb = self._robot_hb
                 self._mode = c.ROVER_MANUAL if self.autopilot == "ardupilot" else hb.custom_mode
@@ -542,12 +539,9 @@ class MavlinkHAL(RobotHAL):
     def _command(self, command: int, *params: float, wait_s: float = 1.0) -> int | None:
         """COMMAND_LONG to the robot, sent up to three times until acknowledged; the result
         (None: no answer)."""
-        args = [*params, *([0.0] * (7 - len(params)))]
         for _attempt in range(3):
             self._acks.pop(command, None)
-            self._send(
-                M.MAVLink_command_long_message(self.target, c.ROBOT_COMPONENT, command, 0, *args)
-            )
+            self._send_command(command, *params)
             self._pump(time.monotonic() + wait_s, lambda: command in self._acks)
             if command in self._acks:
                 return self._acks[command]
@@ -588,40 +582,21 @@ class MavlinkHAL(RobotHAL):
             raise c.MavlinkError(f"{where}: robot {self.target} did not change to mode {mode}")
         self.events["mode_set"] += 1
 
-    def _arm(self, arm: bool) -> None:
+    def _arm(self) -> None:
         where = c.describe(self.cfg.device)
-        result = self._command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+        result = self._command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if result is None:
-            if arm:
-                raise c.NoHeartbeatError(
-                    f"{where}: robot {self.target} did not answer the arm command"
-                )
-            return
-        if arm and result not in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED):
+            raise c.NoHeartbeatError(f"{where}: robot {self.target} did not answer the arm command")
+        if result not in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED):
             raise c.MavlinkError(f"{where}: robot {self.target} refused to arm (result {result})")
-        if arm:
-            self.events["armed"] += 1
+        self.events["armed"] += 1
 
     def _close(self) -> None:
         if self.conn is None:
             return
         try:
             if not self.replay and self.state.value != "unconfigured":
-                self._send(
-                    M.MAVLink_command_long_message(
-                        self.target,
-                        c.ROBOT_COMPONENT,
-                        M.MAV_CMD_COMPONENT_ARM_DISARM,
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                    )
-                )
+                self._send_command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)  # disarm
         except HalError:
             pass
         finally:
