@@ -19,8 +19,8 @@ import warnings
 
 import numpy as np
 
-from coopnav.core.config import FuzzyConfig
 from coopnav.core.fuzzy import ControlSurface, FuzzyInference
+from coopnav.core.fuzzy_rules import FuzzyConfig
 
 
 def build_skfuzzy(cfg: FuzzyConfig):

@@ -55,7 +55,7 @@ from targets import Target, report
 
 from coopnav.hal.mavlink import contract as c
 from coopnav.transport.zenoh_session import loopback_config_text
-from sim_harness.processes import free_udp_port, rss_mb
+from sim_harness.serve.processes import free_udp_port, rss_mb
 
 M = c.M
 BIN = Path(sys.executable).parent

@@ -8,7 +8,7 @@ For teams of 3 and 15 robots in one arena, in the same run:
 - bare: the same world (same bodies, obstacles, solver settings) stepped with
   constant drive commands and no controllers and no sensors;
 - replay: the full run's own physics — its record's commands replayed open
-  loop into a fresh copy of the world (``sim_harness.replay``), timing
+  loop into a fresh copy of the world (``sim_harness.episode.replay``), timing
   pybullet's stepping alone. The payload follows the recorded path exactly
   (checked), so this is what pybullet itself spent on that run: the limit of
   a full run. It differs from bare stepping because pybullet's cost per step
@@ -45,11 +45,12 @@ from targets import Target, report
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.sim import SimSensorConfig
-from sim_harness.arena import Arena, Goal, Obstacle, Pose, random_arena
-from sim_harness.record import load_record
-from sim_harness.replay import replay
-from sim_harness.run import RunSpec, run_team
-from sim_harness.world import PhysicsConfig, World
+from sim_harness.episode.record import load_record
+from sim_harness.episode.replay import replay
+from sim_harness.episode.run import run_team
+from sim_harness.episode.spec import RunSpec
+from sim_harness.world.arena import Arena, Goal, Obstacle, Pose, random_arena
+from sim_harness.world.physics import PhysicsConfig, World
 
 PATH_TOLERANCE_M = 0.5
 # The real-time factor each team size must reach (on one core).

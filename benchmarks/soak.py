@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim_harness.processes import free_tcp_port, rss_mb
+from sim_harness.serve.processes import free_tcp_port, rss_mb
 
 BIN = Path(sys.executable).parent
 

@@ -17,10 +17,12 @@ MAVLink 2 link, as docs/mavlink.md specifies:
 - MAVLink 2 signing that a forged far-future timestamp cannot lock out;
 - the parameter protocol, every value REAL32.
 
-Two threads: the link thread takes every packet as it arrives and applies
-commands at once; the HAL thread reads the HAL (paced by the world's frames,
-or at the backend's period), sends the streams that are due, runs the
-failsafes and writes the current command. The tlog records every packet in
+Two threads, and a third for a paced HAL: the link thread takes every packet as
+it arrives and applies commands at once; the HAL thread sends the streams that
+are due, runs the failsafes and writes the current command on the bridge's own
+clock, every period (coopnav.pacing's grid), reading an unpaced HAL itself; a
+paced HAL (a world's robot) is read by a world thread, which answers each of the
+world's frames as it comes. The tlog records every packet in
 and out, and an ``APPLIED`` DEBUG_VECT for every command the bridge wrote to its HAL,
 with why (command, deadman, failsafe, disarmed); on the link, ``APPLIED`` goes
 at 1 Hz and whenever the reason changes.
@@ -46,6 +48,7 @@ from coopnav.hal.base import EndOfRun, HalError
 from coopnav.hal.mavlink import contract as c
 from coopnav.hal.mavlink.tlog import Tlog
 from coopnav.hal.registry import OpenRobot
+from coopnav.pacing import Pacer
 
 log = logging.getLogger(__name__)
 M = c.M
@@ -552,7 +555,7 @@ class Bridge:
             self.frame = self.hal.read()  # the robot as it stands before the world starts
             world = threading.Thread(target=self._world_loop, name="world", daemon=True)
             world.start()
-        next_t = time.monotonic()
+        pacer = Pacer(period_s)
         while not self._stop.is_set():
             if self._world_error is not None:
                 raise self._world_error
@@ -562,12 +565,7 @@ class Bridge:
             assert self.frame is not None
             self._stream(self.frame, now)
             self._failsafes(now)
-            next_t += period_s
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_t = time.monotonic()
+            pacer.wait(self._stop.wait)
         return "stopped"
 
     def _world_loop(self) -> None:

@@ -25,27 +25,17 @@ and the link's counters and utilisation.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import signal
 import sys
 import time
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
-from coopnav.core.config import ConfigError, validate_model
+from coopnav.core.model import ConfigError, validate_model
+from coopnav.process import RobotShell
 from coopnav.transport.zenoh_session import add_zenoh_options
 
 log = logging.getLogger("firmware_bridge")
-
-
-class Shutdown(BaseException):
-    """SIGINT or SIGTERM arrived."""
-
-
-def _on_signal(signum: int, _frame: FrameType | None) -> None:
-    raise Shutdown(signal.Signals(signum).name)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -105,9 +95,9 @@ def _params(items: list[str]) -> dict[str, float]:
 def run(args: argparse.Namespace) -> int:
     from coopnav.hal.base import EndOfRun, HalError
     from coopnav.hal.mavlink import contract as c
-    from coopnav.hal.registry import RobotContext, load_backend_config, open_robot
+    from coopnav.hal.registry import load_backend_config
     from coopnav.transport.auth import TeamKey
-    from firmware_bridge.bridge import Bridge, BridgeConfig
+    from firmware_bridge.bridge import BridgeConfig
 
     cfg = validate_model(
         BridgeConfig,
@@ -129,66 +119,65 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
     hal_cfg = load_backend_config(args.hal, args.hal_config, for_process=True)
     key = TeamKey.from_file(args.team_key) if args.team_key else None
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
-    status: dict[str, Any] = {"robot": args.robot, "team": args.team, "device": args.device}
-    code = 0
-    session = robot = bridge = None
+    shell = RobotShell(
+        args.robot,
+        log,
+        (ConfigError,),
+        lambda exc: str(exc) if isinstance(exc, EndOfRun) else None,
+        expected=(HalError,),
+    )
+    shell.status.update({"robot": args.robot, "team": args.team, "device": args.device})
+    return shell.run(lambda: _serve(args, cfg, hal_cfg, key, shell))
+
+
+def _serve(args: argparse.Namespace, cfg: Any, hal_cfg: Any, key: Any, shell: RobotShell) -> str:
+    """Open the robot and serve it until stopped; returns why it stopped. Each thing
+    opened is released by the shell, which reports the bridge's counters."""
+    from coopnav.hal.mavlink import contract as c
+    from coopnav.hal.registry import RobotContext, open_robot
+
+    session = None
+    if args.hal == "sim":
+        from coopnav.transport.zenoh_session import close_session, session_from_options
+
+        session = session_from_options(args)
+        shell.on_exit(lambda: close_session(session, log))
+    robot = open_robot(hal_cfg, RobotContext(args.team, args.robot, time.time_ns(), key, session))
+
+    def close_robot() -> None:
+        robot.hal.close()
+        robot.close()
+
+    shell.on_close(close_robot)
+    bridge = _bridge(args, robot, cfg)
+
+    def close_bridge() -> None:
+        bridge.close()
+        shell.status.update(bridge.status())
+
+    shell.on_close(close_bridge)  # closed before the robot
+    log.info("robot %d: serving %s on %s", args.robot, args.hal, c.describe(args.device))
+    return bridge.run()
+
+
+def _bridge(args: argparse.Namespace, robot: Any, cfg: Any) -> Any:  # -> Bridge
+    """The firmware the options ask for, serving ``robot``."""
+    from firmware_bridge.bridge import Bridge
+
     try:
-        if args.hal == "sim":
-            from coopnav.transport.zenoh_session import session_from_options
+        if args.profile != "ardupilot":
+            return Bridge(robot, args.robot, cfg)
+        from firmware_bridge.ardupilot.host import LuaMissingError
+        from firmware_bridge.ardupilot.rover import ArduPilotRover
 
-            session = session_from_options(args)
-        ctx = RobotContext(args.team, args.robot, time.time_ns(), key, session)
-        robot = open_robot(hal_cfg, ctx)
         try:
-            if args.profile == "ardupilot":
-                from firmware_bridge.ardupilot.host import LuaMissingError
-                from firmware_bridge.ardupilot.rover import ArduPilotRover
-
-                try:
-                    bridge = ArduPilotRover(
-                        robot,
-                        args.robot,
-                        cfg,
-                        script=not args.no_script,
-                        new_names=args.new_param_names,
-                    )
-                except LuaMissingError as exc:
-                    raise ConfigError(str(exc)) from None
-            else:
-                bridge = Bridge(robot, args.robot, cfg)
-        except ValueError as exc:
+            return ArduPilotRover(
+                robot, args.robot, cfg, script=not args.no_script, new_names=args.new_param_names
+            )
+        except LuaMissingError as exc:
             raise ConfigError(str(exc)) from None
-        log.info("robot %d: serving %s on %s", args.robot, args.hal, c.describe(args.device))
-        status["stopped"] = bridge.run()
-    except Shutdown as exc:
-        status["stopped"] = f"signal {exc}"
-    except EndOfRun as exc:
-        status["stopped"] = str(exc)
-    except ConfigError:
-        raise
-    except Exception as exc:  # a lost world or link, or a bug: stop the robot, say why
-        if not isinstance(exc, HalError):
-            log.exception("bridge failed")
-        print(f"error: robot {args.robot}: {exc}; robot stopped", file=sys.stderr)
-        status["stopped"] = str(exc)
-        code = 1
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if bridge is not None:
-            bridge.close()
-            status |= bridge.status()
-        if robot is not None:
-            robot.hal.close()
-            robot.close()
-        print(json.dumps(status), flush=True)  # before the session's close, which may wait
-        if session is not None:
-            from coopnav.transport.zenoh_session import close_session
-
-            close_session(session, log)
-    return code
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -52,6 +52,10 @@ def _modules(package: str) -> list[str]:
 # The mavlink backend's modules that import pymavlink (its [mavlink] extra).
 NEEDS_PYMAVLINK = {
     "coopnav.hal.mavlink.contract",
+    "coopnav.hal.mavlink.contract.encodings",
+    "coopnav.hal.mavlink.contract.link",
+    "coopnav.hal.mavlink.contract.params",
+    "coopnav.hal.mavlink.contract.signing",
     "coopnav.hal.mavlink.mavlink",
     "coopnav.hal.mavlink.signing_setup",
 }
@@ -102,7 +106,7 @@ def test_the_mavlink_backend_without_its_extra_says_what_to_install() -> None:
 
 def test_the_block_is_real() -> None:
     """The same check fails for the harness, which does need pybullet."""
-    r = _run("import sim_harness.world", SIM_ONLY)
+    r = _run("import sim_harness.world.physics", SIM_ONLY)
     assert r.returncode != 0 and "pybullet" in r.stderr
 
 
@@ -121,8 +125,8 @@ def test_core_imports_no_io_library() -> None:
     numpy, pydantic, itself), and importing it loads none of the I/O libraries."""
     allowed = {
         "__future__", "abc", "collections", "dataclasses", "difflib", "enum", "functools",
-        "itertools", "json", "logging", "math", "tomllib", "typing", "pathlib", "numpy", "pydantic",
-        "pydantic_core", "coopnav",
+        "itertools", "json", "logging", "math", "typing", "numpy", "pydantic", "pydantic_core",
+        "coopnav",
     }  # fmt: skip
     core = Path(coopnav.__file__).parent / "core"
     seen: dict[str, set[str]] = {}

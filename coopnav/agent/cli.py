@@ -24,23 +24,24 @@ period, its bus counters and its link's.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
 from coopnav.agent.runtime import Agent, AgentFault
+from coopnav.config_files import load_config
 from coopnav.core import RobotController
-from coopnav.core.config import ConfigError, load_config, validate_model
 from coopnav.core.controller import SensorReachError
+from coopnav.core.model import ConfigError, validate_model
+from coopnav.core.types import MAX_ROBOT_ID
+from coopnav.pacing import Pacer
+from coopnav.process import RobotShell
 from coopnav.transport.auth import TeamKey, TeamKeyError
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import TeamName
@@ -52,18 +53,6 @@ from coopnav.transport.zenoh_session import (
 )
 
 log = logging.getLogger("coopnav.agent")
-
-
-class Shutdown(BaseException):
-    """SIGINT or SIGTERM arrived.
-
-    A BaseException, like KeyboardInterrupt: the signal can land anywhere in a
-    tick, and the runtime's "controller failed" handling (``except Exception``)
-    must not take it for a fault."""
-
-
-def _on_signal(signum: int, _frame: FrameType | None) -> None:
-    raise Shutdown(signal.Signals(signum).name)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -145,14 +134,13 @@ def _bus_config(args: argparse.Namespace, selection: str) -> BusConfig:
 
 def run(args: argparse.Namespace) -> int:
     from coopnav.hal.base import EndOfRun, HalError
-    from coopnav.hal.registry import OpenRobot, RobotContext, open_robot
 
     try:
         TypeAdapter(TeamName).validate_python(args.team)
     except ValidationError:
         raise ConfigError(f"--team {args.team!r}: use 1-64 letters, digits, '_' or '-'") from None
-    if args.robot < 0:
-        raise ConfigError(f"--robot must be >= 0, got {args.robot}")
+    if not 0 <= args.robot <= MAX_ROBOT_ID:
+        raise ConfigError(f"--robot must be between 0 and {MAX_ROBOT_ID}, got {args.robot}")
     cfg = load_config(args.config)
     if args.neighbour_selection is not None:
         cfg = cfg.with_negotiation(neighbour_selection=args.neighbour_selection)
@@ -161,57 +149,42 @@ def run(args: argparse.Namespace) -> int:
     hal_cfg = _backend_config(args)
 
     from coopnav.transport.handshake import new_incarnation
+
+    incarnation = new_incarnation()
+    shell = RobotShell(
+        args.robot,
+        log,
+        (ZenohConfigError, ConfigError),
+        lambda exc: (
+            str(exc.cause)
+            if isinstance(exc, AgentFault) and isinstance(exc.cause, EndOfRun)
+            else None
+        ),
+        expected=(HalError, AgentFault),
+    )
+    shell.status.update({"robot": args.robot, "team": args.team, "incarnation": incarnation})
+    return shell.run(lambda: _serve(args, cfg, bus_cfg, key, hal_cfg, incarnation, shell))
+
+
+def _serve(
+    args: argparse.Namespace,
+    cfg: Any,
+    bus_cfg: BusConfig,
+    key: TeamKey | None,
+    hal_cfg: Any,
+    incarnation: int,
+    shell: RobotShell,
+) -> None:
+    """Open the session, the robot and the bus, and run the agent until stopped; each
+    thing opened is released by the shell, which reports its counters."""
+    from coopnav.hal.registry import RobotContext, open_robot
     from coopnav.transport.zenoh_bus import ZenohBus
 
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
-    incarnation = new_incarnation()
-    status: dict[str, Any] = {"robot": args.robot, "team": args.team, "incarnation": incarnation}
-    code = 0
-    seen = _Seen()
-    loop = LoopStats()
-    session = bus = agent = None
-    robot: OpenRobot | None = None
-    try:
-        session = session_from_options(args)
-        ctx = RobotContext(args.team, args.robot, incarnation, key, session)
-        robot = open_robot(hal_cfg, ctx)
-        if cfg.team_size is None and robot.team_size is not None:
-            cfg = cfg.model_copy(update={"team_size": robot.team_size})
-        bus = ZenohBus(session, args.team, args.robot, incarnation, bus_cfg, key)
-        try:
-            ctrl = RobotController(
-                args.robot, robot.mounting, cfg, initial_heading_rad=robot.initial_heading_rad
-            )
-        except ValueError as exc:  # the configuration does not fit this robot
-            raise ConfigError(f"--config: {exc}") from None
-        agent = Agent(args.robot, args.team, robot.hal, bus, ctrl, incarnation=incarnation)
-        try:
-            agent.start()
-        except SensorReachError as exc:  # the configuration does not fit this robot
-            raise ConfigError(f"--config: {exc}") from None
-        log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
-        _loop(agent, robot, seen, loop)
-    except Shutdown as exc:
-        status["stopped"] = f"signal {exc}"
-    except AgentFault as exc:
-        if isinstance(exc.cause, EndOfRun):
-            status["stopped"] = str(exc.cause)
-        else:
-            print(f"error: {exc}", file=sys.stderr)
-            status["stopped"] = str(exc)
-            code = 1
-    except (ZenohConfigError, ConfigError):
-        raise  # a user error: exit status 2
-    except Exception as exc:  # a lost link before the agent ran, or a bug: stop, say why
-        if not isinstance(exc, HalError):
-            log.exception("agent failed")
-        print(f"error: robot {args.robot}: {exc}; robot stopped safely", file=sys.stderr)
-        status["stopped"] = str(exc)
-        code = 1
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    seen, loop = _Seen(), LoopStats()
+    opened: dict[str, Any] = {}
+
+    def close() -> None:
+        agent, robot, bus = opened.get("agent"), opened.get("robot"), opened.get("bus")
         if agent is not None:
             agent.close()  # safe stop, release the HAL, undeclare the bus
         else:
@@ -221,17 +194,37 @@ def run(args: argparse.Namespace) -> int:
                 bus.close()
         if robot is not None:
             robot.close()
-            status.update(robot.counters())
+            shell.status.update(robot.counters())
         if bus is not None:
-            status["bus"] = bus.stats.as_dict()
-        status["loop"] = loop.as_dict()
-        status["heard_from"] = sorted(seen.heard_from)
-        status["teammates_heard"] = seen.teammates
-        status["subscribed"] = None if seen.subscribed is None else sorted(seen.subscribed)
-        print(json.dumps(status), flush=True)  # before the session's close, which may wait
-        if session is not None:
-            close_session(session, log)
-    return code
+            shell.status["bus"] = bus.stats.as_dict()
+        shell.status["loop"] = loop.as_dict()
+        shell.status["heard_from"] = sorted(seen.heard_from)
+        shell.status["teammates_heard"] = seen.teammates
+        shell.status["subscribed"] = None if seen.subscribed is None else sorted(seen.subscribed)
+
+    shell.on_close(close)
+    session = session_from_options(args)
+    shell.on_exit(lambda: close_session(session, log))
+    ctx = RobotContext(args.team, args.robot, incarnation, key, session)
+    robot = opened["robot"] = open_robot(hal_cfg, ctx)
+    if cfg.team_size is None and robot.team_size is not None:
+        cfg = cfg.model_copy(update={"team_size": robot.team_size})
+    bus = opened["bus"] = ZenohBus(session, args.team, args.robot, incarnation, bus_cfg, key)
+    try:
+        ctrl = RobotController(
+            args.robot, robot.mounting, cfg, initial_heading_rad=robot.initial_heading_rad
+        )
+    except ValueError as exc:  # the configuration does not fit this robot
+        raise ConfigError(f"--config: {exc}") from None
+    agent = opened["agent"] = Agent(
+        args.robot, args.team, robot.hal, bus, ctrl, incarnation=incarnation
+    )
+    try:
+        agent.start()
+    except SensorReachError as exc:  # the configuration does not fit this robot
+        raise ConfigError(f"--config: {exc}") from None
+    log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
+    _loop(agent, robot, seen, loop)
 
 
 @dataclass
@@ -293,25 +286,15 @@ def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
     next frame); otherwise the agent ticks at the backend's period on the wall clock,
     on a fixed grid of periods."""
     after = robot.after_tick
-    period = None if robot.paced else robot.period_s
-    next_t = time.monotonic()
+    pacer = None if robot.paced else Pacer(robot.period_s)  # coopnav.pacing: the catch-up rule
     while True:
         stats.tick(time.monotonic())
         rec = agent.tick()
         seen.add(agent, rec)
         if after is not None:
             after(rec, agent.bus.stats.as_dict())
-        if period is None:
-            continue
-        # On the period's grid: a tick that starts late (woken late, or the machine busy)
-        # is followed by one on time, so the rate holds. One more than a period behind
-        # starts the grid again from now instead of ticking back to back to catch up.
-        next_t += period
-        delay = next_t - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -period:
-            next_t = time.monotonic()
+        if pacer is not None:
+            pacer.wait()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,10 +1,13 @@
-"""The pure algorithm: no I/O, no simulator, no network, no clock.
+"""The pure algorithm: no I/O, no simulator, no network, no clock. Nothing here opens
+a file (the layout test checks); a configuration file is read by
+coopnav.config_files.
 
 Import what you need from the submodules; the most used names are here.
 """
 
-from coopnav.core.config import ConfigError, ControllerConfig, load_config
+from coopnav.core.config import ControllerConfig
 from coopnav.core.controller import RobotController
+from coopnav.core.model import ConfigError
 from coopnav.core.types import (
     ControlOutput,
     DriveCommand,
@@ -30,5 +33,4 @@ __all__ = [
     "Perception",
     "RangeScan",
     "RobotController",
-    "load_config",
 ]

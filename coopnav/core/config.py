@@ -4,35 +4,25 @@ Defaults are the best configuration the project measured in simulation: the
 paper's scheme with the project's additions switched on (docs/algorithm.md
 lists every addition, its switch and its measured effect, and which numbers
 are the paper's and which are reconstructed). ``configs/paper.toml`` switches
-every addition off: the paper's scheme and nothing else. A file is TOML or
-JSON; ``load_config`` reports errors with the file, the field and the problem.
+every addition off: the paper's scheme and nothing else. The fuzzy rule base is
+coopnav.core.fuzzy_rules; reading a configuration file (TOML or JSON, errors
+naming the file, the field and the problem) is coopnav.config_files.load_config.
+Nothing here reads a file.
 """
 
 from __future__ import annotations
 
-import json
-import logging
-import math
-import tomllib
 from collections.abc import Mapping
-from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, model_validator
 
-M = TypeVar("M", bound=BaseModel)
-log = logging.getLogger(__name__)
-
-
-class ConfigError(ValueError):
-    """A configuration file or value is invalid. The message names file, field and problem."""
+from coopnav.core.fuzzy_rules import FuzzyConfig
+from coopnav.core.model import ConfigError, ConfigModel, validate_model
+from coopnav.core.types import MAX_ROBOT_ID
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class SensingConfig(_Model):
+class SensingConfig(ConfigModel):
     """Range sensing thresholds."""
 
     d_max_m: float = Field(
@@ -67,7 +57,7 @@ class SensingConfig(_Model):
         return self
 
 
-class InfluenceTable(_Model):
+class InfluenceTable(ConfigModel):
     """Degree of influence λ given to a participant by the rule table (Fig. 5, reconstructed)."""
 
     ignore: float = Field(0.0, ge=0.0, description="neighbour sees nothing while I avoid")
@@ -86,7 +76,7 @@ NegotiationScheme = Literal["paper", "ferrante", "average", "none"]
 NeighbourSelection = Literal["nearest", "ring"]
 
 
-class NegotiationConfig(_Model):
+class NegotiationConfig(ConfigModel):
     """Social mediation: how a robot combines its heading with its neighbours'."""
 
     scheme: NegotiationScheme = Field(
@@ -124,7 +114,7 @@ class NegotiationConfig(_Model):
     )
 
 
-class CooperativeConfig(_Model):
+class CooperativeConfig(ConfigModel):
     """Cooperative transport behaviour (Fig. 6). The file section is ``[cooperative]``
     (``[transport]``, its former name, is still read and reported as deprecated)."""
 
@@ -178,7 +168,7 @@ class CooperativeConfig(_Model):
     )
 
 
-class BacktrackConfig(_Model):
+class BacktrackConfig(ConfigModel):
     """Backtracking after a too-close reading, or when the robot is stuck."""
 
     duration_s: float = Field(1.0, gt=0.0, le=30.0, description="length of one episode")
@@ -227,190 +217,7 @@ class BacktrackConfig(_Model):
     turn_reverse_s: float = Field(2.0, gt=0.0, le=30.0)
 
 
-class MembershipFunction(_Model):
-    """A triangle (3 points) or trapezoid (4 points), points non-decreasing."""
-
-    points: tuple[float, ...]
-
-    @model_validator(mode="after")
-    def _shape(self) -> MembershipFunction:
-        if len(self.points) not in (3, 4):
-            raise ValueError(f"a membership function has 3 or 4 points, got {len(self.points)}")
-        if any(not math.isfinite(p) for p in self.points):
-            raise ValueError("membership function points must be finite")
-        if any(b < a for a, b in zip(self.points, self.points[1:], strict=False)):
-            raise ValueError(f"membership function points must not decrease: {self.points}")
-        return self
-
-
-def _mf(*points: float) -> MembershipFunction:
-    return MembershipFunction(points=points)
-
-
-ERROR_LABELS = ("NL", "NS", "Z", "PS", "PL")
-PLACEMENT_LABELS = ("TRAIL", "MID", "LEAD")
-STEERING_LABELS = ("LR", "SR", "ST", "SL", "LL")
-FORCE_LABELS = ("S", "M", "F")
-
-
-def _default_error_sets() -> dict[str, MembershipFunction]:
-    return {
-        "NL": _mf(-180.0, -180.0, -60.0, -20.0),
-        "NS": _mf(-60.0, -20.0, 0.0),
-        "Z": _mf(-20.0, 0.0, 20.0),
-        "PS": _mf(0.0, 20.0, 60.0),
-        "PL": _mf(20.0, 60.0, 180.0, 180.0),
-    }
-
-
-def _default_placement_sets() -> dict[str, MembershipFunction]:
-    return {
-        "TRAIL": _mf(-1.0, -1.0, -0.6, 0.0),
-        "MID": _mf(-0.6, 0.0, 0.6),
-        "LEAD": _mf(0.0, 0.6, 1.0, 1.0),
-    }
-
-
-def _paper_placement_sets() -> dict[str, MembershipFunction]:
-    # The paper's placement is leading or trailing; a robot between the ends is
-    # partly both.
-    return {"TRAIL": _mf(-1.0, -1.0, 1.0), "LEAD": _mf(-1.0, 1.0, 1.0)}
-
-
-def _default_steering_sets() -> dict[str, MembershipFunction]:
-    return {
-        "LR": _mf(-1.0, -1.0, -0.95, -0.6),
-        "SR": _mf(-0.9, -0.5, -0.1),
-        "ST": _mf(-0.3, 0.0, 0.3),
-        "SL": _mf(0.1, 0.5, 0.9),
-        "LL": _mf(0.6, 0.95, 1.0, 1.0),
-    }
-
-
-def _default_force_sets() -> dict[str, MembershipFunction]:
-    return {
-        "S": _mf(0.2, 0.4, 0.6),
-        "M": _mf(0.4, 0.65, 0.9),
-        "F": _mf(0.7, 0.95, 1.0, 1.0),
-    }
-
-
-def _default_steering_rules(mid: bool = True) -> dict[str, dict[str, str]]:
-    # Positive heading error = the heading is to the left. Leading robots steer
-    # toward it, trailing robots the opposite way, robots at the middle of the
-    # payload straight: the team turns about its centre like a vehicle with
-    # steering at both ends.
-    lead = {"NL": "LR", "NS": "SR", "Z": "ST", "PS": "SL", "PL": "LL"}
-    trail = {"NL": "LL", "NS": "SL", "Z": "ST", "PS": "SR", "PL": "LR"}
-    if not mid:
-        return {"LEAD": lead, "TRAIL": trail}
-    return {"LEAD": lead, "MID": dict.fromkeys(ERROR_LABELS, "ST"), "TRAIL": trail}
-
-
-def _default_force_rules() -> dict[str, str]:
-    return {"NL": "S", "NS": "M", "Z": "F", "PS": "M", "PL": "S"}
-
-
-class FuzzyConfig(_Model):
-    """The fuzzy motion controller's linguistic variables and rule base, as data.
-
-    Inputs: heading error (degrees, [-180, 180]) and placement ([-1, 1]: -1 at
-    the trailing end of the payload, +1 at the leading end). Outputs:
-    normalised steering ([-1, 1], positive = left, scaled by the steering
-    limit) and normalised drive force ([0, 1], scaled by the maximum force).
-    """
-
-    heading_error_deg: dict[str, MembershipFunction] = Field(default_factory=_default_error_sets)
-    placement: dict[str, MembershipFunction] = Field(default_factory=_default_placement_sets)
-    steering: dict[str, MembershipFunction] = Field(default_factory=_default_steering_sets)
-    force: dict[str, MembershipFunction] = Field(default_factory=_default_force_sets)
-    steering_rules: dict[str, dict[str, str]] = Field(default_factory=_default_steering_rules)
-    force_rules: dict[str, str] = Field(default_factory=_default_force_rules)
-    mid_placement: bool = Field(
-        True,
-        description="a MID placement set whose robots steer straight, between TRAIL and "
-        "LEAD; false: the paper's two placements, leading and trailing (TRAIL and LEAD "
-        "triangles over the whole payload), unless the file gives its own sets",
-    )
-    inference: Literal["additive", "mamdani"] = Field(
-        "additive",
-        description="additive: product AND, product implication, sum aggregation, centroid "
-        "(Kosko's standard additive model; monotone in the heading error for this rule base); "
-        "mamdani: min AND, min (clip) implication, max aggregation, centroid",
-    )
-    resolution: int = Field(201, ge=21, le=5001, description="output universe samples")
-    surface_shape: tuple[int, int] = Field(
-        (721, 41), description="precomputed control surface grid (heading error x placement)"
-    )
-
-    @model_validator(mode="before")
-    @classmethod
-    def _merge_with_defaults(cls, data: Any) -> Any:
-        """A file names only what it changes: set and rule tables merge with the
-        defaults (per set, per rule row), instead of replacing them."""
-        if not isinstance(data, dict):
-            return data
-        merged = dict(data)
-        mid = data.get("mid_placement", True) is not False
-        defaults = {
-            "heading_error_deg": _default_error_sets,
-            "placement": _default_placement_sets if mid else _paper_placement_sets,
-            "steering": _default_steering_sets,
-            "force": _default_force_sets,
-            "force_rules": _default_force_rules,
-        }
-        for key, factory in defaults.items():
-            if isinstance(data.get(key), dict):
-                merged[key] = {**factory(), **data[key]}
-            elif key not in data and not mid and key == "placement":
-                merged[key] = factory()
-        if not mid and "steering_rules" not in data:
-            merged["steering_rules"] = _default_steering_rules(mid)
-        if isinstance(data.get("steering_rules"), dict):
-            rules = _default_steering_rules(mid)
-            for placement, row in data["steering_rules"].items():
-                rules[placement] = (
-                    {**rules.get(placement, {}), **row} if isinstance(row, dict) else row
-                )
-            merged["steering_rules"] = rules
-        return merged
-
-    @model_validator(mode="after")
-    def _rules_reference_sets(self) -> FuzzyConfig:
-        for name, sets in (
-            ("heading_error_deg", self.heading_error_deg),
-            ("placement", self.placement),
-            ("steering", self.steering),
-            ("force", self.force),
-        ):
-            if not sets:
-                raise ValueError(f"{name} needs at least one membership function")
-        for p_label, row in self.steering_rules.items():
-            if p_label not in self.placement:
-                raise ValueError(f"steering_rules: unknown placement set {p_label!r}")
-            for e_label, out in row.items():
-                if e_label not in self.heading_error_deg:
-                    raise ValueError(f"steering_rules.{p_label}: unknown error set {e_label!r}")
-                if out not in self.steering:
-                    raise ValueError(
-                        f"steering_rules.{p_label}.{e_label}: unknown steering "
-                        f"set {out!r} (have {sorted(self.steering)})"
-                    )
-        for e_label, out in self.force_rules.items():
-            if e_label not in self.heading_error_deg:
-                raise ValueError(f"force_rules: unknown error set {e_label!r}")
-            if out not in self.force:
-                raise ValueError(
-                    f"force_rules.{e_label}: unknown force set {out!r} (have {sorted(self.force)})"
-                )
-        if not self.steering_rules or not self.force_rules:
-            raise ValueError("the rule base needs steering_rules and force_rules")
-        if min(self.surface_shape) < 5:
-            raise ValueError(f"surface_shape must be at least 5 x 5, got {self.surface_shape}")
-        return self
-
-
-class MotionConfig(_Model):
+class MotionConfig(ConfigModel):
     """The fuzzy motion controller. Its outputs are normalised; the platform's limits
     (steering angle, drive force) come from the robot's HAL, not from here."""
 
@@ -427,14 +234,14 @@ class MotionConfig(_Model):
     )
 
 
-class ControllerConfig(_Model):
+class ControllerConfig(ConfigModel):
     """Everything one robot's controller needs."""
 
     control_rate_hz: float = Field(60.0, gt=0.0, le=1000.0)
     team_size: int | None = Field(
         None,
         ge=1,
-        le=1024,
+        le=MAX_ROBOT_ID + 1,
         description="robots carrying the payload, this one included (the simulation and "
         "the world server fill it in); lets a robot notice teammates that do not talk",
     )
@@ -488,76 +295,6 @@ class ControllerConfig(_Model):
 # The cooperative-transport section's former name (``coopnav.transport`` is the network).
 DEPRECATED_SECTION = "transport"
 _HAL_OWNED_MOTION_FIELDS = ("steering_limit_deg", "max_drive_force_n")
-
-
-def format_validation_error(
-    source: str, err: ValidationError, given_by: Mapping[str, str] | None = None
-) -> str:
-    """One line per problem: ``source: field.path: message``. ``given_by``: top-level
-    fields that another source set (a command-line option), named instead of ``source``."""
-    lines = []
-    for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        msg = e["msg"].removeprefix("Value error, ")
-        top = str(e["loc"][0]) if e["loc"] else ""
-        if given_by and top in given_by:
-            lines.append(f"{given_by[top]}: {msg}")
-        else:
-            lines.append(f"{source}: {loc}: {msg}")
-    return "\n".join(lines)
-
-
-def read_structured_file(path: str | Path) -> dict[str, Any]:
-    """Read a TOML (``.toml``) or JSON file into a dict; ConfigError names the file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{p}: not UTF-8 text (byte {exc.start}): is it the right file?"
-        ) from None
-    try:
-        data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(
-            f"{p}: not valid {p.suffix.lstrip('.').upper() or 'JSON'}: {exc}"
-        ) from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: (top level): expected a table/object, got {type(data).__name__}")
-    return data
-
-
-def validate_model(
-    model: type[M], data: Any, source: str, given_by: Mapping[str, str] | None = None
-) -> M:
-    """Validate ``data`` against a pydantic model; ConfigError names ``source`` (or, for a
-    field in ``given_by``, what set it) and the fields."""
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(source, exc, given_by)) from None
-
-
-def load_model(model: type[M], path: str | Path) -> M:
-    """Validate a file against a pydantic model; errors name the file and fields."""
-    return validate_model(model, read_structured_file(path), str(path))
-
-
-def load_config(path: str | Path | None) -> ControllerConfig:
-    """Load a controller configuration; ``None`` gives the defaults."""
-    if path is None:
-        return ControllerConfig()
-    data = read_structured_file(path)
-    if DEPRECATED_SECTION in data and "cooperative" not in data:
-        log.warning(
-            "%s: section [%s] is deprecated: call it [cooperative] (the cooperative "
-            "transport behaviour's settings)",
-            path,
-            DEPRECATED_SECTION,
-        )
-    return validate_model(ControllerConfig, data, str(path))
 
 
 def field_value(config: BaseModel, path: str) -> Any:

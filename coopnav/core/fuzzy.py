@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from coopnav.core.config import FuzzyConfig, MembershipFunction
+from coopnav.core.fuzzy_rules import FuzzyConfig, MembershipFunction
 
 
 def membership(points: tuple[float, ...], x: np.ndarray) -> np.ndarray:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import functools
 
-from coopnav.core.config import FuzzyConfig, MotionConfig
+from coopnav.core.config import MotionConfig
 from coopnav.core.fuzzy import ControlSurface, FuzzyInference
+from coopnav.core.fuzzy_rules import FuzzyConfig
 from coopnav.core.geometry import wrap
 from coopnav.core.types import ActuatorLimits, DriveCommand, MotionState
 

@@ -10,6 +10,10 @@ from typing import Annotated, ClassVar, Literal
 import numpy as np
 from pydantic import ConfigDict, Field
 
+MAX_ROBOT_ID = 1023
+# A robot's number in its team, as every message and configuration bounds it.
+RobotId = Annotated[int, Field(ge=0, le=MAX_ROBOT_ID)]
+
 
 class MotionState(StrEnum):
     """Social mediation state (the paper's S_forward / S_backtrack)."""
@@ -125,7 +129,7 @@ class NeighbourState:
 
     __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
 
-    robot_id: Annotated[int, Field(ge=0, le=1023)]
+    robot_id: RobotId
     theta_social_rad: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)]
     d_obs_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] | None = None
     state: MotionState = MotionState.FORWARD
@@ -134,7 +138,7 @@ class NeighbourState:
     backtrack_dir: Literal[-1, 1] = -1
     # The episode the robot is in, or was in last (0 and None: none yet).
     episode_gen: Annotated[int, Field(ge=0, lt=2**53)] = 0
-    episode_origin: Annotated[int, Field(ge=0, le=1023)] | None = None
+    episode_origin: RobotId | None = None
     informed: bool = False
     avoid_hops: Annotated[int, Field(ge=0, le=64)] | None = None
 

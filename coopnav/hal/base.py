@@ -232,7 +232,7 @@ def mounting_numbers(v: object) -> object:
 def mounting_of(v: tuple[float, ...], given_by: str) -> Mounting:
     """The ``Mounting`` of x_m, y_m, half_length_m[, yaw_deg[, half_width_m]]; a
     ``ConfigError`` naming ``given_by`` when the numbers make no mounting."""
-    from coopnav.core.config import ConfigError
+    from coopnav.core.model import ConfigError
 
     try:
         yaw = math.radians(v[3]) if len(v) >= 4 else 0.0

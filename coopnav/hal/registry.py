@@ -19,7 +19,8 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from coopnav.core.config import ConfigError, read_structured_file, validate_model
+from coopnav.config_files import read_structured_file
+from coopnav.core.model import ConfigError, validate_model
 from coopnav.core.types import Mounting
 from coopnav.hal.base import HalError, RobotHAL
 

@@ -4,8 +4,10 @@ A tag is a keyed BLAKE2b MAC (16 bytes) over the key expression and the
 message, appended to the message in the Zenoh payload (``seal``/``unseal``).
 A peer without the key cannot produce a tag the team accepts; binding the key
 expression stops a message signed for one robot's key being replayed on
-another's. Replays of a robot's own messages are rejected by sequence number
-and incarnation (``NeighbourSelector``).
+another's. Replays of a robot's own messages are rejected by incarnation and
+sequence number: the handshake's ``admit`` (coopnav.transport.handshake) takes a
+teammate's message only from the incarnation that answered this robot's challenge,
+and never one older than the newest already taken.
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
+from coopnav.core.types import RobotId
 from coopnav.transport.messages import PROTOCOL_VERSION, Incarnation, TeamName
 from coopnav.transport.world_messages import Strict
 
@@ -53,7 +54,7 @@ def new_incarnation() -> int:
 class Echo(Strict):
     """A teammate's challenge, as this robot last heard it."""
 
-    robot_id: int = Field(ge=0, le=1023)
+    robot_id: RobotId
     incarnation: Incarnation
     challenge: int = Field(ge=0, lt=2**53)
 
@@ -63,7 +64,7 @@ class HelloMessage(Strict):
 
     v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
-    robot_id: int = Field(ge=0, le=1023)
+    robot_id: RobotId
     incarnation: Incarnation
     challenge: int = Field(ge=0, lt=2**53, description="grows each time a restart is verified")
     seq: int = Field(ge=0, lt=2**63, description="the sender's last negotiation message number")

@@ -117,6 +117,17 @@ class WireMessage(TypedDict):
 WIRE = TypeAdapter(WireMessage)
 
 
+def drop_reason(exc: ValidationError) -> MessageError:
+    """A message that does not validate, as the drop it is: ``wrong_version`` (its version
+    field), ``non_finite`` (a NaN or an infinity), else ``malformed``."""
+    errors = exc.errors()
+    if any(e["loc"] and e["loc"][0] == "v" for e in errors):
+        return MessageError("wrong_version", str(errors[0]["msg"]))
+    if any(e["type"] == "finite_number" for e in errors):
+        return MessageError("non_finite", "a number is not finite")
+    return MessageError("malformed", str(errors[0]["msg"]))
+
+
 def decode(data: bytes) -> Envelope:
     """Decode and validate; raises MessageError with a counter name as ``reason``."""
     if len(data) > MAX_MESSAGE_BYTES:
@@ -124,9 +135,4 @@ def decode(data: bytes) -> Envelope:
     try:
         return WIRE.validate_json(data)["msg"]
     except ValidationError as exc:
-        errors = exc.errors()
-        if any(e["loc"] and e["loc"][0] == "v" for e in errors):
-            raise MessageError("wrong_version", str(errors[0]["msg"])) from None
-        if any(e["type"] == "finite_number" for e in errors):
-            raise MessageError("non_finite", "a number is not finite") from None
-        raise MessageError("malformed", errors[0]["msg"]) from None
+        raise drop_reason(exc) from None

@@ -35,12 +35,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from coopnav.core.types import (
+    MAX_ROBOT_ID,
     ActuatorLimits,
     ControlOutput,
     LightReading,
     MotionState,
     Mounting,
     RangeScan,
+    RobotId,
     SensorFrame,
 )
 from coopnav.transport.messages import (
@@ -51,6 +53,7 @@ from coopnav.transport.messages import (
     Incarnation,
     MessageError,
     TeamName,
+    drop_reason,
 )
 
 MAX_WORLD_MESSAGE_BYTES = 16384
@@ -93,7 +96,7 @@ class MountingWire(Strict):
 class SenseMessage(Strict):
     v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
-    robot_id: int = Field(ge=0, le=1023)
+    robot_id: RobotId
     run: RunId
     to: Incarnation = Field(description="the agent incarnation this frame is for")
     tick: int = Field(ge=0)
@@ -107,7 +110,7 @@ class SenseMessage(Strict):
     light_bearing_rad: Finite | None = None
     light_intensity: NonNegative | None = None
     mounting: MountingWire
-    team_size: int | None = Field(None, ge=1, le=1024)
+    team_size: int | None = Field(None, ge=1, le=MAX_ROBOT_ID + 1)
     steering_limit_rad: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     max_drive_force_n: Annotated[float, Field(allow_inf_nan=False, gt=0.0)]
     range_reach_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0)] | None = Field(
@@ -179,7 +182,7 @@ class SenseMessage(Strict):
 
 
 class HeardWire(Strict):
-    sender: int = Field(ge=0, le=1023)
+    sender: RobotId
     seq: int = Field(ge=0)
     theta_social_rad: Finite
     d_obs_m: NonNegative | None = None
@@ -188,7 +191,7 @@ class HeardWire(Strict):
 
 class TickReport(Strict):
     """What one agent tick saw and decided: the controller's fields of a run's record
-    (``sim_harness.record`` generates the record's schema from this model)."""
+    (``sim_harness.episode.record`` generates the record's schema from this model)."""
 
     d_obs_m: NonNegative | None = None
     theta_obs_rad: Finite | None = None
@@ -233,7 +236,7 @@ class ActMessage(Strict):
 
     v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
-    robot_id: int = Field(ge=0, le=1023)
+    robot_id: RobotId
     run: RunId
     incarnation: Incarnation
     tick: int = Field(ge=0, description="the sense tick this command answers")
@@ -248,7 +251,7 @@ class ReportMessage(Strict):
 
     v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
-    robot_id: int = Field(ge=0, le=1023)
+    robot_id: RobotId
     run: RunId
     incarnation: Incarnation
     tick: int = Field(ge=0)
@@ -272,7 +275,7 @@ class JoinMessage(Strict):
 
     v: Literal[2] = PROTOCOL_VERSION
     team: TeamName
-    robot_id: int = Field(ge=0, le=1023)
+    robot_id: RobotId
     incarnation: Incarnation
 
 
@@ -286,12 +289,7 @@ def decode_world(data: bytes, model: type[M]) -> M:
     try:
         return model.model_validate_json(data)
     except ValidationError as exc:
-        errs = exc.errors()
-        if any(e["loc"] and e["loc"][0] == "v" for e in errs):
-            raise MessageError("wrong_version", str(errs[0]["msg"])) from None
-        if any(e["type"] == "finite_number" for e in errs):
-            raise MessageError("non_finite", "a number is not finite") from None
-        raise MessageError("malformed", str(errs[0]["msg"])) from None
+        raise drop_reason(exc) from None
 
 
 def encode_world(msg: Strict) -> bytes:

@@ -39,10 +39,11 @@ from typing import Any
 import zenoh
 
 from coopnav.transport import keys
-from coopnav.transport.auth import TAG_BYTES, TeamKey, seal, unseal
+from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
 from coopnav.transport.handshake import HELLO_MIN_GAP_S, HELLO_PERIOD_S, Handshake, HelloMessage
 from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
+from coopnav.transport.receive import check_origin, receive
 from coopnav.transport.world_messages import MAX_WORLD_MESSAGE_BYTES, decode_world, encode_world
 from coopnav.transport.zenoh_session import undeclare_all
 
@@ -130,29 +131,11 @@ class ZenohBus(NeighbourBus):
                 self._senders[key_expr] = sender
         if sender == self.robot_id:
             return None  # our own message
-        reason = None
-        env = None
-        data = None
-        if len(payload) > MAX_MESSAGE_BYTES + TAG_BYTES:
-            reason = "oversized"
-        else:
-            data = unseal(self.key, key_expr, payload)
-            if data is None:
-                reason = "unauthenticated"
-        if data is not None:
-            try:
-                env = decode(data)
-            except MessageError as exc:
-                reason = exc.reason
-            else:
-                if env.robot_id != sender:
-                    reason = "key_mismatch"
-                    env = None
-                elif env.team != self.team:
-                    reason = "foreign_team"
-                    env = None
-        if env is None:
-            self._inbox.append(("drop", reason))
+        try:
+            env = receive(self.key, key_expr, payload, MAX_MESSAGE_BYTES, decode)
+            check_origin(env.team, env.robot_id, self.team, sender)
+        except MessageError as exc:
+            self._inbox.append(("drop", exc.reason))
             return None
         self._inbox.append((kind, env))
         return env
@@ -171,26 +154,17 @@ class ZenohBus(NeighbourBus):
 
     def accept_hello(self, key_expr: str, payload: bytes) -> HelloMessage | None:
         """Check and decode one received announcement; queue it or its drop reason."""
-        reason = None
-        hello = None
-        if len(payload) > MAX_WORLD_MESSAGE_BYTES + TAG_BYTES:
-            reason = "oversized"
-        else:
-            data = unseal(self.key, key_expr, payload)
-            if data is None:
-                reason = "unauthenticated"
-            else:
-                try:
-                    hello = decode_world(data, HelloMessage)
-                except MessageError as exc:
-                    reason = exc.reason
-                else:
-                    if hello.team != self.team:
-                        reason, hello = "foreign_team", None
-                    elif hello.robot_id != keys.robot_id_of(key_expr):
-                        reason, hello = "key_mismatch", None
-        if hello is None:
-            self._inbox.append(("drop", reason))
+        try:
+            hello = receive(
+                self.key,
+                key_expr,
+                payload,
+                MAX_WORLD_MESSAGE_BYTES,
+                lambda data: decode_world(data, HelloMessage),
+            )
+            check_origin(hello.team, hello.robot_id, self.team, keys.robot_id_of(key_expr))
+        except MessageError as exc:
+            self._inbox.append(("drop", exc.reason))
             return None
         self._inbox.append(("hello", hello))
         return hello

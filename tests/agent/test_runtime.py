@@ -1,5 +1,7 @@
 import itertools
+import logging
 import math
+import os
 import signal
 
 import pytest
@@ -69,13 +71,24 @@ def test_controller_exception_stops_safely(monkeypatch):
 def test_a_signal_during_the_controller_step_is_a_shutdown_not_a_fault(monkeypatch):
     # SIGTERM can land anywhere in a tick: it must reach coopnav-agent as a shutdown
     # (exit 0), not be reported as a controller failure (exit 1).
-    from coopnav.agent.cli import Shutdown, _on_signal
+    from coopnav.process import RobotShell, Shutdown
 
     agent, hal, _ = make_agent()
     agent.tick()
-    monkeypatch.setattr(agent.controller, "step", lambda *a, **k: _on_signal(signal.SIGTERM, None))
-    with pytest.raises(Shutdown):
-        agent.tick()
+    shell = RobotShell(0, logging.getLogger("test"), (), lambda exc: None)
+
+    def step(*_a: object, **_k: object) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)  # the shell's handler raises Shutdown here
+
+    monkeypatch.setattr(agent.controller, "step", step)
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        assert shell.run(agent.tick) == 0  # an AgentFault would be exit status 1
+    finally:
+        signal.signal(signal.SIGINT, before[0])
+        signal.signal(signal.SIGTERM, before[1])
+    assert shell.status["stopped"] == "signal SIGTERM"
+    assert isinstance(Shutdown("SIGTERM"), BaseException) and not issubclass(Shutdown, Exception)
     agent.close()
     assert hal.applied[-1] == ActuatorCommand.stop()
 

@@ -262,7 +262,7 @@ def test_sigterm_stops_the_rover_while_its_script_runs(tmp_path, fake_config):
 
 
 def test_signing_setup_names_what_is_wrong(tmp_path):
-    from sim_harness.processes import free_udp_port
+    from sim_harness.serve.processes import free_udp_port
 
     def setup(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(

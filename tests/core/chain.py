@@ -1,4 +1,5 @@
-"""Perceptions for chains of controllers (the chain itself is ``coopnav.demo.Chain``)."""
+"""Perceptions for chains of controllers (the chain itself is
+``sim_harness.cli.negotiate.Chain``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 import numpy as np
 
 from coopnav.core import LightReading, Perception, RangeScan
-from coopnav.demo import Chain
+from sim_harness.cli.negotiate import Chain
 
 __all__ = ["Chain", "perception", "scan_with_obstacle"]
 

@@ -2,7 +2,9 @@ import json
 
 import pytest
 
-from coopnav.core.config import ConfigError, ControllerConfig, load_config
+from coopnav.config_files import load_config
+from coopnav.core.config import ControllerConfig
+from coopnav.core.model import ConfigError
 
 
 def test_defaults_are_valid_and_documented_units():

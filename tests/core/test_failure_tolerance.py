@@ -7,8 +7,8 @@ import math
 
 import pytest
 
+from coopnav.config_files import load_config
 from coopnav.core import ControllerConfig, MotionState, Mounting, RobotController
-from coopnav.core.config import load_config
 from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 from .chain import perception

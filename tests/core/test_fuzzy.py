@@ -3,8 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from coopnav.core.config import FuzzyConfig, MotionConfig
+from coopnav.core.config import MotionConfig
 from coopnav.core.fuzzy import ControlSurface, FuzzyInference, membership
+from coopnav.core.fuzzy_rules import FuzzyConfig
 from coopnav.core.motion import MotionController
 from coopnav.core.types import ActuatorLimits, MotionState
 from coopnav.hal.base import REFERENCE_LIMITS as LIMITS

@@ -9,9 +9,11 @@ import math
 import numpy as np
 import pytest
 
+from coopnav.config_files import load_config
 from coopnav.core import ControllerConfig, MotionState, NeighbourState
-from coopnav.core.config import FuzzyConfig, NegotiationConfig, load_config
+from coopnav.core.config import NegotiationConfig
 from coopnav.core.fuzzy import FuzzyInference
+from coopnav.core.fuzzy_rules import FuzzyConfig
 from coopnav.core.mediation import mediate
 
 from .chain import Chain, perception

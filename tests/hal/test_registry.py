@@ -10,9 +10,10 @@ import pytest
 from coopnav.agent import Agent
 from coopnav.agent.cli import build_parser
 from coopnav.agent.cli import main as agent_main
+from coopnav.config_files import load_config
 from coopnav.core import ControllerConfig, Mounting, RobotController
-from coopnav.core.config import ConfigError, load_config
 from coopnav.core.controller import NotConfiguredError
+from coopnav.core.model import ConfigError
 from coopnav.core.types import ActuatorLimits, LightReading, Perception, RangeScan
 from coopnav.hal.fake import FakeHAL, FakeHALConfig
 from coopnav.hal.registry import (

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.hal.mavlink import contract as c
-from sim_harness.processes import free_udp_port
+from sim_harness.serve.processes import free_udp_port
 
 BIN = Path(sys.executable).parent
 HERE = Path(__file__).resolve().parent

@@ -19,7 +19,7 @@ from typing import Any
 from coopnav.transport import keys
 from coopnav.transport.world_messages import SenseMessage, decode_world
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
-from sim_harness.processes import free_tcp_port as free_port
+from sim_harness.serve.processes import free_tcp_port as free_port
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[2]

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from sim_harness.processes import rss_mb
-from sim_harness.record import load_record
-from sim_harness.replay import replay
+from sim_harness.episode.record import load_record
+from sim_harness.episode.replay import replay
+from sim_harness.serve.processes import rss_mb
 from tests.multiproc import intruder
 from tests.multiproc.team import (
     ROOT,

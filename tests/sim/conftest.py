@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from sim_harness.arena import Arena, Goal, Obstacle, Pose
+from sim_harness.world.arena import Arena, Goal, Obstacle, Pose
 from tests.sim.sim_cli import sim_cli
 
 

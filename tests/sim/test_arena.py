@@ -2,8 +2,8 @@ import json
 
 import pytest
 
-from coopnav.core.config import ConfigError
-from sim_harness.arena import load_arena, min_gap_m, random_arena
+from coopnav.core.model import ConfigError
+from sim_harness.world.arena import load_arena, min_gap_m, random_arena
 
 GOOD = {
     "name": "example",

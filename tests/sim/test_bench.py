@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from sim_harness.bench import BENCHES, PAPER_CONFIG, execute, plan, summarise
-from sim_harness.cli import _bench_columns
-from sim_harness.errors import UserError
+from coopnav.config_files import PAPER_CONFIG
+from sim_harness.experiments.bench import BENCHES, BenchError, columns, plan, summarise
+from sim_harness.experiments.runs import execute
 from tests.sim.sim_cli import sim_cli
 
 
@@ -51,18 +51,18 @@ def test_every_planned_run_is_accounted_for(quick_all):
 
 
 def test_without_config_the_columns_are_the_papers_scheme_and_the_defaults():
-    assert _bench_columns(None, ["paper"]) == [
+    assert columns(None, ["paper"]) == [
         ("configs/paper.toml", str(PAPER_CONFIG.resolve()), "paper"),
         ("defaults", "", "paper"),
     ]
-    assert [c[0] for c in _bench_columns(None, ["paper", "none"])] == [
+    assert [c[0] for c in columns(None, ["paper", "none"])] == [
         "configs/paper.toml, paper",
         "configs/paper.toml, none",
         "defaults, paper",
         "defaults, none",
     ]
-    with pytest.raises(UserError, match="the same configuration twice"):
-        _bench_columns(["defaults", "defaults"], ["paper"])
+    with pytest.raises(BenchError, match="the same configuration twice"):
+        columns(["defaults", "defaults"], ["paper"])
 
 
 def test_outputs_markdown_and_figures(quick_all):

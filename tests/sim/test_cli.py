@@ -87,7 +87,7 @@ def test_arena_command_writes_an_editable_file(tmp_path):
 
 
 def test_summary_says_where_the_wall_time_went():
-    from sim_harness.cli import summary_paragraph
+    from sim_harness.cli.options import summary_paragraph
 
     r = {
         "reached": True,

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from sim_harness.arena import load_arena
-from sim_harness.record import load_record
-from sim_harness.run import RunSpec, run_team
+from sim_harness.episode.record import load_record
+from sim_harness.episode.run import run_team
+from sim_harness.episode.spec import RunSpec
+from sim_harness.world.arena import load_arena
 from tests.multiproc.team import backtracking_ticks, facing_obstacle_arena
 
 OFFSETS_S = (0.0, 1000.0, -37.0)

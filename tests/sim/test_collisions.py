@@ -5,7 +5,7 @@ import math
 import pybullet as pb
 
 from coopnav.hal.base import ActuatorCommand
-from sim_harness.world import World
+from sim_harness.world.physics import World
 
 
 def drive_straight(arena, steps=300):

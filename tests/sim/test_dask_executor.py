@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 from coopnav.core import ControllerConfig
-from sim_harness.bench import execute, plan
-from sim_harness.sweep import write_config
+from sim_harness.experiments.bench import plan
+from sim_harness.experiments.runs import execute
+from sim_harness.experiments.sweep import write_config
 
 # What a run's result holds that depends on the machine's speed, not on the run.
 TIMING = {"wall_time_s", "rtf", "wall_breakdown_s"}
@@ -29,7 +30,7 @@ def test_a_bench_on_dask_equals_the_same_bench_in_local_processes(
     """The quick success bench on a local cluster of worker processes, with the defaults
     given as a configuration file that only this process may read: the file's contents
     travel with the runs (a worker on another machine has no copy of it)."""
-    import coopnav.core.config as config_mod
+    import coopnav.config_files as config_mod
 
     cfg_file = tmp_path / "mine.toml"
     write_config(ControllerConfig(), cfg_file)
@@ -104,7 +105,7 @@ def test_a_worker_killed_mid_bench_loses_only_its_run_which_is_run_again(tmp_pat
 
     from distributed import Client
 
-    from sim_harness.processes import free_tcp_port
+    from sim_harness.serve.processes import free_tcp_port
 
     dask = str(Path(sys.executable).parent / "dask")
     port = free_tcp_port()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_harness import faults_bench as fb
+from sim_harness.experiments import faults as fb
 from tests.sim.sim_cli import sim_cli
 
 

@@ -7,7 +7,7 @@ import pybullet as pb
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.sim import SimSensorConfig
-from sim_harness.world import World
+from sim_harness.world.physics import World
 
 
 def _scans(world: World) -> np.ndarray:

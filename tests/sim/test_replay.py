@@ -9,9 +9,10 @@ import sys
 
 import pytest
 
-from sim_harness.record import RunRecorder, load_record
-from sim_harness.replay import ReplayError, replay
-from sim_harness.run import RunSpec, run_team
+from sim_harness.episode.record import RunRecorder, load_record
+from sim_harness.episode.replay import ReplayError, replay
+from sim_harness.episode.run import run_team
+from sim_harness.episode.spec import RunSpec
 
 
 @pytest.fixture(scope="module")

@@ -9,36 +9,39 @@ from pathlib import Path
 
 import pytest
 
-from coopnav.core.config import ConfigError, ControllerConfig, field_value, load_config
-from sim_harness import sweep as sw
-from sim_harness import tune as tn
+from coopnav.config_files import load_config
+from coopnav.core.config import ControllerConfig, field_value
+from coopnav.core.model import ConfigError
 from sim_harness.cli import main
+from sim_harness.experiments import params as pm
+from sim_harness.experiments import sweep as sw
+from sim_harness.experiments import tune as tn
 
 BASE = ControllerConfig()
 
 
 def test_lists_and_ranges_give_the_values_a_person_would_write() -> None:
-    p = sw.parse_grid_param("negotiation.beta=0.02,0.05,0.1", BASE)
-    assert p == sw.GridParam("negotiation.beta", (0.02, 0.05, 0.1))
-    assert sw.parse_grid_param("negotiation.gamma=0.1:0.5:5", BASE).values == (
+    p = pm.parse_grid_param("negotiation.beta=0.02,0.05,0.1", BASE)
+    assert p == pm.GridParam("negotiation.beta", (0.02, 0.05, 0.1))
+    assert pm.parse_grid_param("negotiation.gamma=0.1:0.5:5", BASE).values == (
         0.1,
         0.2,
         0.3,
         0.4,
         0.5,
     )
-    assert sw.parse_grid_param("negotiation.beta=0.01:1:3:log", BASE).values == (0.01, 0.1, 1.0)
+    assert pm.parse_grid_param("negotiation.beta=0.01:1:3:log", BASE).values == (0.01, 0.1, 1.0)
     # An integer field's points are whole numbers, each once.
-    assert sw.parse_grid_param("negotiation.max_neighbours=1:3:5", BASE).values == (1, 2, 3)
-    assert sw.parse_grid_param("negotiation.scheme=paper,average", BASE).values == (
+    assert pm.parse_grid_param("negotiation.max_neighbours=1:3:5", BASE).values == (1, 2, 3)
+    assert pm.parse_grid_param("negotiation.scheme=paper,average", BASE).values == (
         "paper",
         "average",
     )
-    assert sw.parse_grid_param("sensing.footprint_clearance=true,false", BASE).values == (
+    assert pm.parse_grid_param("sensing.footprint_clearance=true,false", BASE).values == (
         True,
         False,
     )
-    assert sw.split_values('a,[1,2],"x,y"') == ["a", "[1,2]", '"x,y"']
+    assert pm.split_values('a,[1,2],"x,y"') == ["a", "[1,2]", '"x,y"']
 
 
 @pytest.mark.parametrize(
@@ -63,26 +66,26 @@ def test_lists_and_ranges_give_the_values_a_person_would_write() -> None:
     ],
 )
 def test_a_bad_grid_param_is_named(spec: str, says: str) -> None:
-    with pytest.raises(sw.ParamError, match=None) as exc:
-        sw.parse_grid_param(spec, BASE)
+    with pytest.raises(pm.ParamError, match=None) as exc:
+        pm.parse_grid_param(spec, BASE)
     assert says in str(exc.value), str(exc.value)
 
 
 def test_every_combination_is_checked_as_a_whole_configuration() -> None:
     # Each value is valid alone; d_safe_m 1.5 with d_max_m 1.0 is not.
     params = [
-        sw.parse_grid_param("sensing.d_max_m=1.0,2.0", BASE),
-        sw.parse_grid_param("sensing.d_safe_m=0.3,1.5", BASE),
+        pm.parse_grid_param("sensing.d_max_m=1.0,2.0", BASE),
+        pm.parse_grid_param("sensing.d_safe_m=0.3,1.5", BASE),
     ]
-    with pytest.raises(sw.ParamError) as exc:
-        sw.grid(params, BASE)
+    with pytest.raises(pm.ParamError) as exc:
+        pm.grid(params, BASE)
     assert "sensing.d_max_m=1.0,sensing.d_safe_m=1.5" in str(exc.value)
     assert "must be smaller than d_max_m" in str(exc.value)
-    ok = sw.grid([*params[:1], sw.parse_grid_param("sensing.d_safe_m=0.2,0.3", BASE)], BASE)
+    ok = pm.grid([*params[:1], pm.parse_grid_param("sensing.d_safe_m=0.2,0.3", BASE)], BASE)
     assert ok[0] == {"sensing.d_max_m": 1.0, "sensing.d_safe_m": 0.2}
     assert len(ok) == 4
-    with pytest.raises(sw.ParamError, match="given twice"):
-        sw.grid(params[:1] * 2, BASE)
+    with pytest.raises(pm.ParamError, match="given twice"):
+        pm.grid(params[:1] * 2, BASE)
 
 
 def test_tune_spaces() -> None:
@@ -103,7 +106,7 @@ def test_tune_spaces() -> None:
         ("negotiation.gama=0.1:0.2", "did you mean negotiation.gamma?"),
         ("negotiation.influence.low=[1,2]", "Optuna's choices are numbers"),
     ]:
-        with pytest.raises(sw.ParamError) as exc:
+        with pytest.raises(pm.ParamError) as exc:
             tn.parse_space_param(spec, BASE)
         assert says in str(exc.value), (spec, str(exc.value))
 
@@ -147,9 +150,9 @@ def test_the_score_rewards_arrival_and_penalises_collisions() -> None:
     assert sw.score(rows, 0.0, 0.0) == pytest.approx(3 / 4)
     o = sw.Objective("min:collisions_major")
     o.check("success")
-    with pytest.raises(sw.ParamError, match="a metric of success"):
+    with pytest.raises(pm.ParamError, match="a metric of success"):
         sw.Objective("max:cooperation").check("success")
-    with pytest.raises(sw.ParamError, match="--penalty-major"):
+    with pytest.raises(pm.ParamError, match="--penalty-major"):
         sw.Objective(penalty_major=-1).check("success")
 
 
@@ -161,8 +164,8 @@ def test_the_best_config_file_reads_back_as_the_same_configuration(tmp_path: Pat
 
 
 def test_a_job_runs_with_its_overrides(monkeypatch: pytest.MonkeyPatch) -> None:
-    import sim_harness.run as run_mod
-    from sim_harness.bench import run_job
+    import sim_harness.episode.run as run_mod
+    from sim_harness.experiments.jobs import run_job
 
     seen = {}
 
@@ -221,7 +224,7 @@ def test_tune_gives_up_on_a_space_the_rules_between_fields_mostly_refuse(tmp_pat
         ran.extend(j.key for j in jobs)
         return [_row(j.key, True) for j in jobs]
 
-    with pytest.raises(sw.ParamError, match="rules between fields refuse: narrow the --param"):
+    with pytest.raises(pm.ParamError, match="rules between fields refuse: narrow the --param"):
         tn.tune(study, space, exp, sw.Objective(), 5, 1, arrives)
     failed = [t for t in study.trials if t.state.name == "FAIL"]
     assert len(failed) >= 15 and all("d_max_m" in t.user_attrs["reason"] for t in failed)
@@ -250,7 +253,7 @@ def test_bad_search_options_exit_2_naming_them(
 
 
 def test_metrics_named_for_sweeps_are_in_the_summaries() -> None:
-    from sim_harness.bench import summarise
+    from sim_harness.experiments.bench import summarise
 
     rows = [
         {
@@ -289,8 +292,8 @@ def test_the_plot_has_a_panel_per_metric_for_any_number_of_parameters(
         "negotiation.gamma=0.1,0.2,0.4",
         "negotiation.scheme=paper,none",
     ]
-    params = [sw.parse_grid_param(s, BASE) for s in specs[:n_params]]
-    points = sw.grid(params, BASE)
+    params = [pm.parse_grid_param(s, BASE) for s in specs[:n_params]]
+    points = pm.grid(params, BASE)
     results = [
         {
             "overrides": pt,

@@ -7,9 +7,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from coopnav.core.config import ControllerConfig, load_config
-from sim_harness.bench import load_done
-from sim_harness.sweep import Experiment, Objective
+from coopnav.config_files import load_config
+from coopnav.core.config import ControllerConfig
+from sim_harness.experiments.runs import load_done
+from sim_harness.experiments.sweep import Experiment, Objective
 from tests.sim.sim_cli import sim_cli
 
 QUICK = ["--experiment", "convergence", "--quick", "--repeats", "1"]

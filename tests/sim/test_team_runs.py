@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from sim_harness.metrics import compute_metrics
-from sim_harness.record import load_record
-from sim_harness.run import RunSpec, run_team
+from sim_harness.episode.metrics import compute_metrics
+from sim_harness.episode.record import load_record
+from sim_harness.episode.run import run_team
+from sim_harness.episode.spec import RunSpec
 
 
 def run(tmp_path, arena, **kw):
@@ -86,7 +87,7 @@ def test_runs_are_reproducible(tmp_path, make_arena):
 
 
 def test_time_limit_grows_with_distance(make_arena):
-    from sim_harness.run import default_time_limit_s
+    from sim_harness.episode.spec import default_time_limit_s
 
     assert default_time_limit_s(40.0) > default_time_limit_s(10.0) >= 40.0 / 0.25
 
@@ -125,7 +126,7 @@ def test_recorded_rows_follow_the_schema_generated_from_the_tick_report(tmp_path
     """/robots and /neighbours rows have exactly the schema's fields, of its types; the
     controller's fields are TickReport's (the schema is generated, not listed by hand)."""
     from coopnav.transport.world_messages import HeardWire, TickReport
-    from sim_harness.record import SCHEMAS
+    from sim_harness.episode.record import SCHEMAS
 
     _r, rec = run(tmp_path, make_arena(goal=(12.0, 5.0)), max_time_s=3.0, fail=[2])
     py_types = {

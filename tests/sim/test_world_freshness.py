@@ -13,10 +13,10 @@ from coopnav.hal.base import ActuatorCommand
 from coopnav.hal.sim.remote import RunEnded, WorldLink
 from coopnav.transport.world_messages import TickReport
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
-from sim_harness.arena import random_arena
-from sim_harness.processes import free_tcp_port
-from sim_harness.run import RunSpec
-from sim_harness.world_server import CANDIDATE_TTL_S, WorldServer
+from sim_harness.episode.spec import RunSpec
+from sim_harness.serve.processes import free_tcp_port
+from sim_harness.serve.world_server import CANDIDATE_TTL_S, WorldServer
+from sim_harness.world.arena import random_arena
 
 REPORT = TickReport(theta_social_rad=0.0, state=MotionState.FORWARD)
 

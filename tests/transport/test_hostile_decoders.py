@@ -12,7 +12,8 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from coopnav.core.config import ConfigError, load_config
+from coopnav.config_files import load_config
+from coopnav.core.model import ConfigError
 from coopnav.hal.registry import load_backend_config
 from coopnav.transport.auth import TeamKey, unseal
 from coopnav.transport.handshake import HelloMessage
@@ -25,7 +26,7 @@ from coopnav.transport.world_messages import (
     SenseMessage,
     decode_world,
 )
-from sim_harness.arena import load_arena
+from sim_harness.world.arena import load_arena
 
 SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 KEY = TeamKey(b"k" * 32)

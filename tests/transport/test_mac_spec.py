@@ -16,7 +16,7 @@ from coopnav.transport.auth import TAG_BYTES, TeamKey
 from coopnav.transport.messages import Envelope
 from coopnav.transport.zenoh_bus import ZenohBus
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
-from sim_harness.processes import free_tcp_port
+from sim_harness.serve.processes import free_tcp_port
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "zenoh.md"
 

@@ -20,7 +20,7 @@ from coopnav.transport.auth import TeamKey
 from coopnav.transport.messages import Envelope
 from coopnav.transport.zenoh_bus import ZenohBus
 from coopnav.transport.zenoh_session import close_session, open_session
-from sim_harness.processes import free_tcp_port
+from sim_harness.serve.processes import free_tcp_port
 from tests.transport.test_zenoh_bus import meet, wait_until
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "zenoh" / "tls-acl-peer.json5"

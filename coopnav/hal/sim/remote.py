@@ -42,9 +42,11 @@ from coopnav.hal.registry import OpenRobot, RobotContext
 from coopnav.hal.sim.config_sim import SimHALConfig
 from coopnav.hal.sim.sim import SimHAL
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey, seal, unseal
+from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.messages import MessageError
+from coopnav.transport.receive import check_origin, receive
 from coopnav.transport.world_messages import (
+    MAX_WORLD_MESSAGE_BYTES,
     ActMessage,
     EndMessage,
     JoinMessage,
@@ -122,12 +124,14 @@ class WorldLink:
     # -- Zenoh threads -----------------------------------------------------
     def _decoded(self, sample: zenoh.Sample, model: type[M]) -> M | None:
         """The checked message, or ``None`` with its drop counted."""
-        data = unseal(self.key, str(sample.key_expr), sample.payload.to_bytes())
-        if data is None:
-            self.dropped["unauthenticated"] += 1
-            return None
         try:
-            return decode_world(data, model)
+            return receive(
+                self.key,
+                str(sample.key_expr),
+                sample.payload.to_bytes(),
+                MAX_WORLD_MESSAGE_BYTES,
+                lambda data: decode_world(data, model),
+            )
         except MessageError as exc:
             self.dropped[exc.reason] += 1
             return None
@@ -136,8 +140,10 @@ class WorldLink:
         msg = self._decoded(sample, SenseMessage)
         if msg is None:
             return
-        if msg.team != self.team or msg.robot_id != self.robot_id:
-            self.dropped["key_mismatch"] += 1
+        try:
+            check_origin(msg.team, msg.robot_id, self.team, self.robot_id)
+        except MessageError as exc:
+            self.dropped[exc.reason] += 1
             return
         if msg.to != self.incarnation:
             self.dropped["not_addressed"] += 1  # for another start of this robot's agent

@@ -2,7 +2,7 @@
 
 The port is the interface between the backend and the world that owns the
 physics (``SimPort``). Two implement it: in a batch run, the harness's
-``PybulletTeamIO`` in the same process (``sim_harness.pybullet_io``, which
+``PybulletTeamIO`` in the same process (``sim_harness.world.pybullet_io``, which
 imports pybullet); in one process per robot, ``coopnav.hal.sim.remote.WorldLink``
 over Zenoh to the world server. The clock is sim time either way, as this
 robot's own clock sees it: ``clock_offset_s`` and ``clock_drift_ppm`` make it

@@ -1,0 +1,5 @@
+"""``coopnav-sim`` and ``coopnav-negotiate``: the command line (sim_harness.cli.main)."""
+
+from sim_harness.cli.main import main
+
+__all__ = ["main"]

@@ -1,0 +1,3 @@
+from sim_harness.cli.main import main
+
+raise SystemExit(main())

@@ -1,0 +1,134 @@
+"""``coopnav-sim bench``: the paper's four experiments (sim_harness.experiments.bench)
+and the team under faults (sim_harness.experiments.faults)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from sim_harness.cli.options import executor_options, json_option, print_outputs, run_jobs, sizes
+from sim_harness.errors import UserError
+
+
+def add_commands(sub: Any) -> None:
+    bench = sub.add_parser(
+        "bench", help="the paper's experiments, and the team under faults (bench faults)"
+    )
+    bench.add_argument(
+        "bench",
+        choices=["success", "scalability", "robustness", "convergence", "all", "faults"],
+        help="all: the paper's four; faults: message loss, latency and jitter, sensor "
+        "faults and failed robots (docs/reliability.md)",
+    )
+    bench.add_argument(
+        "--conditions",
+        help="bench faults: only these conditions, comma-separated (e.g. loss-30,sensor-stuck)",
+    )
+    executor_options(bench)
+    bench.add_argument("--seed", type=int, default=1, help="chooses arenas and noise")
+    bench.add_argument("--quick", action="store_true", help="a small version (tests, CI)")
+    bench.add_argument(
+        "--negotiation",
+        default="paper",
+        help="scheme(s) to run, comma-separated, or 'all' (paper, ferrante, average, none)",
+    )
+    bench.add_argument(
+        "--config",
+        action="append",
+        help="a controller configuration (TOML or JSON) to bench, one column of the "
+        "summary each; 'defaults' for the defaults. Give it again for more columns. "
+        "Default: configs/paper.toml (the paper's scheme only) and the defaults",
+    )
+    bench.add_argument(
+        "--neighbour-selection",
+        choices=["nearest", "ring"],
+        default=None,
+        help="override every configuration's negotiation.neighbour_selection",
+    )
+    bench.add_argument(
+        "--sizes",
+        help="scalability: team sizes, comma-separated (default the paper's 3,6,9,12,15)",
+    )
+    bench.add_argument(
+        "--repeats",
+        type=int,
+        help="runs per course (default: 3; convergence 5; --quick 1)",
+    )
+    bench.add_argument(
+        "--resume", action="store_true", help="keep the runs already in --out and do only the rest"
+    )
+    bench.add_argument("--out", type=Path, default=Path("out/bench"))
+    json_option(bench, "the summaries")
+    bench.set_defaults(func=cmd_bench)
+
+
+def _meta(args: argparse.Namespace, wall: float, rerun: int) -> dict[str, Any]:
+    return {
+        "seed": args.seed,
+        "quick": args.quick,
+        "jobs": args.jobs,
+        "executor": args.executor,
+        "rerun": rerun,
+        "wall_time_s": wall,
+    }
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from sim_harness.experiments import bench as bn
+    from sim_harness.experiments.bench_report import write_outputs
+    from sim_harness.experiments.formatting import rerun_note
+
+    if args.bench == "faults":
+        return _bench_faults(args)
+    if args.conditions is not None:
+        raise UserError("--conditions is for `bench faults`")
+    if args.repeats is not None and args.repeats < 1:
+        raise UserError(f"--repeats must be at least 1, got {args.repeats}")
+    benches = list(bn.BENCHES) if args.bench == "all" else [args.bench]
+    schemes = list(bn.SCHEMES) if args.negotiation == "all" else args.negotiation.split(",")
+    team_sizes = sizes(args.sizes)
+    try:
+        cols = bn.columns(args.config or None, schemes)
+    except bn.BenchError as exc:
+        raise UserError(str(exc)) from None
+    selection = args.neighbour_selection or ""
+    jobs = bn.jobs_of(cols, benches, args.seed, args.quick, selection, args.repeats, team_sizes)
+    rows, wall, rerun = run_jobs(args, jobs)
+    meta = {
+        **_meta(args, wall, rerun),
+        "schemes": schemes,
+        "repeats": args.repeats,
+        "sizes": list(team_sizes) if team_sizes else None,
+        "neighbour_selection": args.neighbour_selection,
+    }
+    result = write_outputs(args.out, cols, benches, rows, meta)
+    figures = result.pop("figures")
+    more = (
+        f"{len(rows)} runs in {wall:.0f} s{rerun_note(rerun)}; results in "
+        f"{args.out}/results.json, {len(figures)} figures in {args.out}/"
+    )
+    return print_outputs(args, result, args.out / "summary.md", more)
+
+
+def _bench_faults(args: argparse.Namespace) -> int:
+    """``bench faults``: the team under message loss, latency, sensor faults and failed
+    robots (sim_harness.experiments.faults)."""
+    from sim_harness.experiments import faults
+
+    for opt in ("negotiation", "config", "neighbour_selection", "sizes", "repeats"):
+        default = "paper" if opt == "negotiation" else None
+        if getattr(args, opt) != default:
+            raise UserError(
+                f"--{opt.replace('_', '-')} is not an option of `bench faults` "
+                "(it runs the default controller)"
+            )
+    try:
+        conds = faults.select(faults.conditions(args.quick), args.conditions)
+    except ValueError as exc:
+        raise UserError(f"--conditions: {exc}") from None
+    rows, wall, rerun = run_jobs(args, faults.plan(conds, args.seed, args.quick))
+    meta = {"bench": "faults", **_meta(args, wall, rerun), "runs": len(rows)}
+    result = faults.write_outputs(args.out, faults.summarise(conds, rows), rows, meta)
+    more = f"{len(rows)} runs in {wall:.0f} s; {args.out}/results.json, {args.out}/faults.png"
+    return print_outputs(args, result, args.out / "summary.md", more)

@@ -1,0 +1,183 @@
+"""One run of an experiment: its description (:class:`Job`), its arena and running it.
+
+Every run is independent and deterministic given its job, so the runs go to a
+process pool or a Dask cluster (sim_harness.experiments.executor) in any order
+and the results do not depend on the executor or the job count.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from coopnav.core import ControllerConfig
+from sim_harness.world.arena import Arena, Goal, Light, Obstacle, Pose, random_arena
+
+# Sensor fault presets of robot 0 (``Job.sensor``), by name (``coopnav.hal.faults.SensorFaults``
+# fields); ``coopnav-sim bench faults`` runs each.
+SENSOR_FAULTS: dict[str, dict[str, Any]] = {
+    "dropout": {"range_dropout": 0.5},
+    "nan": {"range_nan": 0.5},
+    "blink": {"scan_inf": 0.33},
+    "stuck": {"range_stuck_after_s": 2.0},
+    "light": {"light_bearing_std_deg": 45.0, "light_lost": 0.3},
+}
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of one bench. ``key`` names it uniquely (for --resume)."""
+
+    bench: str
+    scheme: str
+    arena: str  # "random:<seed>" or a fixed arena's name
+    goal: int
+    robots: int
+    fail: int
+    seed: int
+    series: bool = False  # keep the per-step convergence/cooperation series
+    config: str = ""  # controller configuration file ("" = defaults)
+    selection: str = ""  # overrides the configuration's neighbour selection ("" = its own)
+    # Faults (``coopnav-sim bench faults``): the in-memory bus's loss, latency and jitter,
+    # a sensor fault preset of robot 0 (SENSOR_FAULTS), and the
+    # name of the condition these make.
+    loss: float = 0.0
+    latency_ticks: int = 1
+    jitter_ticks: int = 0
+    sensor: str = ""
+    condition: str = ""
+    # Configuration fields replaced for this run (``coopnav-sim sweep`` and ``tune``): a
+    # JSON object of dotted field names and values, keys sorted ("" = none).
+    overrides: str = ""
+
+    @property
+    def key(self) -> str:
+        variant = f"+{Path(self.config).stem}" if self.config else ""
+        if self.selection:
+            variant += f"+{self.selection}"
+        if self.condition:
+            variant += f"+{self.condition}"
+        if self.overrides:
+            fields = json.loads(self.overrides)
+            variant += "+[" + ",".join(f"{k}={json.dumps(v)}" for k, v in fields.items()) + "]"
+        return (
+            f"{self.bench}/{self.scheme}{variant}/{self.arena}/g{self.goal}/n{self.robots}"
+            f"/f{self.fail}/s{self.seed}"
+        )
+
+
+def scalability_arena() -> Arena:
+    """The fixed arena of the scalability and robustness benches (the paper's Fig. 11b):
+    30 x 30 m, gaps of at least 3.5 m so a 15-robot team (2.8 m across) fits."""
+    base = random_arena(1011, size_range_m=(30.0, 30.0), min_gap_m=3.5, density=0.045)
+    return base.model_copy(
+        update={
+            "name": "scalability",
+            "start": Pose(x_m=3.0, y_m=3.0, yaw_deg=45.0),
+            "goals": (Goal(x_m=26.0, y_m=25.0),),
+        }
+    )
+
+
+def convergence_arena() -> Arena:
+    """A 3-robot team meets one obstacle slightly off the straight line to the goal.
+
+    The light is mounted 3 m high, so the team keeps it in view over the obstacle
+    and avoids with the goal known (Eq. 2), as in the paper's Fig. 17-18; with a
+    low light the obstacle hides the goal and the team turns away from it instead
+    (step 13).
+    """
+    return Arena(
+        name="convergence",
+        size_m=(20.0, 10.0),
+        obstacles=(Obstacle(x_m=8.0, y_m=5.25, radius_m=0.6),),
+        start=Pose(x_m=2.0, y_m=5.0, yaw_deg=0.0),
+        goals=(Goal(x_m=16.0, y_m=5.0, light=Light(x_m=16.0, y_m=5.0, z_m=3.0)),),
+    )
+
+
+def quick_arena(seed: int) -> Arena:
+    """A small random arena for --quick runs (tests and CI)."""
+    return random_arena(seed, size_range_m=(14.0, 15.0), n_goals=2)
+
+
+def quick_wide_arena() -> Arena:
+    """A small arena with wide gaps for --quick scalability and robustness runs."""
+    base = random_arena(2022, size_range_m=(14.0, 14.0), min_gap_m=3.5, density=0.04, n_goals=1)
+    return base.model_copy(
+        update={
+            "name": "quick-wide",
+            "start": Pose(x_m=2.5, y_m=2.5, yaw_deg=45.0),
+            "goals": (Goal(x_m=10.5, y_m=10.5),),
+        }
+    )
+
+
+def arena_for(name: str) -> Arena:
+    if name.startswith("quick:"):
+        return quick_arena(int(name.split(":", 1)[1]))
+    if name == "quick-wide":
+        return quick_wide_arena()
+    if name.startswith("random:"):
+        return random_arena(int(name.split(":", 1)[1]))
+    if name == "scalability":
+        return scalability_arena()
+    if name == "convergence":
+        return convergence_arena()
+    raise ValueError(f"unknown bench arena {name!r}")
+
+
+def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
+    """Run one job in this process; returns a JSON-able result row. ``config`` is
+    ``job.config`` loaded already (where the command runs: a Dask worker on another
+    machine need not have the file)."""
+    import tempfile
+
+    from coopnav.config_files import load_config
+    from coopnav.core.config import with_overrides
+    from sim_harness.episode.metrics import avoidance_series
+    from sim_harness.episode.record import load_record
+    from sim_harness.episode.run import run_team
+    from sim_harness.episode.spec import RunSpec
+
+    if config is not None:
+        cfg = config
+    else:
+        cfg = load_config(job.config) if job.config else ControllerConfig()
+    negotiation = {"scheme": job.scheme}
+    if job.selection:
+        negotiation["neighbour_selection"] = job.selection
+    cfg = cfg.with_negotiation(**negotiation)
+    if job.overrides:
+        cfg = with_overrides(cfg, json.loads(job.overrides), source=f"run {job.key}")
+    arena = arena_for(job.arena)
+    row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
+    faults = {}
+    if job.sensor:
+        from coopnav.hal.faults import SensorFaults
+
+        faults = {"sensor_faults": SensorFaults(**SENSOR_FAULTS[job.sensor])}
+    with tempfile.TemporaryDirectory(prefix="coopnav-bench-") as d:
+        result = run_team(
+            RunSpec(
+                arena=arena,
+                goal_index=job.goal,
+                robots=job.robots,
+                fail=job.fail,
+                seed=job.seed,
+                config=cfg,
+                out_dir=Path(d),
+                plot=False,
+                loss=job.loss,
+                latency_ticks=job.latency_ticks,
+                jitter_ticks=job.jitter_ticks,
+                **faults,
+            )
+        )
+        if job.series:
+            row.update(avoidance_series(load_record(Path(d) / "record.mcap")))
+    row["result"] = {k: v for k, v in result.items() if k != "faults"}
+    row["result"]["faults"] = len(result["faults"])
+    return row
