@@ -1,21 +1,40 @@
 # One command sets up and runs each job. `make` needs only python3 (>= 3.11).
+#
+# The environment comes from uv.lock (every package pinned, for every platform), installed
+# by uv, which resolves and downloads in parallel. uv itself is installed by pip into
+# $(TOOLS) the first time. `make demo` installs what the simulation needs ([sim]);
+# `make setup`, `make test` and `make bench` everything ([dev]). `uv sync --locked`
+# refuses a uv.lock that no longer matches pyproject.toml: CI runs `make test`, so the
+# lock is checked there. After changing pyproject.toml: `make lock`.
 PYTHON ?= python3
 VENV ?= .venv
-PY := $(VENV)/bin/python
+TOOLS ?= .tools
 OUT ?= out/demo
+PY := $(VENV)/bin/python
+UV := $(TOOLS)/bin/uv
+# uv makes and fills $(VENV) with $(PYTHON); it never downloads an interpreter.
+SYNC := UV_PROJECT_ENVIRONMENT=$(VENV) UV_PYTHON_DOWNLOADS=never $(UV) sync --locked --quiet --python $(PYTHON)
 
-.PHONY: setup demo test test-fast lint lua-tools bench clean
+.PHONY: setup setup-sim demo test test-fast lint lua-tools bench lock clean
 
-$(VENV)/.installed: pyproject.toml
+$(UV):
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "coopnav needs Python >= 3.11, found " + sys.version.split()[0])'
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PYTHON) -m venv $(TOOLS)
+	$(TOOLS)/bin/pip install --quiet 'uv>=0.9,<1'
+
+# [sim] only; --inexact keeps what a full setup installed beside it.
+$(VENV)/.installed-sim: pyproject.toml uv.lock | $(UV)
+	$(SYNC) --inexact --extra sim
 	@touch $@
 
+$(VENV)/.installed: pyproject.toml uv.lock | $(UV)
+	$(SYNC) --extra dev
+	@touch $@ $(VENV)/.installed-sim
+
+setup-sim: $(VENV)/.installed-sim
 setup: $(VENV)/.installed
 
-demo: setup
+demo: setup-sim
 	$(VENV)/bin/coopnav-sim demo --out $(OUT)
 
 lint: setup
@@ -34,10 +53,11 @@ test: setup lint lua-tools
 
 # The fast subset for a developer's loop: no team runs, no processes.
 test-fast: setup
-	$(PY) -m pytest -q tests/core tests/agent tests/hal tests/ardupilot/test_script.py \
-	    tests/mavlink/test_contract.py tests/mavlink/test_hostile_input.py \
-	    tests/transport/test_messages.py tests/transport/test_memory_bus.py \
-	    tests/transport/test_mac_spec.py tests/transport/test_hostile_decoders.py
+	$(PY) -m pytest -q tests/core tests/agent tests/hal tests/process tests/test_layout.py \
+	    tests/ardupilot/test_script.py tests/mavlink/test_contract.py \
+	    tests/mavlink/test_hostile_input.py tests/transport/test_messages.py \
+	    tests/transport/test_memory_bus.py tests/transport/test_mac_spec.py \
+	    tests/transport/test_hostile_decoders.py
 
 bench: setup
 	$(PY) benchmarks/fuzzy_vs_skfuzzy.py
@@ -47,5 +67,9 @@ bench: setup
 	$(PY) benchmarks/mavlink_path.py
 	$(PY) benchmarks/executor_scaling.py
 
+# A new uv.lock after pyproject.toml changed (the pins it had are kept where they fit).
+lock: | $(UV)
+	UV_PYTHON_DOWNLOADS=never $(UV) lock --python $(PYTHON)
+
 clean:
-	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) $(TOOLS) out .pytest_cache .ruff_cache .hypothesis

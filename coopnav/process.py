@@ -12,6 +12,7 @@ Two kinds of command share it:
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import signal
@@ -114,3 +115,24 @@ class RobotShell:
             for fn in self._on_exit:
                 fn()
         return code
+
+
+def robot_main(
+    parser: argparse.ArgumentParser,
+    run: Callable[[argparse.Namespace], int],
+    argv: list[str] | None = None,
+) -> int:
+    """A robot-side command's ``main``: parse, log at ``--log-level``, run; a user error
+    (a bad option or file, a team key or Zenoh configuration that cannot be used) is
+    one ``error:`` line and exit status 2."""
+    from coopnav.core.model import ConfigError
+    from coopnav.transport.auth import TeamKeyError
+    from coopnav.transport.zenoh_session import ZenohConfigError
+
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return run(args)
+    except (ConfigError, TeamKeyError, ZenohConfigError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2

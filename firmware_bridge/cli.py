@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.core.model import ConfigError, validate_model
-from coopnav.process import RobotShell
+from coopnav.process import RobotShell, robot_main
 from coopnav.transport.zenoh_session import add_zenoh_options
 
 log = logging.getLogger("firmware_bridge")
@@ -181,16 +181,7 @@ def _bridge(args: argparse.Namespace, robot: Any, cfg: Any) -> Any:  # -> Bridge
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
-    from coopnav.transport.auth import TeamKeyError
-    from coopnav.transport.zenoh_session import ZenohConfigError
-
-    try:
-        return run(args)
-    except (ConfigError, TeamKeyError, ZenohConfigError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return robot_main(build_parser(), run, argv)
 
 
 if __name__ == "__main__":

@@ -41,8 +41,8 @@ from coopnav.core.controller import SensorReachError
 from coopnav.core.model import ConfigError, validate_model
 from coopnav.core.types import MAX_ROBOT_ID
 from coopnav.pacing import Pacer
-from coopnav.process import RobotShell
-from coopnav.transport.auth import TeamKey, TeamKeyError
+from coopnav.process import RobotShell, robot_main
+from coopnav.transport.auth import TeamKey
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import TeamName
 from coopnav.transport.zenoh_session import (
@@ -298,13 +298,7 @@ def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return run(args)
-    except (ConfigError, TeamKeyError, ZenohConfigError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return robot_main(build_parser(), run, argv)
 
 
 if __name__ == "__main__":

@@ -35,18 +35,16 @@ All Zenoh callbacks only queue; pybullet is touched by the server's thread.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
-from collections import Counter, OrderedDict, deque
+from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import zenoh
 
-from coopnav.hal.base import ActuatorCommand, HalError, RobotHAL, SensorFrame
+from coopnav.hal.base import ActuatorCommand, HalError
 from coopnav.pacing import Pacer
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
@@ -68,16 +66,19 @@ from coopnav.transport.world_messages import (
 from coopnav.transport.zenoh_session import undeclare_all
 from sim_harness.episode.run import robot_hal, run_loop
 from sim_harness.episode.spec import RunSpec
+from sim_harness.serve.served import (
+    CANDIDATE_TTL_S,
+    MAX_CANDIDATES,
+    REALTIME_REPORT_LAG,
+    Mode,
+    Served,
+    answer_drop,
+)
 from sim_harness.world.physics import World
 
 log = logging.getLogger(__name__)
 
-Mode = Literal["lockstep", "realtime"]
 END_GRACE_S = 0.3
-REALTIME_REPORT_LAG = 3  # ticks
-REJOIN_LAG = 30  # ticks a robot coming back may answer late in lock-step
-MAX_CANDIDATES = 4  # incarnations that asked for one robot's frames, served at once
-CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long after
 
 
 # An agent's messages to the server, by the last part of their key.
@@ -86,26 +87,6 @@ _AGENT_MESSAGES: dict[str, type[ActMessage] | type[ReportMessage] | type[JoinMes
     "report": ReportMessage,
     "join": JoinMessage,
 }
-
-
-@dataclass
-class Served:
-    """One robot the server serves, and what its agent last did."""
-
-    hal: RobotHAL
-    mounting: MountingWire
-    incarnation: int | None = None  # the agent start served
-    # Incarnations that asked for frames since, newest last (-> when they last asked)
-    candidates: OrderedDict[int, float] = field(default_factory=OrderedDict)
-    live: bool = False  # answering: its physics follows its commands
-    sent: ActuatorCommand | None = None
-    act_tick: int = -1
-    report: TickReport | None = None
-    report_tick: int = -1
-    last_answer_wall_s: float = -math.inf
-    left_wall_s: float | None = None  # when its agent's presence token went
-    bus: dict[str, Any] | None = None
-    frame: SensorFrame | None = None  # this tick's
 
 
 class WorldServer:
@@ -204,40 +185,9 @@ class WorldServer:
     def _take(self, msg: ActMessage | ReportMessage) -> Served | None:
         """The served robot ``msg`` answers for, or ``None`` with the drop counted."""
         s = self.served.get(msg.robot_id)
-        if s is None:
-            self.dropped["not_served"] += 1
-            return None
-        last_tick = s.act_tick if isinstance(msg, ActMessage) else s.report_tick
-        if msg.run != self.run_id:
-            self.dropped["wrong_run"] += 1  # another run's answer (a replay)
-            return None
-        inc = msg.incarnation
-        # In lock-step a live robot answers the current tick; one coming back (a failed
-        # robot, or another start of its agent) may answer one of the last
-        # ``REJOIN_LAG``, since the world does not wait for it.
-        if self.mode == "lockstep":
-            current = s.live and inc == s.incarnation
-            oldest = self.tick if current else self.tick - REJOIN_LAG
-        else:
-            oldest = self.tick - REALTIME_REPORT_LAG
-        if msg.tick > self.tick:
-            self.dropped["implausible"] += 1  # a tick not served yet
-            return None
-        if msg.tick < oldest:
-            self.dropped["late"] += 1
-            return None
-        if inc != s.incarnation:
-            if inc not in s.candidates:
-                self.dropped["unverified"] += 1  # not an incarnation that asked
-                return None
-            # The incarnation that asked answered this run's current frame: it is live.
-            del s.candidates[inc]
-            if s.incarnation is not None:
-                log.info("robot %d: agent incarnation %d took over", msg.robot_id, inc)
-            s.incarnation = inc
-            s.act_tick = s.report_tick = -1
-        elif msg.tick <= last_tick:
-            self.dropped["replayed"] += 1  # this tick was answered already
+        why = "not_served" if s is None else answer_drop(s, msg, self.run_id, self.tick, self.mode)
+        if why is not None:
+            self.dropped[why] += 1
             return None
         return s
 

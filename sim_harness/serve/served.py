@@ -1,0 +1,80 @@
+"""The robots a world server serves, and which agent answers it takes: the freshness
+rules of docs/zenoh.md. Each run has a random run id carried by every message of
+the run; an answer of another run, of an incarnation that did not ask, to a tick
+already answered (a replay) or no longer current is dropped under its reason."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from coopnav.hal.base import ActuatorCommand, RobotHAL, SensorFrame
+from coopnav.transport.world_messages import ActMessage, MountingWire, ReportMessage, TickReport
+
+log = logging.getLogger("sim_harness.serve.world_server")
+
+Mode = Literal["lockstep", "realtime"]
+REALTIME_REPORT_LAG = 3  # ticks
+REJOIN_LAG = 30  # ticks a robot coming back may answer late in lock-step
+MAX_CANDIDATES = 4  # incarnations that asked for one robot's frames, served at once
+CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long after
+
+
+@dataclass
+class Served:
+    """One robot the server serves, and what its agent last did."""
+
+    hal: RobotHAL
+    mounting: MountingWire
+    incarnation: int | None = None  # the agent start served
+    # Incarnations that asked for frames since, newest last (-> when they last asked)
+    candidates: OrderedDict[int, float] = field(default_factory=OrderedDict)
+    live: bool = False  # answering: its physics follows its commands
+    sent: ActuatorCommand | None = None
+    act_tick: int = -1
+    report: TickReport | None = None
+    report_tick: int = -1
+    last_answer_wall_s: float = -math.inf
+    left_wall_s: float | None = None  # when its agent's presence token went
+    bus: dict[str, Any] | None = None
+    frame: SensorFrame | None = None  # this tick's
+
+
+def answer_drop(
+    s: Served, msg: ActMessage | ReportMessage, run_id: str, tick: int, mode: Mode
+) -> str | None:
+    """Why an agent's answer (``act`` or ``report``) for robot ``s`` must be dropped at the
+    world's ``tick`` of run ``run_id``, or None to take it. An incarnation that asked
+    and answers a current frame takes the robot over (``s`` changes). Where a replayed
+    answer is rejected: ``replayed`` (a tick answered already), ``wrong_run``."""
+    last_tick = s.act_tick if isinstance(msg, ActMessage) else s.report_tick
+    if msg.run != run_id:
+        return "wrong_run"  # another run's answer (a replay)
+    inc = msg.incarnation
+    # In lock-step a live robot answers the current tick; one coming back (a failed
+    # robot, or another start of its agent) may answer one of the last
+    # ``REJOIN_LAG``, since the world does not wait for it.
+    if mode == "lockstep":
+        current = s.live and inc == s.incarnation
+        oldest = tick if current else tick - REJOIN_LAG
+    else:
+        oldest = tick - REALTIME_REPORT_LAG
+    if msg.tick > tick:
+        return "implausible"  # a tick not served yet
+    if msg.tick < oldest:
+        return "late"
+    if inc != s.incarnation:
+        if inc not in s.candidates:
+            return "unverified"  # not an incarnation that asked
+        # The incarnation that asked answered this run's current frame: it is live.
+        del s.candidates[inc]
+        if s.incarnation is not None:
+            log.info("robot %d: agent incarnation %d took over", msg.robot_id, inc)
+        s.incarnation = inc
+        s.act_tick = s.report_tick = -1
+    elif msg.tick <= last_tick:
+        return "replayed"  # this tick was answered already
+    return None
