@@ -56,7 +56,11 @@ NEEDS_PYMAVLINK = {
     "coopnav.hal.mavlink.contract.link",
     "coopnav.hal.mavlink.contract.params",
     "coopnav.hal.mavlink.contract.signing",
+    "coopnav.hal.mavlink.arming",
+    "coopnav.hal.mavlink.connect",
     "coopnav.hal.mavlink.mavlink",
+    "coopnav.hal.mavlink.robot",
+    "coopnav.hal.mavlink.streams",
     "coopnav.hal.mavlink.signing_setup",
 }
 

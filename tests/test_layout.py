@@ -16,9 +16,6 @@ MAX_FUNCTION_LINES = 80
 # Longer than the limits, each for a reason (a test keeps this list honest: an entry
 # that is no longer long is an error too).
 LONG_MODULES = {
-    # The agent's MAVLink backend: one class whose states (connecting, the ArduPilot
-    # path's setup, arming policy, hold, the streams' staleness) share its fields.
-    "coopnav/hal/mavlink/mavlink.py": "one backend class and its link state",
     # The conformance suite: one check after another against the contract, in order.
     "firmware_bridge/conformance.py": "the suite's checks, in the contract's order",
     # Stock Rover's behaviour, each handler beside the ArduPilot file it follows.

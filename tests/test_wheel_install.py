@@ -37,7 +37,12 @@ def test_the_wheel_runs_a_bench_from_another_folder(tmp_path: Path) -> None:
     uv = _uv()
     dist, venv, elsewhere = tmp_path / "dist", tmp_path / "venv", tmp_path / "elsewhere"
     elsewhere.mkdir()
-    _run(uv, "build", "--wheel", "--out-dir", dist, ROOT, cwd=tmp_path)
+    # Built from a copy: setuptools keeps a build/ folder beside the sources, whose stale
+    # files would go into later wheels.
+    src = tmp_path / "src"
+    ignore = shutil.ignore_patterns(".*", "build", "dist", "out", "__pycache__", "*.egg-info")
+    shutil.copytree(ROOT, src, symlinks=True, ignore=ignore)
+    _run(uv, "build", "--wheel", "--out-dir", dist, src, cwd=tmp_path)
     (wheel,) = dist.glob("coopnav-*.whl")
     constraints = tmp_path / "constraints.txt"
     _run(uv, "export", "--frozen", "--no-emit-project", "--no-hashes", "--extra", "sim",

@@ -231,7 +231,7 @@ register_backend(
         "the [mavlink] extra)",
         hal="coopnav.hal.mavlink.mavlink:MavlinkHAL",
         config="coopnav.hal.mavlink.config_mavlink:MavlinkHALConfig",
-        opener="coopnav.hal.mavlink.mavlink:open_robot",
+        opener="coopnav.hal.mavlink.robot:open_robot",
         options=(
             Option(
                 "--device",

@@ -15,7 +15,8 @@ from coopnav.core.types import ActuatorCommand
 from coopnav.hal.base import LinkLostError
 from coopnav.hal.mavlink import contract as c
 from coopnav.hal.mavlink.config_mavlink import MavlinkHALConfig
-from coopnav.hal.mavlink.mavlink import MavlinkHAL, open_robot
+from coopnav.hal.mavlink.mavlink import MavlinkHAL
+from coopnav.hal.mavlink.robot import open_robot
 from coopnav.hal.registry import RobotContext
 from tests.mavlink.link import (
     broken_robot,

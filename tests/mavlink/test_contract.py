@@ -172,7 +172,7 @@ def test_an_empty_proximity_sector_at_exactly_max_distance_reads_nothing_seen():
 
 
 def test_staleness_windows_follow_the_rates_received():
-    from coopnav.hal.mavlink.mavlink import RateMeter
+    from coopnav.hal.mavlink.rates import RateMeter
 
     rates = RateMeter()
     assert rates.window("ATTITUDE", 1.0) == 1.0  # nothing measured: the floor

@@ -21,7 +21,7 @@ import pytest
 
 from tests.multiproc.team import BIN, ROOT, short_arena
 
-STOP_S = 30.0  # far less than the rest of the runs would take
+STOP_S = 20.0  # far less than the runs still queued would take (each ~5-15 s, 2 at a time)
 
 
 def _start(*args: str) -> subprocess.Popen[str]:
@@ -61,9 +61,20 @@ def _terminate_after_first_run(p: subprocess.Popen[str], log: Path) -> tuple[int
 @pytest.mark.parametrize(
     "command",
     [
-        ["bench", "success", "--quick", "--repeats", "4", "--config", "defaults"],
-        ["sweep", "--param", "negotiation.beta=0.02,0.05,0.1,0.2", "--quick", "--repeats", "2"],
-        ["tune", "--param", "negotiation.beta=0.01:0.3", "--trials", "6", "--quick"],
+        ["bench", "success", "--quick", "--repeats", "12", "--config", "defaults"],
+        ["sweep", "--param", "negotiation.beta=0.02,0.05,0.1,0.2", "--quick", "--repeats", "3"],
+        [
+            "tune",
+            "--param",
+            "negotiation.beta=0.01:0.3",
+            "--trials",
+            "8",
+            "--quick",
+            "--parallel-trials",
+            "4",
+            "--repeats",
+            "3",
+        ],
     ],
     ids=["bench", "sweep", "tune"],
 )
@@ -76,7 +87,7 @@ def test_an_experiment_stops_on_sigterm_keeping_its_finished_runs(
     assert code == 130, err[-3000:]
     assert "interrupted" in err
     rows = _rows(out / "runs.jsonl")  # every line whole: json.loads would fail on a torn one
-    # Eight runs planned; the two going at the signal may finish, none after them starts.
+    # 24 runs planned (in one batch); the two going at the signal may finish, no other.
     assert 1 <= len(rows) <= 3, [r["key"] for r in rows]
     assert len({r["key"] for r in rows}) == len(rows)
 
