@@ -26,8 +26,6 @@ LONG_MODULES = {
 LONG_FUNCTIONS = {
     # Stock Rover's parameter table: data, one line a parameter, with its source file.
     "firmware_bridge/ardupilot/rover.py:rover_parameters": "a table of Rover's parameters",
-    # The controller's step: the algorithm's order (perceive, negotiate, decide, drive).
-    "coopnav/core/controller.py:RobotController.step": "the algorithm's steps in order",
 }
 
 

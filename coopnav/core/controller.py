@@ -349,7 +349,6 @@ class RobotController:
         self._own_backtrack(seen, obstacle, perception, team_yaw, now_s, tolerant)
         episodes = self.episodes
         backtracking = episodes.active(now_s)
-
         # (3-17) the heading this robot proposes, blended into its own.
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
         proposal = proposed_heading(goal, obstacle, hops is not None, cfg, self.theta_social_rad)
@@ -357,7 +356,6 @@ class RobotController:
         if proposal is not None:
             theta_new, weight = proposal
             theta = blend(theta, theta_new, cfg.cooperative.alpha * weight)
-
         # (19) social mediation with the neighbours.
         state = MotionState.BACKTRACK if backtracking else MotionState.FORWARD
         me = NeighbourState(
