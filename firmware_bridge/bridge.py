@@ -2,30 +2,23 @@
 
 ``Bridge`` serves one robot's HAL (``--hal sim`` reaches a robot of a running
 ``coopnav-sim world``; ``--hal fake`` is the kinematic test double) over a
-MAVLink 2 link, as docs/mavlink.md specifies:
-
-- HEARTBEAT at 1 Hz as a ``MAV_TYPE_GROUND_ROVER`` (sysid = robot + 1, compid 1);
-- the sensor streams at their rates (``SR_*_HZ``): ATTITUDE, the range sensor
-  (DISTANCE_SENSOR per fixed ranger, or OBSTACLE_DISTANCE for a sweep), the
-  light (DEBUG_VECT ``LIGHT``), LOCAL_POSITION_NED when the HAL knows its
-  position, and the link's utilisation (NAMED_VALUE_FLOAT ``LINK_UTIL``);
-- MANUAL_CONTROL from the controller's system id (``CTRL_SYSID``) only, and only
-  while armed (``ARM_REQUIRE``); MAV_CMD_COMPONENT_ARM_DISARM answered with
-  COMMAND_ACK;
-- the deadman (no command for ``DEADMAN_S``: drive 0) and the heartbeat failsafe
-  (no controller heartbeat for ``HB_LOSS_S``: stop and disarm);
-- MAVLink 2 signing that a forged far-future timestamp cannot lock out;
-- the parameter protocol, every value REAL32.
+MAVLink 2 link, as docs/mavlink.md specifies: HEARTBEAT at 1 Hz as a
+``MAV_TYPE_GROUND_ROVER`` (sysid = robot + 1, compid 1) and the sensor streams at
+their rates (firmware_bridge.streams); MANUAL_CONTROL from the controller's system
+id (``CTRL_SYSID``) only, and only while armed (``ARM_REQUIRE``); arming answered
+with COMMAND_ACK; the deadman (no command for ``DEADMAN_S``: drive 0) and the
+heartbeat failsafe (no controller heartbeat for ``HB_LOSS_S``: stop and disarm);
+MAVLink 2 signing that a forged far-future timestamp cannot lock out; the
+parameter protocol (firmware_bridge.params).
 
 Two threads, and a third for a paced HAL: the link thread takes every packet as
 it arrives and applies commands at once; the HAL thread sends the streams that
 are due, runs the failsafes and writes the current command on the bridge's own
 clock, every period (coopnav.pacing's grid), reading an unpaced HAL itself; a
 paced HAL (a world's robot) is read by a world thread, which answers each of the
-world's frames as it comes. The tlog records every packet in
-and out, and an ``APPLIED`` DEBUG_VECT for every command the bridge wrote to its HAL,
-with why (command, deadman, failsafe, disarmed); on the link, ``APPLIED`` goes
-at 1 Hz and whenever the reason changes.
+world's frames as it comes. The tlog records every packet in and out, and an
+``APPLIED`` DEBUG_VECT for every command written to the HAL with why (command,
+deadman, failsafe, disarmed), which the link carries at 1 Hz and on each change.
 """
 
 from __future__ import annotations
@@ -49,6 +42,8 @@ from coopnav.hal.mavlink import contract as c
 from coopnav.hal.mavlink.tlog import Tlog
 from coopnav.hal.registry import OpenRobot
 from coopnav.pacing import Pacer
+from firmware_bridge.params import ParamTable
+from firmware_bridge.streams import StreamSender
 
 log = logging.getLogger(__name__)
 M = c.M
@@ -85,7 +80,7 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-class Bridge:
+class Bridge(ParamTable, StreamSender):
     def __init__(self, robot: OpenRobot, robot_id: int, cfg: BridgeConfig) -> None:
         self.robot = robot
         self.hal = robot.hal
@@ -127,46 +122,6 @@ class Bridge:
         if self.key is not None:
             assert self.signing is not None
             c.harden_signing(self.conn, self.key, self.signing)
-
-    # -- parameters ----------------------------------------------------------
-    def _initial_params(self, given: dict[str, float]) -> dict[str, float]:
-        p = {s.name: float(s.default) for s in c.PARAMS}
-        for name, value in given.items():
-            spec = c.PARAM_BY_NAME.get(name)
-            if spec is None:
-                raise ValueError(f"unknown parameter {name!r}; known: {', '.join(p)}")
-            if not spec.lo <= value <= spec.hi:
-                raise ValueError(f"parameter {name}={value:g} is outside {spec.lo:g}..{spec.hi:g}")
-            p[name] = float(value)
-        return p | self._robot_values()
-
-    def _robot_values(self) -> dict[str, float]:
-        """The read-only parameters that describe the robot: its number and team, its
-        limits and reach, its place on the payload (the contract's names)."""
-        r, hal = self.robot, self.hal
-        m = r.mounting
-        return {
-            "ROBOT_ID": float(self.robot_id),
-            "TEAM_SIZE": float(r.team_size or 0),
-            "STEER_LIM_DEG": math.degrees(hal.limits.steering_limit_rad),
-            "DRIVE_MAX_N": hal.limits.max_drive_force_n,
-            "RNG_MAX_M": float(hal.range_reach_m or 0.0),
-            "MNT_X_M": m.x_m,
-            "MNT_Y_M": m.y_m,
-            "MNT_HLEN_M": m.half_length_m,
-            "MNT_YAW_DEG": math.degrees(m.yaw_rad),
-            "MNT_HWID_M": m.half_width_m or 0.0,
-        }
-
-    def _param_value(self, name: str) -> Any:
-        names = list(self.params)
-        return M.MAVLink_param_value_message(
-            name.encode(),
-            self.params[name],
-            M.MAV_PARAM_TYPE_REAL32,
-            len(names),
-            names.index(name),
-        )
 
     # -- sending -------------------------------------------------------------
     def send(self, msg: Any) -> None:
@@ -351,41 +306,6 @@ class Bridge:
         self.armed = False
         self._set(ActuatorCommand.stop(), c.APPLIED_DISARMED)
 
-    def _param_asked(self, msg: Any) -> str | None:
-        """The parameter a PARAM_REQUEST_READ names, by name (index -1) or by index; None
-        (counted) when the robot has no such parameter."""
-        names = list(self.params)
-        name = c.param_id(msg) if msg.param_index < 0 else None
-        if name is None and 0 <= msg.param_index < len(names):
-            name = names[msg.param_index]
-        if name in self.params:
-            return name
-        self.dropped["unknown_param"] += 1
-        return None
-
-    def _param_read(self, msg: Any) -> None:
-        if msg.target_system not in (0, self.sysid):
-            return
-        name = self._param_asked(msg)
-        if name is not None:
-            self.send(self._param_value(name))
-
-    def _param_set(self, msg: Any) -> None:
-        if msg.target_system not in (0, self.sysid):
-            return
-        name = c.param_id(msg)
-        spec = c.PARAM_BY_NAME.get(name)
-        if spec is None:
-            self.dropped["unknown_param"] += 1
-            return
-        value = float(msg.param_value)
-        if spec.writable and math.isfinite(value) and spec.lo <= value <= spec.hi:
-            self.params[name] = value
-            self.events["param_set"] += 1
-        else:
-            self.dropped["param_refused"] += 1  # answered with the value it keeps
-        self.send(self._param_value(name))
-
     def _telemetry(self, msg: Any) -> None:
         name = c.debug_name(msg)
         t = self.telemetry
@@ -397,115 +317,6 @@ class Bridge:
             t.backtrack_dir = 1 if msg.z > 0 else -1
 
     # -- the HAL thread ------------------------------------------------------
-    def _due_now(self, stream: str, rate_hz: float, now: float) -> bool:
-        if rate_hz <= 0:
-            return False
-        period = 1.0 / rate_hz
-        due = self._due.get(stream, now)
-        if now + 0.004 < due:  # a few ms early still counts (frames come in ticks)
-            return False
-        nxt = due + period
-        self._due[stream] = nxt if nxt > now else now + period  # late: no burst to catch up
-        return True
-
-    def _stream(self, frame: SensorFrame, now: float) -> None:
-        """Send the streams that are due, as one write: the frame's data first, the
-        ATTITUDE that closes it last."""
-        p = self.params
-        t_us = int((now - self._boot) * 1e6)
-        t_ms = t_us // 1000 & 0xFFFFFFFF
-        out: list[Any] = []
-        if self._due_now("heartbeat", 1.0 / c.HEARTBEAT_PERIOD_S, now):
-            out.append(self._heartbeat_message())
-        if self._due_now("util", 1.0, now):
-            self._measure_utilisation(now)
-            out.append(
-                M.MAVLink_named_value_float_message(t_ms, c.LINK_NAME.encode(), self.tx_utilisation)
-            )
-        if self._due_now("applied", 1.0, now):
-            out.append(self._applied_message())
-        reach = self.hal.range_reach_m or float(frame.scan.ranges_m.max(initial=1.0))
-        if self._due_now("range", p["SR_RANGE_HZ"], now) and frame.scan.ranges_m.size:
-            if self.layout is None:
-                self.layout = c.ScanLayout.of(frame.scan.angles_rad)
-                self._check_budget(frame)
-            if self.layout.kind == "distance_sensor":
-                out += c.distance_sensors(self.layout, frame.scan, reach, t_ms)
-            else:
-                out.append(c.obstacle_distance(self.layout, frame.scan, reach, t_us))
-        if self._due_now("light", p["SR_LIGHT_HZ"], now):
-            out.append(c.light_vector(frame.light, t_us))
-        if frame.position_m is not None and self._due_now("pos", p["SR_POS_HZ"], now):
-            x, y = frame.position_m
-            out.append(M.MAVLink_local_position_ned_message(t_ms, y, x, 0.0, 0.0, 0.0, 0.0))
-        if self._due_now("attitude", p["SR_ATT_HZ"], now):  # last: it closes the frame
-            out.append(
-                M.MAVLink_attitude_message(t_ms, 0.0, 0.0, c.yaw_to_ned(frame.yaw_rad), 0, 0, 0)
-            )
-        self.send_batch(out)
-
-    def _check_budget(self, frame: SensorFrame) -> None:
-        """The streams' predicted share of the link at ``baud`` (docs/mavlink.md)."""
-        assert self.layout is not None
-        streams = c.default_streams(
-            rays=frame.scan.ranges_m.size,
-            fixed_rangers=self.layout.kind == "distance_sensor",
-            position=frame.position_m is not None,
-            rates=self.params,
-        )
-        out = sum(
-            ln.bytes_per_s
-            for ln in c.link_budget(streams, signed=self.key is not None)
-            if ln.stream.direction == "robot→agent"
-        )
-        self.predicted_utilisation = c.utilisation(out, self.cfg.baud)
-        if c.is_serial(self.cfg.device) and self.predicted_utilisation > 1.0 - c.SPARE:
-            log.warning(
-                "robot %d: the streams need %.0f%% of %d baud (more than %.0f%%): lower "
-                "SR_RANGE_HZ or SR_ATT_HZ, or raise the baud rate",
-                self.robot_id,
-                100 * self.predicted_utilisation,
-                self.cfg.baud,
-                100 * (1 - c.SPARE),
-            )
-
-    # What the heartbeat says of the firmware: its autopilot, its mode, its failsafe.
-    AUTOPILOT = M.MAV_AUTOPILOT_GENERIC
-
-    def _custom_mode(self) -> tuple[int, bool]:
-        """(custom_mode, whether it takes manual input)."""
-        return 0, True
-
-    def _in_failsafe(self) -> bool:
-        return self.failsafe is not None
-
-    def _heartbeat_message(self, status: int | None = None) -> Any:
-        custom, manual = self._custom_mode()
-        mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if manual:
-            mode |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if self.armed:
-            mode |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if status is None:
-            status = (
-                M.MAV_STATE_CRITICAL
-                if self._in_failsafe()
-                else (M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY)
-            )
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_GROUND_ROVER, self.AUTOPILOT, mode, custom, status, 3
-        )
-
-    def _measure_utilisation(self, now: float) -> None:
-        t0, b0 = self._util
-        b = self.conn.mav.total_bytes_sent
-        if now - t0 >= 0.5:
-            self.tx_bytes_per_s = (b - b0) / (now - t0)
-            self.tx_utilisation = c.utilisation(self.tx_bytes_per_s, self.cfg.baud)
-            if self._burst_t < t0:  # the streams' share, not a parameter list on request
-                self.max_tx_utilisation = max(self.max_tx_utilisation, self.tx_utilisation)
-            self._util = (now, b)
-
     def _failsafes(self, now: float) -> None:
         p = self.params
         if self.failsafe is None and self.controller_seen and now - self.ctrl_hb_t > p["HB_LOSS_S"]:

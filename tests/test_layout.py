@@ -20,8 +20,6 @@ LONG_MODULES = {
     "firmware_bridge/conformance.py": "the suite's checks, in the contract's order",
     # Stock Rover's behaviour, each handler beside the ArduPilot file it follows.
     "firmware_bridge/ardupilot/rover.py": "Rover's handlers beside their sources",
-    # The bridge: its link thread and HAL thread share the robot's command and failsafes.
-    "firmware_bridge/bridge.py": "one firmware class, two threads on shared state",
 }
 LONG_FUNCTIONS = {
     # Stock Rover's parameter table: data, one line a parameter, with its source file.
