@@ -15,15 +15,10 @@ MAX_FUNCTION_LINES = 80
 
 # Longer than the limits, each for a reason (a test keeps this list honest: an entry
 # that is no longer long is an error too).
-LONG_MODULES = {
-    # The conformance suite: one check after another against the contract, in order.
-    "firmware_bridge/conformance.py": "the suite's checks, in the contract's order",
-    # Stock Rover's behaviour, each handler beside the ArduPilot file it follows.
-    "firmware_bridge/ardupilot/rover.py": "Rover's handlers beside their sources",
-}
+LONG_MODULES: dict[str, str] = {}
 LONG_FUNCTIONS = {
     # Stock Rover's parameter table: data, one line a parameter, with its source file.
-    "firmware_bridge/ardupilot/rover.py:rover_parameters": "a table of Rover's parameters",
+    "firmware_bridge/ardupilot/params.py:rover_parameters": "a table of Rover's parameters",
 }
 
 

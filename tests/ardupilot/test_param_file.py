@@ -10,7 +10,7 @@ from pymavlink import mavparm
 
 from coopnav.hal.mavlink import contract as c
 from firmware_bridge.ardupilot import PARAM_FILE
-from firmware_bridge.ardupilot.rover import rover_parameters
+from firmware_bridge.ardupilot.params import rover_parameters
 from tests.mavlink.link import start_bridge, wait_heartbeat
 
 M = c.M

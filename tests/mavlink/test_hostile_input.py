@@ -172,7 +172,7 @@ def test_any_packet_leaves_the_ardupilot_profile_within_rovers_behaviour(
             rover._take(m)
     assert all(math.isfinite(v) for v in rover.params.values())
     assert rover.params["FS_ACTION"] == round(rover.params["FS_ACTION"])  # an INT8 stays whole
-    from firmware_bridge.ardupilot.rover import MODES
+    from firmware_bridge.ardupilot.vehicle import MODES
 
     assert rover.mode in MODES
     assert len(rover.intervals) == 4 and all(
