@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     except ValidationError:
         raise ConfigError(f"--team {args.team!r}: use 1-64 letters, digits, '_' or '-'") from None
     if not 0 <= args.robot <= MAX_ROBOT_ID:
-        raise ConfigError(f"--robot must be between 0 and {MAX_ROBOT_ID}, got {args.robot}")
+        raise ConfigError(f"--robot must be >= 0 and <= {MAX_ROBOT_ID}, got {args.robot}")
     cfg = load_config(args.config)
     if args.neighbour_selection is not None:
         cfg = cfg.with_negotiation(neighbour_selection=args.neighbour_selection)

@@ -14,7 +14,8 @@ from sim_harness.cli import main as sim_main
     ("argv", "message"),
     [
         (["--hal", "sim", "--team", "bad team", "--robot", "0"], "--team 'bad team'"),
-        (["--hal", "sim", "--team", "t", "--robot", "-1"], "--robot must be between 0 and 1023"),
+        (["--hal", "sim", "--team", "t", "--robot", "-1"], "--robot must be >= 0"),
+        (["--hal", "sim", "--team", "t", "--robot", "1024"], "--robot must be >= 0 and <= 1023"),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--comm-range-m", "0"], "--comm-range-m"),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--mounting", "1,2"], "--mounting"),
         (
