@@ -164,7 +164,11 @@ def plots(
             ("fig17_convergence_error.png", "convergence_error_deg", "convergence error (deg)"),
             ("fig18_cooperation.png", "cooperation", "degree of cooperation"),
         ):
-            _save(_series(conv, list(summaries), columns or {}, key, ylabel), out_dir / name, made)
+            _save(
+                series_figure(conv, list(summaries), columns or {}, key, ylabel),
+                out_dir / name,
+                made,
+            )
     return made
 
 
@@ -216,7 +220,7 @@ def _of_column(row: dict[str, Any], column: str, columns: dict[str, dict[str, An
     return row["job"]["scheme"] == c["scheme"] and (row["job"]["config"] or None) == c["config"]
 
 
-def _series(
+def series_figure(
     conv: list[dict[str, Any]],
     labels: list[str],
     columns: dict[str, dict[str, Any]],
