@@ -12,8 +12,12 @@ TOOLS ?= .tools
 OUT ?= out/demo
 PY := $(VENV)/bin/python
 UV := $(TOOLS)/bin/uv
-# uv makes and fills $(VENV) with $(PYTHON); it never downloads an interpreter.
-SYNC := UV_PROJECT_ENVIRONMENT=$(VENV) UV_PYTHON_DOWNLOADS=never $(UV) sync --locked --quiet --python $(PYTHON)
+# uv makes and fills $(VENV) with $(PYTHON); it never downloads an interpreter. It compiles
+# every module's bytecode as it installs (as pip does): otherwise each process compiles
+# what it imports, every start (pymavlink's dialects take seconds), and a bridge or an
+# agent stalls when it first imports one.
+SYNC := UV_PROJECT_ENVIRONMENT=$(VENV) UV_PYTHON_DOWNLOADS=never $(UV) sync --locked --quiet \
+	--compile-bytecode --python $(PYTHON)
 
 .PHONY: setup setup-sim demo test test-fast lint lua-tools bench lock clean
 
