@@ -25,11 +25,6 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 PAPER_CONFIG = CONFIG_DIR / "paper.toml"  # the paper's scheme and nothing else
 
 
-def shipped_configs() -> list[str]:
-    """The names of the shipped controller configurations (``paper``, ``keep_moving``...)."""
-    return sorted(p.stem for p in CONFIG_DIR.glob("*.toml"))
-
-
 def read_structured_file(path: str | Path) -> dict[str, Any]:
     """Read a TOML (``.toml``) or JSON file into a dict; ConfigError names the file."""
     p = Path(path)

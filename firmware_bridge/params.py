@@ -6,13 +6,11 @@ bridge's ``params`` and answers on its link."""
 
 from __future__ import annotations
 
-import logging
 import math
 from typing import Any
 
 from coopnav.hal.mavlink import contract as c
 
-log = logging.getLogger("firmware_bridge.bridge")
 M = c.M
 
 

@@ -169,7 +169,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rows, wall, rerun = run_jobs(args, jobs)
     meta = {"kept": kept, "wall_time_s": wall, "executor": args.executor, "jobs": args.jobs}
     summary = sw.write_outputs(
-        args.out, exp, objective, params, points, rows, metrics, {**meta, "rerun": rerun}
+        args.out, exp, base, objective, params, points, rows, metrics, {**meta, "rerun": rerun}
     )
     out = args.out
     return print_outputs(
@@ -244,7 +244,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
             )
         except ParamError as exc:
             raise UserError(str(exc)) from None
-    result = tune_report.write_outputs(out, study, space, exp, objective, url, name, had)
+    result = tune_report.write_outputs(out, study, space, exp, base, objective, url, name, had)
     return print_outputs(
         args,
         result,

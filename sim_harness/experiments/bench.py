@@ -11,7 +11,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from coopnav.config_files import PAPER_CONFIG
+from coopnav.config_files import PAPER_CONFIG, load_config
 from sim_harness.episode.metrics import mean_or_none
 from sim_harness.experiments.jobs import Job
 
@@ -211,8 +211,6 @@ Column = tuple[str, str, str]  # (label, configuration file or "" for the defaul
 def columns(configs: list[str] | None, schemes: list[str]) -> list[Column]:
     """The summary's columns: one per configuration (a file, or ``defaults``) and scheme.
     No configurations: configs/paper.toml (the paper's scheme only) beside the defaults."""
-    from coopnav.config_files import load_config
-
     bad = [s for s in schemes if s not in SCHEMES]
     if bad:
         raise BenchError(

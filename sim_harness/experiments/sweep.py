@@ -25,7 +25,7 @@ from coopnav.config_files import load_config
 from coopnav.core.config import ControllerConfig, with_overrides
 from sim_harness.episode.metrics import mean_or_none
 from sim_harness.experiments.bench import BENCHES, plan, summarise
-from sim_harness.experiments.formatting import fmt
+from sim_harness.experiments.formatting import fmt, rerun_note
 from sim_harness.experiments.jobs import Job
 from sim_harness.experiments.params import GridParam, ParamError, label, show
 
@@ -331,6 +331,7 @@ def describe(exp: Experiment, runs_per_setting: int | None = None) -> str:
 def write_outputs(
     out: Path,
     exp: Experiment,
+    base: ControllerConfig,
     objective: Objective,
     params: Sequence[GridParam],
     points: Sequence[Mapping[str, Any]],
@@ -340,13 +341,11 @@ def write_outputs(
 ) -> dict[str, Any]:
     """A sweep's outputs in ``out``: sweep.md (the table), sweep.png, best.toml (the best
     setting as a configuration, when one has a defined objective) and sweep.json, whose
-    contents this returns. ``meta``: the run's facts (``kept``, ``wall_time_s``,
-    ``executor``, ``rerun`` are shown in the table's header)."""
-    from sim_harness.experiments.formatting import rerun_note
-
+    contents this returns. ``base``: the configuration the settings override (the
+    experiment's, read once by the caller). ``meta``: the run's facts (``kept``,
+    ``wall_time_s``, ``executor``, ``rerun`` are shown in the table's header)."""
     results = evaluate(exp, objective, points, rows)
     best = best_of(results)
-    base = exp.base()
     paths = [p.path for p in params]
     what = describe(exp, len(rows) // max(1, len(points)))
     kept = meta.get("kept", 0)

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from coopnav.core.config import with_overrides
+from coopnav.core.config import ControllerConfig, with_overrides
 from sim_harness.experiments.formatting import fmt
 from sim_harness.experiments.params import cell, label
 from sim_harness.experiments.sweep import Experiment, Objective, describe, write_config
@@ -19,6 +19,7 @@ def write_outputs(
     study: Any,
     space: Sequence[SpaceParam],
     exp: Experiment,
+    base: ControllerConfig,
     objective: Objective,
     url: str,
     name: str,
@@ -26,8 +27,8 @@ def write_outputs(
 ) -> dict[str, Any]:
     """A study's outputs in ``out``: tune.md (every finished trial, best first), tune.png
     (the objective by trial) and best.toml (the best trial's setting as a configuration);
-    returns the result's summary. ``had``: the finished trials before this command."""
-    base = exp.base()
+    returns the result's summary. ``base``: the configuration the trials override;
+    ``had``: the finished trials before this command."""
     done = complete_trials(study)
     best = study.best_trial
     cfg = with_overrides(base, best.params, source=label(best.params))

@@ -132,6 +132,11 @@ class MavlinkHAL(ConnectPath, ArmingPolicy, RobotStreams, RobotHAL):
         self._robot_why: int | None = None  # APPLIED z / CN_WHY: why the robot applies
         self.param_reads: dict[str, float | None] = {}  # by-name reads (ArduPilot path)
 
+    @property
+    def yaw_ned_rad(self) -> float:
+        """The robot's yaw (NED, radians) in the latest ATTITUDE it sent."""
+        return self._attitude.yaw
+
     # -- clock ---------------------------------------------------------------
     def now_s(self) -> float:
         return self._clock if self.replay else time.monotonic()

@@ -25,7 +25,7 @@ def open_robot(cfg: MavlinkHALConfig, ctx: RobotContext) -> OpenRobot:
         raise
     p = hal.params
     team_size = cfg.team_size or (int(p["TEAM_SIZE"]) if p.get("TEAM_SIZE", 0) >= 1 else None)
-    yaw0 = c.yaw_from_ned(hal._attitude.yaw)
+    yaw0 = c.yaw_from_ned(hal.yaw_ned_rad)
 
     def after_tick(rec: Any, _bus: dict[str, Any]) -> None:
         hal.telemetry(rec.output)
