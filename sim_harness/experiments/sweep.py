@@ -14,6 +14,7 @@ setting written as a ready configuration file.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -83,6 +84,11 @@ class Experiment:
             raise ParamError(f"--experiment {self.bench!r}: choose from {', '.join(BENCHES)}")
 
     def base(self) -> ControllerConfig:
+        """The base configuration: its file is read once, not for every setting."""
+        return self._base
+
+    @functools.cached_property
+    def _base(self) -> ControllerConfig:
         return load_config(self.config) if self.config else ControllerConfig()
 
     def jobs(self, point: Mapping[str, Any]) -> list[Job]:
