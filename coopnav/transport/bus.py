@@ -50,6 +50,18 @@ class BusConfig(BaseModel):
         "only the robots it may use (its neighbours and the next nearest). 0: every robot "
         "receives every robot's full-rate messages",
     )
+    rate_limit_hz: float = Field(
+        1000.0,
+        gt=0.0,
+        description="Zenoh: at most this many messages a second (bursts of 200) are taken "
+        "from one key (one sender), after the cheap checks; the rest are rate_limited",
+    )
+    decode_budget: int = Field(
+        256,
+        ge=1,
+        description="Zenoh: at most this many received messages are decoded per control "
+        "tick, the newest; older ones are dropped as over_budget",
+    )
     selection: Literal["nearest", "ring"] = Field(
         "ring",
         description="nearest: the nearest robots first; ring: the nearest robot on each side "

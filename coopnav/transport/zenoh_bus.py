@@ -41,9 +41,17 @@ import zenoh
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
+from coopnav.transport.gate import Gate, int_after, negotiation_prefix, world_prefix
 from coopnav.transport.handshake import HELLO_MIN_GAP_S, HELLO_PERIOD_S, Handshake, HelloMessage
-from coopnav.transport.messages import MAX_MESSAGE_BYTES, Envelope, MessageError, decode
-from coopnav.transport.receive import check_origin, receive
+from coopnav.transport.messages import (
+    MAX_MESSAGE_BYTES,
+    MESSAGE_VERSION,
+    PROTOCOL_VERSION,
+    Envelope,
+    MessageError,
+    decode,
+)
+from coopnav.transport.receive import check_origin
 from coopnav.transport.world_messages import MAX_WORLD_MESSAGE_BYTES, decode_world, encode_world
 from coopnav.transport.zenoh_session import undeclare_all
 
@@ -74,8 +82,23 @@ class ZenohBus(NeighbourBus):
         self.stats = BusStats()
         self._listener = listener
         self._selector = NeighbourSelector(robot_id, team, self.cfg, self.stats)
-        # Filled by Zenoh's threads, emptied by the agent's: deque append/popleft are atomic.
-        self._inbox: deque[tuple[str, Any]] = deque()
+        # Which incarnation of each teammate is live: changed by the agent's thread only
+        # (Zenoh's read it in the cheap checks).
+        self._handshake = Handshake(team, robot_id, incarnation)
+        # The cheap checks on Zenoh's threads (coopnav.transport.gate), then a bounded
+        # queue emptied by the agent's thread: deque append/popleft are atomic.
+        self._state_gate = Gate(
+            key,
+            MAX_MESSAGE_BYTES,
+            negotiation_prefix(MESSAGE_VERSION, team),
+            rate_hz=self.cfg.rate_limit_hz,
+            refuse=self._refuse_state,
+        )
+        self._hello_gate = Gate(
+            key, MAX_WORLD_MESSAGE_BYTES, world_prefix(PROTOCOL_VERSION, team),
+            rate_hz=self.cfg.rate_limit_hz,
+        )  # fmt: skip
+        self._inbox: deque[tuple[str, str, bytes]] = deque(maxlen=4 * self.cfg.decode_budget)
         self._lock = threading.Lock()
         self._closed = False
         self._now_s = -math.inf  # this robot's clock at the last heard()
@@ -105,8 +128,6 @@ class ZenohBus(NeighbourBus):
             self._sub = session.declare_subscriber(
                 keys.state_wildcard(team), self._on_sample, allowed_origin=zenoh.Locality.REMOTE
             )
-        # Which incarnation of each teammate is live; touched by the agent's thread only.
-        self._handshake = Handshake(team, robot_id, incarnation)
         self._hello_key = keys.hello_key(team, robot_id)
         self._hello_pub = session.declare_publisher(
             self._hello_key, express=True, allowed_destination=zenoh.Locality.REMOTE
@@ -120,83 +141,105 @@ class ZenohBus(NeighbourBus):
             keys.agent_presence_key(team, robot_id, incarnation)
         )
 
-    # -- receive (Zenoh threads) ------------------------------------------
-    def accept(self, key_expr: str, payload: bytes, kind: str = "msg") -> Envelope | None:
-        """Check and decode one received payload; queue it (as ``kind``: "msg", or
-        "copy" for a beacon) or its drop reason."""
+    # -- receive (Zenoh threads): the cheap checks only ---------------------
+    def _sender(self, key_expr: str) -> int | None:
+        """The robot number in a key expression (each parsed once)."""
         sender = self._senders.get(key_expr, -1)
         if sender == -1:
             sender = keys.robot_id_of(key_expr)
             if len(self._senders) < _MAX_SENDER_KEYS:
                 self._senders[key_expr] = sender
-        if sender == self.robot_id:
+        return sender
+
+    def _refuse_state(self, key_expr: str, data: bytes) -> str | None:
+        """The handshake's rule, read at its place in the canonical encoding before any
+        decoding: only the incarnation this robot verified, numbered from what its
+        announcement said (``Handshake.admit`` checks it again after decoding)."""
+        at = len(self._state_gate.prefix)
+        if not data.startswith(b'"incarnation":', at):
+            return "malformed"
+        inc = int_after(data, b'"incarnation":', at)
+        seq = int_after(data, b',"seq":', at)
+        if inc is None or seq is None:
+            return "malformed"
+        known = self._handshake.verified.get(self._sender(key_expr))  # type: ignore[arg-type]
+        if known is None or known[0] != inc:
+            return "unverified"
+        return "replayed" if seq < known[1] else None
+
+    def accept(self, key_expr: str, payload: bytes, kind: str = "msg") -> bytes | None:
+        """Check one received payload cheaply (``coopnav.transport.gate``) and queue it
+        (as ``kind``: "msg", "copy" for a beacon, or "hello") for ``poll`` to decode;
+        the message, or None when it is dropped (counted) or this robot's own."""
+        if self._sender(key_expr) == self.robot_id:
             return None  # our own message
-        try:
-            env = receive(self.key, key_expr, payload, MAX_MESSAGE_BYTES, decode)
-            check_origin(env.team, env.robot_id, self.team, sender)
-        except MessageError as exc:
-            self._inbox.append(("drop", exc.reason))
+        gate = self._hello_gate if kind == "hello" else self._state_gate
+        data = gate.admit(key_expr, payload)
+        if data is None:
             return None
-        self._inbox.append((kind, env))
-        return env
+        inbox = self._inbox
+        if len(inbox) == inbox.maxlen:
+            self._state_gate.drop("over_budget")  # the oldest goes
+        inbox.append((kind, key_expr, data))
+        return data
 
     def _on_sample(self, sample: zenoh.Sample, kind: str = "msg") -> None:
         try:
-            env = self.accept(str(sample.key_expr), sample.payload.to_bytes(), kind)
-            if env is not None and self._listener is not None:
-                self._listener(env)
+            self.accept(str(sample.key_expr), sample.payload.to_bytes(), kind)
         except Exception:  # never let a bad sample take down Zenoh's thread
             log.exception("dropping a sample that could not be handled")
-            self._inbox.append(("drop", "malformed"))
+            self._state_gate.drop("malformed")
 
     def _on_beacon(self, sample: zenoh.Sample) -> None:
         self._on_sample(sample, "copy")
 
-    def accept_hello(self, key_expr: str, payload: bytes) -> HelloMessage | None:
-        """Check and decode one received announcement; queue it or its drop reason."""
-        try:
-            hello = receive(
-                self.key,
-                key_expr,
-                payload,
-                MAX_WORLD_MESSAGE_BYTES,
-                lambda data: decode_world(data, HelloMessage),
-            )
-            check_origin(hello.team, hello.robot_id, self.team, keys.robot_id_of(key_expr))
-        except MessageError as exc:
-            self._inbox.append(("drop", exc.reason))
-            return None
-        self._inbox.append(("hello", hello))
-        return hello
-
     def _on_hello(self, sample: zenoh.Sample) -> None:
-        try:
-            self.accept_hello(str(sample.key_expr), sample.payload.to_bytes())
-        except Exception:  # never let a bad sample take down Zenoh's thread
-            log.exception("dropping an announcement that could not be handled")
-            self._inbox.append(("drop", "malformed"))
+        self._on_sample(sample, "hello")
 
     # -- the agent's thread -----------------------------------------------
+    def _decode(self, kind: str, key_expr: str, data: bytes) -> Envelope | HelloMessage:
+        """A queued message, decoded and checked against its key. Raises MessageError."""
+        sender = self._sender(key_expr)
+        if kind == "hello":
+            hello = decode_world(data, HelloMessage)
+            check_origin(hello.team, hello.robot_id, self.team, sender)
+            return hello
+        env = decode(data)
+        check_origin(env.team, env.robot_id, self.team, sender)
+        return env
+
     def poll(self, now_s: float | None = None) -> None:
-        """Take what Zenoh has delivered into the selector and the counters, as received
-        at ``now_s`` (this robot's clock; default: the last ``heard()``'s)."""
+        """Decode what Zenoh has delivered and passed the cheap checks, the newest
+        ``decode_budget`` of it (older ones are dropped as ``over_budget``), into the
+        selector and the counters, as received at ``now_s`` (this robot's clock;
+        default: the last ``heard()``'s)."""
         with self._lock:
             if now_s is None:
                 now_s = self._now_s
             inbox, sel, dropped = self._inbox, self._selector, self.stats.dropped
+            taken = [inbox.popleft() for _ in range(len(inbox))]
+            over = len(taken) - self.cfg.decode_budget
+            if over > 0:
+                dropped["over_budget"] += over
+                taken = taken[over:]
             admit = self._handshake.admit
-            while inbox:
-                kind, item = inbox.popleft()
-                if kind == "msg" or kind == "copy":
-                    why = admit(item.state.robot_id, item.incarnation, item.seq)
-                    if why is not None:
-                        dropped[why] += 1
-                    else:
-                        sel.offer(item, now_s, copy=kind == "copy")
-                elif kind == "drop":
-                    dropped[item] += 1
-                else:
+            for kind, key_expr, data in taken:
+                try:
+                    item = self._decode(kind, key_expr, data)
+                except MessageError as exc:
+                    dropped[exc.reason] += 1
+                    continue
+                if isinstance(item, HelloMessage):
                     self._take_hello(item)
+                    continue
+                why = admit(item.state.robot_id, item.incarnation, item.seq)
+                if why is not None:
+                    dropped[why] += 1
+                elif sel.offer(item, now_s, copy=kind == "copy") and self._listener is not None:
+                    self._listener(item)
+            for gate in (self._state_gate, self._hello_gate):
+                for reason, n in gate.take().items():
+                    dropped[reason] += n
 
     def _take_hello(self, hello: HelloMessage) -> None:
         rid, inc = hello.robot_id, hello.incarnation

@@ -90,10 +90,12 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
             )
             total += 1
             good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
-    # Failed from the start, or later (an agent that died, or missed its deadline).
-    failed = set(run["failed"]) | {
-        r["id"] for rob in record["/robots"] for r in rob["robots"] if r["failed"]
-    }
+    # Failed from the start, or later and not come back (an agent that died, or fell
+    # silent for good); a robot failed for a while is ``recovered``.
+    rows = record["/robots"]
+    ever = {r["id"] for rob in rows for r in rob["robots"] if r["failed"]}
+    at_end = {r["id"] for r in rows[-1]["robots"] if r["failed"]} if rows else set()
+    failed = set(run["failed"]) | at_end
     last_t = record["/payload"][-1]["t_s"] if record["/payload"] else 0.0
     closest = min((p["goal_distance_m"] for p in record["/payload"]), default=None)
     return {
@@ -108,6 +110,7 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
         "robots": run["robots"],
         "failed": len(failed),
         "failed_ids": sorted(failed),
+        "recovered_ids": sorted(ever - failed),
     }
 
 

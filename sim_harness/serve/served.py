@@ -12,7 +12,14 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from coopnav.hal.base import ActuatorCommand, RobotHAL, SensorFrame
-from coopnav.transport.world_messages import ActMessage, MountingWire, ReportMessage, TickReport
+from coopnav.transport import keys
+from coopnav.transport.world_messages import (
+    ActMessage,
+    JoinMessage,
+    MountingWire,
+    ReportMessage,
+    TickReport,
+)
 
 log = logging.getLogger("sim_harness.serve.world_server")
 
@@ -21,6 +28,14 @@ REALTIME_REPORT_LAG = 3  # ticks
 REJOIN_LAG = 30  # ticks a robot coming back may answer late in lock-step
 MAX_CANDIDATES = 4  # incarnations that asked for one robot's frames, served at once
 CANDIDATE_TTL_S = 3.0  # an incarnation that asked is sent frames this long after
+
+
+# An agent's messages to the server, by the last part of their key.
+AGENT_MESSAGES: dict[str, type[ActMessage] | type[ReportMessage] | type[JoinMessage]] = {
+    "act": ActMessage,
+    "report": ReportMessage,
+    "join": JoinMessage,
+}
 
 
 @dataclass
@@ -77,4 +92,28 @@ def answer_drop(
         s.act_tick = s.report_tick = -1
     elif msg.tick <= last_tick:
         return "replayed"  # this tick was answered already
+    return None
+
+
+def has_answered(s: Served, tick: int) -> bool:
+    """Both the command and the report of ``tick``: they travel on two keys, which Zenoh
+    may deliver on two threads in either order."""
+    return s.report_tick >= tick and s.act_tick >= tick
+
+
+def why_silent(s: Served, silence: str) -> str:
+    """Why robot ``s`` is failed: ``silence``, and that its agent's presence token went."""
+    return f"its agent left ({silence})" if s.left_wall_s is not None else silence
+
+
+def refusal(
+    served: dict[int, Served], run_field: bytes, at: int, key_expr: str, data: bytes
+) -> str | None:
+    """The world's cheap checks of an agent's message (coopnav.transport.gate), before
+    any decoding: it is for a robot the world serves (``not_served``), and an answer
+    carries this run's id (``run_field``, read from byte ``at`` on; ``wrong_run``)."""
+    if keys.robot_id_of(key_expr) not in served:
+        return "not_served"
+    if not key_expr.endswith("/join") and data.find(run_field, at) < 0:
+        return "wrong_run"
     return None

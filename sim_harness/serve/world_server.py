@@ -10,8 +10,12 @@ Modes:
 
 - lock-step: the world steps when every live agent has answered the current
   tick (its report arrived) or ``deadline_s`` of wall time passes. An agent
-  that misses the deadline is a failed robot (no steering, no drive, wheels
-  drag) until it answers again.
+  that misses the deadline is *late*, counted in ``late_ticks``: the world
+  waits for it (``late="wait"``, the default: simulated time does not pass, so
+  a loaded machine runs the same run) or steps with its last command
+  (``late="last"``). An agent silent for longer than ``gone_after_s`` is
+  *gone*: a failed robot (no steering, no drive, wheels drag) until it answers
+  again. The result's ``failed`` counts the robots that did not come back.
 - real-time: the world steps at ``rate`` × real time whatever the agents do;
   commands apply as they arrive; an agent silent for ``silent_after_s`` is a
   failed robot until it answers again.
@@ -40,7 +44,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 
@@ -48,8 +52,9 @@ from coopnav.hal.base import ActuatorCommand, HalError
 from coopnav.pacing import Pacer
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
-from coopnav.transport.messages import MessageError
-from coopnav.transport.receive import check_origin, receive
+from coopnav.transport.gate import Gate, world_prefix
+from coopnav.transport.messages import PROTOCOL_VERSION, MessageError
+from coopnav.transport.receive import check_origin
 from coopnav.transport.world_messages import (
     MAX_WORLD_MESSAGE_BYTES,
     ActMessage,
@@ -67,26 +72,25 @@ from coopnav.transport.zenoh_session import undeclare_all
 from sim_harness.episode.run import robot_hal, run_loop
 from sim_harness.episode.spec import RunSpec
 from sim_harness.serve.served import (
+    AGENT_MESSAGES,
     CANDIDATE_TTL_S,
     MAX_CANDIDATES,
     REALTIME_REPORT_LAG,
     Mode,
     Served,
     answer_drop,
+    has_answered,
+    refusal,
+    why_silent,
 )
 from sim_harness.world.physics import World
 
 log = logging.getLogger(__name__)
 
 END_GRACE_S = 0.3
-
-
-# An agent's messages to the server, by the last part of their key.
-_AGENT_MESSAGES: dict[str, type[ActMessage] | type[ReportMessage] | type[JoinMessage]] = {
-    "act": ActMessage,
-    "report": ReportMessage,
-    "join": JoinMessage,
-}
+# Lock-step: an agent silent this long (wall time) is gone, its robot failed.
+GONE_AFTER_S = 2.0
+Late = Literal["wait", "last"]
 
 
 class WorldServer:
@@ -102,11 +106,20 @@ class WorldServer:
         join_timeout_s: float = 30.0,
         rate: float = 1.0,
         silent_after_s: float = 0.5,
+        late: Late = "wait",
+        gone_after_s: float = GONE_AFTER_S,
     ) -> None:
         if deadline_s <= 0 or join_timeout_s < 0 or rate <= 0 or silent_after_s <= 0:
             raise ValueError(
                 "deadline, rate and silence timeout must be positive, join timeout >= 0"
             )
+        if gone_after_s < deadline_s:
+            raise ValueError(
+                f"the gone grace ({gone_after_s:g} s) must be at least the deadline "
+                f"({deadline_s:g} s)"
+            )
+        if late not in ("wait", "last"):
+            raise ValueError(f"late must be 'wait' or 'last', got {late!r}")
         self.spec = spec
         self.team = team
         self.session = session
@@ -116,6 +129,10 @@ class WorldServer:
         self.join_timeout_s = join_timeout_s
         self.rate = rate
         self.silent_after_s = silent_after_s
+        self.late = late
+        self.gone_after_s = gone_after_s
+        # Ticks each robot's agent answered after the deadline, or not at all (lock-step).
+        self.late_ticks: Counter[int] = Counter()
         self.dropped: Counter[str] = Counter()
         self.events: list[str] = []  # who joined, failed, answered again, and when
         self.faults: list[str] = []
@@ -123,6 +140,9 @@ class WorldServer:
         self._cv = threading.Condition()
         self.tick = -1
         self.run_id = new_run_id()
+        self._run_field = b',"run":"%s",' % self.run_id.encode()
+        self._gate = Gate(key, MAX_WORLD_MESSAGE_BYTES, world_prefix(PROTOCOL_VERSION, team),
+                          refuse=self._refuse)  # fmt: skip
         self.served: dict[int, Served] = {}
         self.dead: set[int] = set()
         self._entities: list[Any] = []
@@ -133,21 +153,21 @@ class WorldServer:
             self._inbox.append((kind, item))
             self._cv.notify_all()
 
+    def _refuse(self, key_expr: str, data: bytes) -> str | None:
+        return refusal(self.served, self._run_field, len(self._gate.prefix), key_expr, data)
+
     def _on_agent_message(self, sample: zenoh.Sample) -> None:
         """An agent's ``act``, ``report`` or ``join``: checked, decoded and queued."""
         key_expr = str(sample.key_expr)
         kind = key_expr.rsplit("/", 1)[-1]
-        model = _AGENT_MESSAGES.get(kind)
+        model = AGENT_MESSAGES.get(kind)
         if model is None:
             return  # not a key the server subscribed to for this
+        data = self._gate.admit(key_expr, sample.payload.to_bytes())
+        if data is None:
+            return
         try:
-            msg = receive(
-                self.key,
-                key_expr,
-                sample.payload.to_bytes(),
-                MAX_WORLD_MESSAGE_BYTES,
-                lambda data: decode_world(data, model),
-            )
+            msg = decode_world(data, model)
             check_origin(msg.team, msg.robot_id, self.team, keys.robot_id_of(key_expr))
         except MessageError as exc:
             self._queue("drop", exc.reason)
@@ -192,6 +212,7 @@ class WorldServer:
         return s
 
     def _drain(self) -> None:
+        self.dropped.update(self._gate.take())
         while True:
             with self._cv:
                 if not self._inbox:
@@ -286,7 +307,7 @@ class WorldServer:
                     self._cv.wait(timeout=left)
 
     def _answered(self) -> bool:
-        return all(_has_answered(s, self.tick) for s in self.served.values() if s.live)
+        return all(has_answered(s, self.tick) for s in self.served.values() if s.live)
 
     def _records(self) -> dict[int, tuple[TickReport, ActuatorCommand]]:
         """What each live robot's agent did for this tick. In real time an agent may
@@ -304,7 +325,7 @@ class WorldServer:
         end = time.monotonic() + self.join_timeout_s
         # Every robot, live or not yet: a robot is live from its command, and on its report
         # alone the world would step with that robot failed for the first tick.
-        everyone = lambda: all(_has_answered(s, 0) for s in self.served.values())  # noqa: E731
+        everyone = lambda: all(has_answered(s, 0) for s in self.served.values())  # noqa: E731
         first = True
         while True:
             self._publish_frames(read=first)
@@ -360,21 +381,36 @@ class WorldServer:
             self._publish_frames()
         self._first = False
         if self.mode == "lockstep":
-            self._wait(time.monotonic() + self.deadline_s, self._answered)
-            for k, sv in self.served.items():
-                if sv.live and sv.report_tick < self.tick:
-                    self._fail(k, self._why_silent(sv, f"no answer within {self.deadline_s:g} s"))
+            self._lockstep_wait()
         else:
             self._wait(self._pacer.advance(), lambda: False)  # coopnav.pacing's catch-up rule
             now = time.monotonic()
             for k, sv in self.served.items():
                 if sv.live and now - sv.last_answer_wall_s > self.silent_after_s:
-                    self._fail(k, self._why_silent(sv, f"silent for {self.silent_after_s:g} s"))
+                    self._fail(k, why_silent(sv, f"silent for {self.silent_after_s:g} s"))
         return self._records()
 
-    @staticmethod
-    def _why_silent(s: Served, silence: str) -> str:
-        return f"its agent left ({silence})" if s.left_wall_s is not None else silence
+    def _lockstep_wait(self) -> None:
+        """Wait for this tick's answers: to the deadline; then, for a late agent, to the
+        gone grace (``late="wait"``) or not at all (``"last"``: its robot steps with its
+        last command). An agent silent for longer than the grace is gone."""
+        start = time.monotonic()
+        self._wait(start + self.deadline_s, self._answered)
+        late = [k for k, sv in self.served.items() if sv.live and not has_answered(sv, self.tick)]
+        if not late:
+            return
+        for k in late:
+            if not self.late_ticks[k]:
+                log.info("robot %d: no answer within the %g s deadline (late)", k, self.deadline_s)
+            self.late_ticks[k] += 1
+        if self.late == "wait":
+            self._wait(start + self.gone_after_s, self._answered)
+        now = time.monotonic()
+        for k in late:
+            sv = self.served[k]
+            silent_s = now - sv.last_answer_wall_s
+            if sv.live and not has_answered(sv, self.tick) and silent_s >= self.gone_after_s - 1e-3:
+                self._fail(k, why_silent(sv, f"silent for {self.gone_after_s:g} s"))
 
     def end(self, reason: str) -> None:
         """Tell the agents the run is over, and let that reach them before the presence
@@ -392,11 +428,13 @@ class WorldServer:
             sv.hal.close()
 
     def extra(self) -> dict[str, Any]:
+        self.dropped.update(self._gate.take())
         return {
             "events": self.events,
             "mode": self.mode,
             "team": self.team,
             "ticks": self.tick + 1,
+            "late_ticks": {str(k): n for k, n in sorted(self.late_ticks.items())},
             "server_dropped": dict(self.dropped),
             "transport": {str(k): sv.bus for k, sv in self.served.items() if sv.bus is not None},
         }
@@ -409,9 +447,3 @@ class WorldServer:
         """Serve one run to the agents; the result is ``coopnav-sim run``'s, with the
         server's own fields (events, mode, ticks, drops, each agent's bus counters)."""
         return run_loop(self.spec, self, out_dir, progress)
-
-
-def _has_answered(s: Served, tick: int) -> bool:
-    """Both the command and the report of ``tick``: they travel on two keys, which Zenoh
-    may deliver on two threads in either order."""
-    return s.report_tick >= tick and s.act_tick >= tick

@@ -4,7 +4,11 @@
 
 Garbage bytes, another team's message, a wrong protocol version, a
 non-finite angle, an oversized message and a message whose robot is not
-its key's, all on robot 1's state key. With ``--forge`` (the team has a
+its key's, all on robot 1's state key, in the canonical encoding (a
+receiver's cheap checks drop anything else as ``malformed``). The
+non-finite, absurd and mismatched messages carry robot 1's live incarnation,
+read from the team's traffic as any peer on a keyless network can: they pass
+the cheap checks and are dropped by the decoder. With ``--forge`` (the team has a
 key, the intruder does not) also well-formed messages that would steer the
 team (robot 1 heading backwards with a huge sequence number) and a full
 reverse command on robot 0's actuator key, signed with a wrong key. With
@@ -14,6 +18,7 @@ flooding the team).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -39,7 +44,24 @@ def message(team: str, robot: int, v: int = MESSAGE_VERSION, **over: object) -> 
         "position_m": [4.0, 4.0],
     }
     m.update(over)
-    return json.dumps({"v": v, "msg": m}).encode()
+    return json.dumps({"v": v, "msg": m}, separators=(",", ":")).encode()
+
+
+def sniff_incarnation(s, team: str, robot: int, timeout_s: float = 20.0) -> int:
+    """Robot ``robot``'s live incarnation, from its messages on the team's network."""
+    got: list[int] = []
+
+    def on(sample) -> None:
+        data = sample.payload.to_bytes()
+        with contextlib.suppress(ValueError, KeyError, TypeError):
+            got.append(json.loads(data[: data.rindex(b"}") + 1])["msg"]["incarnation"])
+
+    sub = s.declare_subscriber(keys.beacon_key(team, robot), on)
+    end = time.monotonic() + timeout_s
+    while not got and time.monotonic() < end:
+        time.sleep(0.05)
+    sub.undeclare()
+    return got[0] if got else 2**62
 
 
 def main() -> None:
@@ -48,31 +70,33 @@ def main() -> None:
     flood = "--flood" in sys.argv
     s = open_session(conf)
     k1 = keys.state_key(team, 1)
+    live = 2**62 if forge else sniff_incarnation(s, team, 1)
     bad = [
         (k1, b"\x00\xffnot json"),
         (k1, message("other-team", 1)),
         (k1, message(team, 1, v=99)),
-        (k1, message(team, 1).replace(b'"t_s": 0.0', b'"t_s": 1e999')),
+        (k1, message(team, 1, incarnation=live).replace(b'"t_s":0.0', b'"t_s":1e999')),
         (k1, message(team, 1, pad="x" * 2000)),
-        (k1, message(team, 2)),
+        (k1, message(team, 2, incarnation=live)),
         # Well formed, unsigned: a start of robot 1 never announced (a bigger number is
         # not a restart), and one finite but absurd position.
         (k1, message(team, 1, incarnation=2**63 - 1)),
-        (k1, message(team, 1, position_m=[1e308, 0.0])),
+        (k1, message(team, 1, incarnation=live, position_m=[1e308, 0.0])),
     ]
     wrong = TeamKey(b"not the team key, not at all")
     if forge:
         act = json.dumps(
             {
                 "v": 2,
-                "run": "0123456789abcdef",
                 "team": team,
                 "robot_id": 0,
+                "run": "0123456789abcdef",
                 "incarnation": 2**62,
                 "tick": 10**9,
                 "steering_rad": 0.6,
                 "drive_force_n": -20.0,
-            }
+            },
+            separators=(",", ":"),
         ).encode()
         bad += [(k1, message(team, 1)), (keys.act_key(team, 0), act)]
     if flood:  # what no receiver may take, on every robot's key

@@ -123,16 +123,22 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions, beacon_period_s) 
     b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=beacon_period_s), key=KEY)
     key_of = keys.beacon_key if beacon_period_s else keys.state_key
     probe = wait_route(sa, b, key_of)
-    k0 = key_of("t", 0)
+    k0, k2 = key_of("t", 0), key_of("t", 2)
     good = env(0, 5).encode()
+    # Robot 2 (the probe, incarnation 33) is verified: its key's messages are decoded.
+    probe_next = env(2, 5, inc=33).encode()
     cases = {
         "unauthenticated": (k0, good + b"\0" * 16, False),
         "malformed": (k0, b"{not json", None),
         "wrong_version": (k0, good.replace(b'"v":3', b'"v":2'), None),
-        "non_finite": (k0, good.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
+        "foreign_team": (k0, env(0, 5, team="u").encode(), None),
         "oversized": (k0, b" " * 5000, False),
-        "key_mismatch": (key_of("t", 3), good, None),
-        "unverified": (k0, good, None),  # well formed and signed, from no announced start
+        # A cheap check: well formed and signed, from no announced start (read before
+        # any decoding).
+        "unverified": (k0, good, None),
+        # Past the cheap checks: decoded, then dropped.
+        "non_finite": (k2, probe_next.replace(b'"t_s":0.0', b'"t_s":1e999'), None),
+        "key_mismatch": (k2, env(0, 6, inc=33).encode(), None),
     }
     for reason, (key_expr, data, sign) in cases.items():
         sa.put(key_expr, seal(KEY, key_expr, data) if sign is None else data)
@@ -147,9 +153,18 @@ def test_each_bad_sample_is_dropped_under_its_reason(sessions, beacon_period_s) 
 def test_accept_checks_without_a_network(sessions) -> None:
     _, sb = sessions
     b = ZenohBus(sb, "t", 1, 22)  # no team key: unsigned messages are accepted
+    k0 = keys.state_key("t", 0)
     good = env(0, 5).encode()
-    assert b.accept(keys.state_key("t", 0), good) is not None
+    # Robot 0's start is not verified: dropped before any decoding.
+    assert b.accept(k0, good) is None
+    b._handshake.verified[0] = (1, 3)  # as its announcement would: incarnation 1, seq 3 on
+    assert b.accept(k0, good) is not None
+    assert b.accept(k0, env(0, 2).encode()) is None  # numbered below what it announced
+    assert b.accept(k0, env(0, 6, inc=2).encode()) is None  # another start
     assert b.accept(keys.state_key("t", 1), good) is None  # our own key: ignored
+    b.poll(0.0)
+    assert dict(b.stats.dropped) == {"unverified": 2, "replayed": 1}, b.stats.as_dict()
+    assert b.stats.received == 1
     b.close()
 
 

@@ -43,8 +43,9 @@ from coopnav.hal.sim.config_sim import SimHALConfig
 from coopnav.hal.sim.sim import SimHAL
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
-from coopnav.transport.messages import MessageError
-from coopnav.transport.receive import check_origin, receive
+from coopnav.transport.gate import Gate, int_after, world_prefix
+from coopnav.transport.messages import PROTOCOL_VERSION, MessageError
+from coopnav.transport.receive import check_origin
 from coopnav.transport.world_messages import (
     MAX_WORLD_MESSAGE_BYTES,
     ActMessage,
@@ -98,6 +99,9 @@ class WorldLink:
         self._ended: str | None = None
         self._left_wall_s: float | None = None  # when the world's presence token went
         self._world_seen = False
+        self._end_key = keys.world_end_key(team)
+        self._gate = Gate(key, MAX_WORLD_MESSAGE_BYTES, world_prefix(PROTOCOL_VERSION, team),
+                          refuse=self._refuse)  # fmt: skip
         self._act_key = keys.act_key(team, robot_id)
         self._report_key = keys.report_key(team, robot_id)
         self._join_key = keys.join_key(team, robot_id)
@@ -120,19 +124,37 @@ class WorldLink:
         self.mounting: Mounting | None = None
         self.team_size: int | None = None  # as the world server says
         self.first: SenseMessage | None = None
+        self._unreadable = 0  # payloads on this robot's frame key that did not decode
 
     # -- Zenoh threads -----------------------------------------------------
+    def gate_drops(self) -> Counter[str]:
+        """What the cheap checks dropped (``dropped`` holds the rest)."""
+        return self._gate.counts()
+
+    def _refuse(self, key_expr: str, data: bytes) -> str | None:
+        """The cheap checks of a frame or an end (coopnav.transport.gate), before any
+        decoding: of this agent's run, once it has one; a frame addressed to this start
+        of the agent."""
+        at = len(self._gate.prefix)
+        run = self._run
+        if run is not None and data.find(b'"run":"%s"' % run.encode(), at) < 0:
+            return "wrong_run"
+        if key_expr == self._end_key:
+            return None
+        to = int_after(data, b'","to":', at)
+        return None if to == self.incarnation else "not_addressed"
+
     def _decoded(self, sample: zenoh.Sample, model: type[M]) -> M | None:
         """The checked message, or ``None`` with its drop counted."""
+        data = self._gate.screen(str(sample.key_expr), sample.payload.to_bytes())
+        if isinstance(data, str):
+            # A world with a key this agent lacks (or the other way round).
+            self._unreadable += data in ("unauthenticated", "malformed", "foreign_team")
+            return None
         try:
-            return receive(
-                self.key,
-                str(sample.key_expr),
-                sample.payload.to_bytes(),
-                MAX_WORLD_MESSAGE_BYTES,
-                lambda data: decode_world(data, model),
-            )
+            return decode_world(data, model)
         except MessageError as exc:
+            self._unreadable += 1
             self.dropped[exc.reason] += 1
             return None
 
@@ -236,13 +258,25 @@ class WorldLink:
                 waited = True
         with self._cv:
             if not ready() or self._latest is None:
-                if self._world_seen:
+                if self._latest is None and (self._unreadable or self._world_seen):
+                    # A world that does not answer this robot's requests: one that serves
+                    # no such robot, or one whose key this agent does not have (its
+                    # unauthenticated requests are dropped).
                     why = (
-                        f"the world server of team {self.team!r} is there but serves no "
-                        f"robot {self.robot_id} (does its --robots count it?)"
-                        if self._latest is None
-                        else "the world server stopped answering"
+                        f"the world server of team {self.team!r} is there but sent no frame "
+                        "this agent could read: "
+                        + (
+                            "it signs with a team key (the default) and this agent has none "
+                            "(--team-key FILE: the file the world names in its first line of "
+                            "output)"
+                            if self.key is None
+                            else "its team key is not this agent's (the world names its key "
+                            "file in its first line of output), or it runs --insecure"
+                        )
+                        + f"; or its --robots does not count robot {self.robot_id}"
                     )
+                elif self._world_seen:
+                    why = "the world server stopped answering"
                 else:
                     why = (
                         f"no world server of team {self.team!r} was found: is `coopnav-sim "
@@ -348,7 +382,7 @@ def open_robot(cfg: SimHALConfig, ctx: RobotContext) -> OpenRobot:
         team_size=link.team_size,
         paced=True,
         after_tick=after_tick,
-        counters=lambda: {"link_dropped": dict(link.dropped)},
+        counters=lambda: {"link_dropped": dict(link.dropped + link.gate_drops())},
         close=link.close,
         report=link.report,
     )
