@@ -2,7 +2,7 @@
 
     coopnav-agent --hal BACKEND --team T --robot ID [--hal-config FILE] [--config FILE]
                   [--zenoh-config FILE] [--connect EP ...] [--listen EP ...]
-                  [--team-key FILE] [--log-level L]
+                  [--team-key FILE | --insecure] [--log-level L]
 
 The same runtime (``coopnav.agent.Agent``) the batch harness drives, with the
 Zenoh neighbour bus. The backends are the registered ones
@@ -12,6 +12,13 @@ over MAVLink (``--device``, docs/mavlink.md); ``--hal sim`` reaches the robot
 through the world server of team T (``coopnav-sim world``); ``--hal fake``
 drives the in-package test double at wall-clock pace (for trying the bus
 without a world).
+
+A team key (``--team-key``: every robot of the team the same file) makes the
+team's messages its own: without one anyone on the Zenoh network can send
+messages the robot takes for a teammate's or its world's. An agent of a real
+robot (``--hal mavlink``) refuses to start without one unless told
+``--insecure``; ``coopnav-sim world`` makes a key for its run and names its
+file in its first line of output.
 
 Exit status: 0 after SIGINT/SIGTERM (the robot is stopped, Zenoh resources are
 undeclared and the session closed) or when the run ends (the world server ends
@@ -42,7 +49,7 @@ from coopnav.core.model import ConfigError, validate_model
 from coopnav.core.types import MAX_ROBOT_ID
 from coopnav.pacing import Pacer
 from coopnav.process import RobotShell, robot_main
-from coopnav.transport.auth import TeamKey
+from coopnav.transport.auth import MAKE_KEY, TeamKey, TeamKeyError
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import TeamName
 from coopnav.transport.zenoh_session import (
@@ -75,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--robot", type=int, required=True, help="robot number in the team, 0..N-1")
     ap.add_argument("--config", type=Path, help="controller configuration (TOML or JSON)")
     add_zenoh_options(ap)
+    ap.add_argument(
+        "--insecure",
+        action="store_true",
+        help="run without a team key (anyone on the Zenoh network can steer the robot)",
+    )
     bus = ap.add_argument_group("neighbour bus")
     bus.add_argument("--comm-range-m", type=float, default=BusConfig().comm_range_m)
     bus.add_argument("--max-neighbours", type=int, default=BusConfig().max_neighbours)
@@ -123,6 +135,30 @@ def _backend_config(args: argparse.Namespace) -> Any:
     return load_backend_config(args.hal, path, overrides, for_process=True)
 
 
+def _team_key(args: argparse.Namespace) -> TeamKey | None:
+    """The team key ``--team-key`` names; None with ``--insecure``. A real robot's agent
+    (``Backend.real``) refuses to run with neither."""
+    from coopnav.hal.registry import backend
+
+    if args.team_key is not None and args.insecure:
+        raise ConfigError("give --team-key or --insecure, not both")
+    if args.team_key is None:
+        if backend(args.hal).real and not args.insecure:
+            raise ConfigError(
+                f"--hal {args.hal} drives a real robot: without a team key anyone on its "
+                "Zenoh network can send messages it takes for a teammate's, and steer it. "
+                "Give --team-key FILE (the same file on every robot of the team; make one "
+                f"with: {MAKE_KEY}), or --insecure to run without one"
+            )
+        if not args.insecure:
+            log.warning("no team key: messages are not authenticated (--team-key FILE)")
+        return None
+    try:
+        return TeamKey.from_file(args.team_key)
+    except TeamKeyError as exc:
+        raise ConfigError(f"--team-key {exc}") from None
+
+
 def _bus_config(args: argparse.Namespace, selection: str) -> BusConfig:
     """The bus options; who the robot negotiates with is the controller's choice."""
     fields = ("comm_range_m", "max_neighbours", "stale_after_s", "beacon_period_s")
@@ -145,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     if args.neighbour_selection is not None:
         cfg = cfg.with_negotiation(neighbour_selection=args.neighbour_selection)
     bus_cfg = _bus_config(args, cfg.negotiation.neighbour_selection)
-    key = TeamKey.from_file(args.team_key) if args.team_key else None
+    key = _team_key(args)
     hal_cfg = _backend_config(args)
 
     from coopnav.transport.handshake import new_incarnation

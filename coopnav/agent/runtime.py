@@ -17,6 +17,7 @@ import logging
 import math
 from dataclasses import dataclass
 
+from coopnav.agent.plausible import Plausibility
 from coopnav.core import ControlOutput, Perception, RobotController
 from coopnav.core.types import RangeScan
 from coopnav.hal.base import (
@@ -81,6 +82,11 @@ class Agent:
         self.seq = 0
         self.fault: AgentFault | None = None
         self._checked_scan: RangeScan | None = None
+        self.plausibility = (
+            Plausibility(controller.mounting, controller.cfg)
+            if controller.cfg.negotiation.reject_implausible
+            else None
+        )
 
     def start(self) -> None:
         """Bring the HAL up, give the controller the platform's limits the HAL reports,
@@ -120,10 +126,16 @@ class Agent:
         except HalError as exc:
             raise self._stop_safely("sensor read failed", exc) from exc
         self._checked_scan = frame.scan
+        centre = self._team_centre(frame)
         try:
-            heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, self._team_centre(frame)))
+            heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, centre))
         except Exception as exc:  # a broken link must not leave the robot driving
             raise self._stop_safely("neighbour bus failed", exc) from exc
+        if self.plausibility is not None and heard:
+            kept, refused = self.plausibility.keep(list(heard), centre)
+            if refused:
+                self.bus.stats.dropped["implausible"] += refused
+            heard = tuple(kept)
         try:
             out = self.controller.step(
                 Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),

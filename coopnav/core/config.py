@@ -112,6 +112,12 @@ class NegotiationConfig(ConfigModel):
         description="how far (in hops) the news that a robot is avoiding an obstacle spreads; "
         "within it, robots suspend misalignment correction",
     )
+    reject_implausible: bool = Field(
+        True,
+        description="discard a teammate's message that no robot on this payload could send "
+        "(a position off the payload, an episode longer or generations further ahead than "
+        "any): a forged teammate is bounded even without a team key (coopnav.agent.plausible)",
+    )
 
 
 class CooperativeConfig(ConfigModel):

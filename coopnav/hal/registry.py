@@ -47,6 +47,9 @@ class Backend:
     process_defaults: Mapping[str, Any] = field(default_factory=dict)
     # The package extra that installs its libraries ("mavlink": pip install coopnav[mavlink]).
     extra: str = ""
+    # It drives a real robot: its agent refuses to start without a team key unless told
+    # --insecure (what a forged teammate's message steers is a real vehicle).
+    real: bool = False
 
 
 @dataclass(frozen=True)
@@ -232,6 +235,7 @@ register_backend(
         hal="coopnav.hal.mavlink.mavlink:MavlinkHAL",
         config="coopnav.hal.mavlink.config_mavlink:MavlinkHALConfig",
         opener="coopnav.hal.mavlink.robot:open_robot",
+        real=True,
         options=(
             Option(
                 "--device",

@@ -14,11 +14,16 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import os
+import secrets
 from pathlib import Path
 
 TAG_BYTES = 16
 MIN_KEY_BYTES = 16
 _MAX_PREFIXES = 4096
+MAKE_KEY = (
+    "python -c 'import secrets; print(secrets.token_hex(32))' > team.key && chmod 600 team.key"
+)
 
 
 class TeamKeyError(ValueError):
@@ -41,7 +46,8 @@ class TeamKey:
     def from_file(cls, path: str | Path) -> TeamKey:
         """The key file's contents, stripped of surrounding whitespace (any text or bytes).
 
-        Generate one with ``python -c "import secrets; print(secrets.token_hex(32))" > team.key``.
+        Generate one with ``python -c "import secrets; print(secrets.token_hex(32))" > team.key``
+        (``MAKE_KEY``), or take the one ``coopnav-sim world`` makes for its run.
         """
         p = Path(path)
         try:
@@ -52,6 +58,21 @@ class TeamKey:
             return cls(data)
         except TeamKeyError as exc:
             raise TeamKeyError(f"{p}: {exc}") from None
+
+    @classmethod
+    def make_file(cls, path: str | Path) -> TeamKey:
+        """A new random key (32 bytes, as hex text) written to ``path``, readable by its
+        owner only (a previous file there is replaced)."""
+        p = Path(path)
+        text = secrets.token_hex(32)
+        try:
+            fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as f:
+                os.fchmod(f.fileno(), 0o600)
+                f.write(text + "\n")
+        except OSError as exc:
+            raise TeamKeyError(f"{p}: cannot write team key: {exc.strerror}") from None
+        return cls(text.encode())
 
     def sign(self, key_expr: str, payload: bytes) -> bytes:
         prefix = self._prefixes.get(key_expr)

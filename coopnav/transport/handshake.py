@@ -17,6 +17,11 @@ echoes an earlier incarnation or counter and proves nothing.
 - ``seq`` in the announcement is the sender's last negotiation sequence
   number: messages of the verified incarnation numbered below it are
   replays, even for a receiver that has just started.
+- ``seq`` also bounds what is plausible: a message numbered further beyond the
+  last announced number than the sender could have counted since (at most
+  ``MAX_SEQ_RATE_HZ`` a second, plus ``SEQ_SLACK``, on the receiver's clock) is
+  ``implausible``, so a forger cannot take a teammate's place with a huge number
+  that the teammate's own messages would never pass.
 - ``bye`` in the announcement is a departure: the sender's incarnation is
   forgotten at once. A presence token that disappears is not acted on
   (anyone can declare and undeclare one); a robot that dies without a bye
@@ -29,7 +34,9 @@ process's monotonic clock, to pace its own announcements.
 from __future__ import annotations
 
 import secrets
+import time
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Annotated, Literal
 
 from pydantic import Field
@@ -44,6 +51,10 @@ MAX_ECHOES = 128
 ECHOED_LIVES = 3
 HELLO_PERIOD_S = 0.5  # an announcement at least this often
 HELLO_MIN_GAP_S = 0.005  # and at most this often, when a teammate's challenge changed
+# The fastest a sender's message numbers can grow (a lock-step world ticks as fast as its
+# agents answer), and how far beyond that a number may still be.
+MAX_SEQ_RATE_HZ = 1000.0
+SEQ_SLACK = 1000
 
 
 def new_incarnation() -> int:
@@ -75,7 +86,13 @@ class HelloMessage(Strict):
 class Handshake:
     """One robot's view of which incarnation of each teammate is live (one thread)."""
 
-    def __init__(self, team: str, robot_id: int, incarnation: int) -> None:
+    def __init__(
+        self,
+        team: str,
+        robot_id: int,
+        incarnation: int,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.team = team
         self.robot_id = robot_id
         self.incarnation = incarnation
@@ -85,6 +102,9 @@ class Handshake:
         # (robot, incarnation) -> the highest challenge heard from that life, newest last
         self._heard: OrderedDict[tuple[int, int], int] = OrderedDict()
         self.due = True  # an announcement should go out soon (something changed)
+        self._clock = clock  # this process's own, for the sequence bound only
+        # robot -> (the number its verified start last announced, when it arrived here)
+        self._announced: dict[int, tuple[int, float]] = {}
 
     def hello(self, seq: int, bye: bool = False) -> HelloMessage:
         """This robot's announcement now."""
@@ -132,6 +152,7 @@ class Handshake:
         )
         if proof is None or proof.challenge != self.challenge:
             return None
+        self._announced[rid] = (h.seq, self._clock())
         if known is not None and known[0] == inc:
             return None
         self.verified[rid] = (inc, h.seq)
@@ -159,4 +180,9 @@ class Handshake:
             return "unverified"
         if seq < known[1]:
             return "replayed"
+        said = self._announced.get(robot_id)
+        if said is not None:
+            since = max(0.0, self._clock() - said[1])
+            if seq > said[0] + MAX_SEQ_RATE_HZ * since + SEQ_SLACK:
+                return "implausible"
         return None

@@ -5,9 +5,11 @@ agent, each its own process)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -44,15 +46,52 @@ def add_commands(sub: Any) -> None:
         "--deadline-ms",
         type=float,
         default=500.0,
-        help="lock-step: an agent silent this long for a tick is a failed robot",
+        help="lock-step: an agent that has not answered a tick this long after its frame "
+        "is late (counted in the result's late_ticks)",
+    )
+    world.add_argument(
+        "--late",
+        choices=["wait", "last"],
+        default="wait",
+        help="lock-step: for a late agent the world waits (default: simulated time does not "
+        "pass, a loaded machine runs the same run) or steps with its last command",
+    )
+    world.add_argument(
+        "--gone-after-s",
+        type=float,
+        default=2.0,
+        help="an agent silent this long is gone: its robot is a failed robot until it "
+        "answers again (the result's failed counts those that did not come back)",
     )
     world.add_argument(
         "--join-timeout-s", type=float, default=30.0, help="wait this long for agents at start"
     )
     add_zenoh_options(world)
+    world.add_argument(
+        "--insecure",
+        action="store_true",
+        help="serve without a team key (default: --team-key's, or a key made for this run, "
+        "its file named in the first line of output)",
+    )
     json_option(world)
     world.set_defaults(func=cmd_world)
     _add_hil(sub)
+    _add_flood(sub)
+
+
+def _add_flood(sub: Any) -> None:
+    flood = sub.add_parser(
+        "flood",
+        help="a flooding peer without the team key: what a team must ignore, at a set rate "
+        "(docs/reliability.md)",
+    )
+    flood.add_argument("--team", required=True, help="the team to flood")
+    flood.add_argument("--rate", type=float, default=15000.0, help="payloads a second")
+    flood.add_argument("--kind", choices=["malformed", "well-formed"], default="malformed")
+    flood.add_argument("--seconds", type=float, default=20.0, help="how long (or until SIGTERM)")
+    flood.add_argument("--robots", type=int, default=3, help="robots 0..N-1 get their keys flooded")
+    add_zenoh_options(flood)
+    flood.set_defaults(func=cmd_flood)
 
 
 def _add_hil(sub: Any) -> None:
@@ -87,12 +126,60 @@ def _add_hil(sub: Any) -> None:
         default=0.0,
         help="start each agent this long after the one before (robots that boot apart)",
     )
+    hil.add_argument(
+        "--insecure",
+        action="store_true",
+        help="run the team without a team key (default: one made for the run, handed to the "
+        "world, every bridge and every agent)",
+    )
     json_option(hil)
     hil.set_defaults(func=cmd_hil)
 
 
 def cmd_world(args: argparse.Namespace) -> int:
+    with contextlib.ExitStack() as stack:
+        key = _world_key(args, stack)  # first: agents started by hand wait for its name
+        return _serve_world(args, team_spec(args), key)
+
+
+def _world_key(args: argparse.Namespace, stack: contextlib.ExitStack) -> Any:  # TeamKey | None
+    """The run's team key: ``--team-key``'s, none with ``--insecure``, else a new one in
+    ``--out``/team.key (or a temporary folder removed at the end). Its file is named on
+    stderr before anything else, for agents started by hand."""
     from coopnav.transport.auth import TeamKey, TeamKeyError
+
+    if args.team_key is not None and args.insecure:
+        raise UserError("give --team-key or --insecure, not both")
+    if args.insecure:
+        print(
+            f"world: team {args.team}: no team key (--insecure): anyone on the Zenoh network "
+            "can send this world commands and its agents messages they take for a teammate's",
+            file=sys.stderr,
+            flush=True,
+        )
+        return None
+    try:
+        if args.team_key is not None:
+            path, key = args.team_key, TeamKey.from_file(args.team_key)
+        else:
+            if args.out is not None:
+                args.out.mkdir(parents=True, exist_ok=True)
+                folder = args.out
+            else:
+                folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="coopnav-")))
+            path = folder / "team.key"
+            key = TeamKey.make_file(path)
+    except (TeamKeyError, OSError) as exc:
+        raise UserError(f"--team-key {exc}" if args.team_key else str(exc)) from None
+    print(
+        f"world: team {args.team}: team key {path} (start each agent with --team-key {path})",
+        file=sys.stderr,
+        flush=True,
+    )
+    return key
+
+
+def _serve_world(args: argparse.Namespace, spec: Any, key: Any) -> int:
     from coopnav.transport.zenoh_session import (
         ZenohConfigError,
         close_session,
@@ -100,11 +187,6 @@ def cmd_world(args: argparse.Namespace) -> int:
     )
     from sim_harness.serve.world_server import WorldServer
 
-    spec = team_spec(args)
-    try:
-        key = TeamKey.from_file(args.team_key) if args.team_key else None
-    except TeamKeyError as exc:
-        raise UserError(str(exc)) from None
     try:
         session = session_from_options(args)
     except ZenohConfigError as exc:
@@ -119,13 +201,59 @@ def cmd_world(args: argparse.Namespace) -> int:
             deadline_s=args.deadline_ms / 1000.0,
             join_timeout_s=args.join_timeout_s,
             rate=args.rate,
+            late=args.late,
+            gone_after_s=args.gone_after_s,
         )
+    except ValueError as exc:
+        close_session(session, logging.getLogger("coopnav.world"))
+        raise UserError(str(exc)) from None
+    try:
         distance = spec.arena.distance_to_goal(args.goal)
         result = with_progress(not args.json, distance, lambda p: server.run(args.out, p))
         code = print_result(args, result)  # before the session's close, which may wait
     finally:
         close_session(session, logging.getLogger("coopnav.world"))
     return code
+
+
+def cmd_flood(args: argparse.Namespace) -> int:
+    import threading
+
+    from coopnav.transport.zenoh_session import (
+        ZenohConfigError,
+        close_session,
+        session_from_options,
+    )
+    from sim_harness.serve.flood import FloodSpec, flood
+
+    try:
+        spec = FloodSpec(args.team, args.rate, args.kind, args.seconds, args.robots)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        session = session_from_options(args)
+    except ZenohConfigError as exc:
+        raise UserError(str(exc)) from None
+    stop, finished = threading.Event(), threading.Event()
+    done: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            done.update(flood(session, spec, stop))
+        finally:
+            finished.set()
+
+    threading.Thread(target=work, daemon=True).start()
+    interrupted = False
+    try:
+        finished.wait()
+    except KeyboardInterrupt:
+        interrupted = True
+        stop.set()
+        finished.wait(5.0)
+    print(json.dumps({**done, "interrupted": interrupted}), flush=True)
+    close_session(session, logging.getLogger("coopnav.flood"))
+    return 0
 
 
 def _hil_spec(args: argparse.Namespace, robots: int) -> Any:  # -> HilSpec
@@ -162,6 +290,7 @@ def _hil_spec(args: argparse.Namespace, robots: int) -> Any:  # -> HilSpec
         join_timeout_s=args.join_timeout_s,
         agent_gap_s=args.agent_gap_s,
         profile=args.profile,
+        insecure=args.insecure,
     )
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from coopnav.transport.auth import TeamKey
 from coopnav.transport.zenoh_session import loopback_config_text
 from sim_harness.serve.processes import free_tcp_port, free_udp_port
 
@@ -57,6 +58,7 @@ class HilSpec:
     join_timeout_s: float = 60.0
     agent_gap_s: float = 0.0  # start each agent this long after the one before
     profile: str = "contract"  # the bridges' firmware: "contract" | "ardupilot"
+    insecure: bool = False  # no team key (default: one made for the run, given to all)
 
 
 @dataclass
@@ -91,6 +93,12 @@ class Hil:
         (work / "peer.json5").write_text(loopback_config_text(0, [self.zport]))
         # The agent waits for its bridge, which waits for the world's first frame.
         (work / "mavlink.toml").write_text(f"connect_timeout_s = {spec.join_timeout_s}\n")
+        # One team key for the run, handed to every process on the team's Zenoh keys.
+        if spec.insecure:
+            self.team_key = ["--insecure"]
+        else:
+            TeamKey.make_file(work / "team.key")
+            self.team_key = ["--team-key", str(work / "team.key")]
 
     def _start(self, name: str, argv: list[str]) -> Proc:
         err = self.work / f"{name}.err"
@@ -138,6 +146,7 @@ class Hil:
                 "--json",
                 *s.world_args,
                 *out,
+                *self.team_key,
             ],
         )
         for k, (bridge_dev, agent_dev) in enumerate(self._links()):
@@ -162,6 +171,7 @@ class Hil:
                     "--profile",
                     s.profile,
                     *key,
+                    *([] if s.insecure else self.team_key),
                     *tlog,
                 ],
             )
@@ -186,6 +196,7 @@ class Hil:
                     "--zenoh-config",
                     str(w / "peer.json5"),
                     *key,
+                    *self.team_key,
                     *agent_tlog,
                     *s.agent_args,
                 ],

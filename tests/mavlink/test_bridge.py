@@ -43,6 +43,7 @@ def test_killing_the_agent_stops_the_robot_within_the_deadman(tmp_path):
             str(_mounted(tmp_path)),
             "--zenoh-config",
             str(_no_zenoh_peers(tmp_path)),
+            "--insecure",  # a robot of its own: no teammate to forge
         ],
         stdout=subprocess.DEVNULL,
         stderr=open(tmp_path / "agent.err", "w"),  # noqa: SIM115

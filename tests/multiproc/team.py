@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -93,7 +95,11 @@ class Team:
         self.procs.append(p)
         return p
 
-    def world(self, *extra: str, robots: int = 3) -> subprocess.Popen[str]:
+    def world(self, *extra: str, robots: int = 3, own_key: bool = False) -> subprocess.Popen[str]:
+        """The world server; without ``--team-key`` in ``extra`` it runs ``--insecure``,
+        or with ``own_key`` makes its own key (read it with ``world_key``)."""
+        if "--team-key" not in extra and not own_key:
+            extra = (*extra, "--insecure")
         return self._start(
             [
                 str(BIN / "coopnav-sim"),
@@ -111,6 +117,19 @@ class Team:
             ],
             "world.err",
         )
+
+    def world_key(self, timeout_s: float = 30.0) -> Path:
+        """The key file the world named in its first line of output."""
+        err = self.dir / "world.err"
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            lines = err.read_text().splitlines() if err.exists() else []
+            if lines:
+                m = re.search(r"--team-key (\S+)\)$", lines[0])
+                assert m, f"the world's first line names no key file: {lines[0]!r}"
+                return Path(m.group(1))
+            time.sleep(0.05)
+        raise AssertionError(f"the world printed nothing in {timeout_s} s")
 
     def agent(self, robot: int, *extra: str, hal: str = "sim") -> subprocess.Popen[str]:
         conf = [] if "--zenoh-config" in extra else ["--zenoh-config", str(self.peer_conf)]

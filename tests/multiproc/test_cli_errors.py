@@ -101,9 +101,32 @@ def test_agent_footprint_clearance_without_payload_width_is_a_user_error(
     ],
 )
 def test_agent_mavlink_option_errors(argv, message, capsys) -> None:
-    assert agent_main(argv) == 2
+    assert agent_main([*argv, "--insecure"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and "Traceback" not in err
+
+
+def test_a_real_robots_agent_refuses_to_start_without_a_team_key(tmp_path: Path, capsys) -> None:
+    argv = ["--hal", "mavlink", "--team", "t", "--robot", "0", "--device", "/dev/ttyNOPE5"]
+    assert agent_main(argv) == 2
+    err = capsys.readouterr().err
+    # Why, how to make a key, and how to do without one; before the link is tried.
+    assert "drives a real robot" in err and "secrets.token_hex(32)" in err, err
+    assert "--insecure" in err and "ttyNOPE5" not in err, err
+    # --insecure: it goes on to open the link (here: a port that is not there).
+    assert agent_main([*argv, "--insecure"]) == 2
+    assert "serial port /dev/ttyNOPE5: no such port" in capsys.readouterr().err
+    # A key file that is not one, and both at once, are refused too.
+    short = tmp_path / "short.key"
+    short.write_text("abc")
+    assert agent_main([*argv, "--team-key", str(short)]) == 2
+    assert "a team key needs at least 16 bytes" in capsys.readouterr().err
+    assert agent_main([*argv, "--team-key", str(short), "--insecure"]) == 2
+    assert "not both" in capsys.readouterr().err
+    # A simulated robot may run without one (a warning).
+    sim = ["--hal", "fake", "--team", "t", "--robot", "0", "--baud", "9600"]
+    assert agent_main(sim) == 2  # a later error: the key was not what stopped it
+    assert "real robot" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

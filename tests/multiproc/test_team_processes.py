@@ -59,14 +59,23 @@ def unexpected_drops(status: dict) -> dict[str, int]:
 
 
 def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
+    """The default setup: the world makes a team key for its run and names its file
+    first; agents started by hand take it from there."""
     arena = short_arena(team.dir / "arena.json")
-    world = team.world("--arena", str(arena), "--lockstep")
-    agents = [team.agent(k) for k in range(3)]
+    world = team.world("--arena", str(arena), "--lockstep", own_key=True)
+    key = team.world_key()
+    assert key == team.dir / "out" / "team.key" and key.stat().st_mode & 0o077 == 0
+    # An agent without it gets no frame it can read, and says so.
+    keyless = team.agent(0, "--connect-timeout-s", "3")
+    code, status = last_json(keyless, 30)
+    assert code == 1 and "has none (--team-key FILE" in status["stopped"], status
+    agents = [team.agent(k, "--team-key", str(key)) for k in range(3)]
     code, result = last_json(world, RUN_TIMEOUT_S)
     assert code == 0 and result["reached"], result
     assert result["mode"] == "lockstep"
+    assert result["server_dropped"].get("unauthenticated", 0) > 0  # the keyless agent's
     assert result["collisions"]["major"] == 0
-    assert result["faults"] == []
+    assert result["faults"] == [] and result["failed"] == 0 and result["late_ticks"] == {}
     statuses = _check_agents_ended(agents)
     # Every robot negotiated with both others over Zenoh, and nothing was dropped.
     for s in statuses:
@@ -146,12 +155,13 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     t_left = float(left[0].split("s ")[0][2:])
     t_back = float(back[1].split("s ")[0][2:])
     assert t_back > t_left
-    # A robot whose agent died is a failed robot of the run, though it came back.
-    assert result["failed"] == 1 and result["failed_ids"] == [1], result["events"]
+    # A robot whose agent died was a failed robot for a while; it came back, so the
+    # run counts it recovered, not failed.
+    assert result["failed"] == 0 and result["recovered_ids"] == [1], result["events"]
     assert result["failed_at_start_ids"] == []
     rec = load_record(team.dir / "out" / "record.mcap")
     # The robot failed and revived in the record as in the world: the replay follows.
-    assert replay(rec).max_deviation_m == 0.0
+    assert replay(rec).max_deviation_m == 0.0, (result["events"], result["late_ticks"])
     stale_s = 0.5
     used = [
         (n["t_s"], h)
@@ -179,6 +189,35 @@ def test_killed_agent_is_dropped_and_a_restarted_one_rejoins(team: Team) -> None
     for a in (agents[0], agents[2], again):
         code, status = last_json(a, 30)
         assert code == 0, status
+
+
+@pytest.mark.parametrize("late", ["wait", "last"])
+def test_a_late_agent_under_load_is_not_a_failed_robot(team: Team, late: str) -> None:
+    """Two processes keep both cores busy for the whole run and robot 1's agent is
+    paused for 1.2 s (more than twice the 0.5 s deadline, less than the 2 s gone grace):
+    the world counts its late ticks, waits for it (or steps with its last command), and
+    counts no failed robot."""
+    arena = short_arena(team.dir / "arena.json")
+    world = team.world("--arena", str(arena), "--lockstep", "--late", late)
+    agents = [team.agent(k) for k in range(3)]
+    burn = [
+        team._start([sys.executable, "-c", "while True: pass"], f"burn{k}.err") for k in range(2)
+    ]
+    try:
+        team.wait_sim_time(3.0, RUN_TIMEOUT_S)
+        agents[1].send_signal(signal.SIGSTOP)
+        time.sleep(1.2)
+        agents[1].send_signal(signal.SIGCONT)
+        code, result = last_json(world, RUN_TIMEOUT_S)
+    finally:
+        for b in burn:
+            b.kill()
+    assert code == 0 and result["reached"], result
+    assert result["failed"] == 0 and result["failed_ids"] == [], result["events"]
+    assert result["recovered_ids"] == [] and result["faults"] == [], result["events"]
+    assert result["late_ticks"].get("1", 0) >= 1, result["late_ticks"]
+    assert result["collisions"]["major"] == 0
+    _check_agents_ended(agents)
 
 
 def _intruder(team: Team, seconds: float, forge: bool):

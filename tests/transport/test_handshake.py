@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from coopnav.transport.handshake import ECHOED_LIVES, Handshake, HelloMessage
+from coopnav.transport.handshake import (
+    ECHOED_LIVES,
+    MAX_SEQ_RATE_HZ,
+    SEQ_SLACK,
+    Handshake,
+    HelloMessage,
+)
 from coopnav.transport.world_messages import decode_world, encode_world
 
 
@@ -77,3 +83,21 @@ def test_other_teams_and_own_announcements_are_ignored() -> None:
     assert b.on_hello(HelloMessage(team="u", robot_id=0, incarnation=1, challenge=0, seq=0)) is None
     assert b.on_hello(b.hello(0)) is None
     assert b.hello(0).echo == []
+
+
+def test_a_number_further_ahead_than_the_sender_could_count_is_implausible() -> None:
+    now = [100.0]
+    a = Handshake("t", 0, 5)
+    b = Handshake("t", 1, 6, clock=lambda: now[0])
+    exchange(a, b, seq_a=50)
+    # Numbers the sender may have reached since it announced 50: taken.
+    assert b.admit(0, 5, 51) is None and b.admit(0, 5, 50 + SEQ_SLACK) is None
+    # A forger's huge number (it would shut the live sender's messages out as older).
+    assert b.admit(0, 5, 2**40) == "implausible"
+    assert b.admit(0, 5, 51 + SEQ_SLACK) == "implausible"
+    # Time on the receiver's own clock widens the bound; a new announcement moves it.
+    now[0] += 2.0
+    assert b.admit(0, 5, 50 + SEQ_SLACK + int(MAX_SEQ_RATE_HZ)) is None
+    assert b.admit(0, 5, 10**6) == "implausible"
+    exchange(a, b, seq_a=10**6)
+    assert b.admit(0, 5, 10**6 + 1) is None
