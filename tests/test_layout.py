@@ -93,7 +93,8 @@ ALLOWED = {
     "world": set(),
     "episode": {"world"},
     "serve": {"episode", "world"},
-    "experiments": {"episode", "world"},
+    # The faults bench's flood conditions run a team of processes (serve.process_team).
+    "experiments": {"serve", "episode", "world"},
     "cli": {"experiments", "serve", "episode", "world"},
 }
 

@@ -56,6 +56,18 @@ class TickRecord:
     message: Envelope
 
 
+def _nearest(position_m: tuple[float, float] | None, heard: tuple[Envelope, ...]) -> float | None:
+    """How far the nearest teammate heard is, from the positions in their messages."""
+    if position_m is None:
+        return None
+    ds = [
+        math.hypot(m.position_m[0] - position_m[0], m.position_m[1] - position_m[1])
+        for m in heard
+        if m.position_m is not None
+    ]
+    return min(ds) if ds else None
+
+
 class Agent:
     def __init__(
         self,
@@ -142,6 +154,7 @@ class Agent:
                 [m.state for m in heard],
                 frame.stamp_s,
                 self.bus.teammates_heard(),
+                _nearest(frame.position_m, heard),
             )
         except Exception as exc:  # a controller bug must not leave the robot driving
             raise self._stop_safely("controller failed", exc) from exc

@@ -47,6 +47,25 @@ class SensingConfig(ConfigModel):
         "the robot turned or moved is a stuck sensor: the robot then ignores it and follows "
         "its neighbours instead of proposing a heading of its own (0: never)",
     )
+    blind_speed_factor: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="while a robot's range sensor is stuck (range_stuck_after_s) and no "
+        "teammate covers it (none within blind_cover_m), every robot of the team drives at "
+        "this fraction of its force: 0 stops the team until the sensor sees again, for no "
+        "working sensor sees that robot's side of the path. While any robot is blind, "
+        "every robot judges obstacles by the team's footprint (as with a silent teammate), "
+        "so the others' scans cover the blind side",
+    )
+    blind_cover_m: float = Field(
+        0.75,
+        ge=0.0,
+        description="a blind robot is covered by a teammate heard within this distance",
+    )
+    blind_horizon_hops: int = Field(
+        64, ge=0, le=64, description="how far (in hops) the news of a blind robot spreads"
+    )
 
     @model_validator(mode="after")
     def _safe_inside_max(self) -> SensingConfig:

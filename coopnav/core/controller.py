@@ -35,6 +35,7 @@ from coopnav.core.motion import MotionController
 from coopnav.core.types import (
     ActuatorLimits,
     ControlOutput,
+    DriveCommand,
     MotionState,
     Mounting,
     NeighbourState,
@@ -232,6 +233,55 @@ class RobotController:
                 now_s - stalls[0],
             )
 
+    def _sense(
+        self, perception: Perception, team_yaw: float, tolerant: bool, now_s: float
+    ) -> tuple[float | None, ObstacleEstimate | None, ObstacleEstimate | None]:
+        """(1) The goal's bearing (remembered or located while out of sight) and (2) the
+        nearest obstacle, as seen and as judged (``_obstacle``). A robot blind to
+        obstacles must not lead the team: it proposes nothing (not even the goal) and
+        takes the heading its neighbours negotiate."""
+        goal = self.goal.bearing(
+            goal_bearing(perception.light, perception.yaw_rad), perception.position_m, now_s
+        )
+        seen, obstacle = self._obstacle(perception, team_yaw, tolerant, now_s)
+        return (None if self.range_stuck else goal), seen, obstacle
+
+    def _restrained(self, command: DriveCommand, halted: bool) -> DriveCommand:
+        """The command as this robot may drive it: not at all once it gave up; at
+        ``sensing.blind_speed_factor`` of its force while an uncovered robot is blind."""
+        if self.gave_up:
+            return dataclasses.replace(command, steering_rad=0.0, drive_force_n=0.0)
+        factor = self.cfg.sensing.blind_speed_factor
+        if halted and factor < 1.0:
+            return dataclasses.replace(command, drive_force_n=command.drive_force_n * factor)
+        return command
+
+    def _blind_news(
+        self, heard: Sequence[NeighbourState], nearest_teammate_m: float | None
+    ) -> tuple[int | None, int | None]:
+        """Hops to the nearest robot whose range sensor is stuck (``blind``), and to the
+        nearest such robot that no teammate covers (``halt``): 0 is this robot, None
+        none known within ``sensing.blind_horizon_hops`` (distance-vector counts, like
+        the avoidance news: stale counts grow until they expire). A blind robot is
+        covered when a teammate it hears is within ``sensing.blind_cover_m`` of it (that
+        teammate's scan sees nearly what its own would)."""
+        horizon = self.cfg.sensing.blind_horizon_hops
+
+        def spread(own: bool, hops: list[int]) -> int | None:
+            if own:
+                return 0
+            h = min(hops) + 1 if hops else None
+            return h if h is not None and h <= horizon else None
+
+        stuck = self.range_stuck
+        cover = self.cfg.sensing.blind_cover_m
+        covered = nearest_teammate_m is not None and nearest_teammate_m <= cover
+        blind = spread(stuck, [n.blind_hops for n in heard if n.blind_hops is not None])
+        halt = spread(
+            stuck and not covered, [n.halt_hops for n in heard if n.halt_hops is not None]
+        )
+        return blind, halt
+
     def _watch_range(self, perception: Perception, now_s: float) -> None:
         """A range sensor whose readings stay the same while the robot turns or moves is
         stuck (``sensing.range_stuck_after_s``): its scan no longer says where obstacles
@@ -318,32 +368,29 @@ class RobotController:
         neighbours: Sequence[NeighbourState],
         now_s: float,
         teammates_heard: int | None = None,
+        nearest_teammate_m: float | None = None,
     ) -> ControlOutput:
         """One control step. ``teammates_heard``: how many other robots of the team this
-        robot hears at all (its bus knows; used by ``failure_tolerant_when``)."""
+        robot hears at all (its bus knows; used by ``failure_tolerant_when``);
+        ``nearest_teammate_m``: how far the nearest teammate heard is (from the positions
+        in their messages; used by the blind watch, ``sensing.blind_cover_m``)."""
         if self.motion is None:
             raise NotConfiguredError(
                 f"robot {self.robot_id}: configure(limits) the controller with its "
                 "platform's limits before step()"
             )
         cfg = self.cfg
-        tolerant = self._tolerant(teammates_heard)
+        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
+        blind, _ = self._blind_news(heard, nearest_teammate_m)
+        # A blind teammate's side is seen only by the others: judge by the footprint.
+        tolerant = self._tolerant(teammates_heard) or blind is not None
         team_yaw = self.team_yaw(perception.yaw_rad)
-        # (1) goal bearing (remembered or located while out of sight), (2) nearest obstacle.
-        goal = self.goal.bearing(
-            goal_bearing(perception.light, perception.yaw_rad), perception.position_m, now_s
-        )
-        seen, obstacle = self._obstacle(perception, team_yaw, tolerant, now_s)
-        if self.range_stuck:
-            # Blind to obstacles: it must not lead the team, so it proposes nothing (not
-            # even the goal) and takes the heading its neighbours negotiate.
-            goal = None
+        goal, seen, obstacle = self._sense(perception, team_yaw, tolerant, now_s)
         if self.theta_social_rad is None:
             self.theta_social_rad = team_yaw
         # Backtracking (Fig. 4 steps 16-23, Fig. 6 steps 1-5): join the best-ranked
         # episode heard (its stall watch starts over: the robot is about to move), then
         # this robot's own reasons to start one.
-        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s):
             self.stall.reset()
         self._own_backtrack(seen, obstacle, perception, team_yaw, now_s, tolerant)
@@ -358,6 +405,8 @@ class RobotController:
             theta = blend(theta, theta_new, cfg.cooperative.alpha * weight)
         # (19) social mediation with the neighbours.
         state = MotionState.BACKTRACK if backtracking else MotionState.FORWARD
+        # This tick's blind watch may have changed (its own sensor): the news it sends.
+        blind_now, halt_now = self._blind_news(heard, nearest_teammate_m)
         me = NeighbourState(
             robot_id=self.robot_id,
             theta_social_rad=theta,
@@ -369,6 +418,8 @@ class RobotController:
             episode_origin=episodes.origin,
             informed=obstacle is not None or goal is not None,
             avoid_hops=hops,
+            blind_hops=blind_now,
+            halt_hops=halt_now,
         )
         result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
         self.theta_social_rad = result.theta_social_rad
@@ -377,8 +428,7 @@ class RobotController:
         command, error = self.motion.command(
             result.theta_social_rad, team_yaw, self.mounting.placement, state, episodes.direction
         )
-        if self.gave_up:
-            command = dataclasses.replace(command, steering_rad=0.0, drive_force_n=0.0)
+        command = self._restrained(command, halt_now is not None)
         message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
         self._last_message = message
         return ControlOutput(

@@ -141,6 +141,12 @@ class NeighbourState:
     episode_origin: RobotId | None = None
     informed: bool = False
     avoid_hops: Annotated[int, Field(ge=0, le=64)] | None = None
+    # Hops to the nearest robot whose range sensor is stuck or blind, and to the nearest
+    # such robot no teammate covers (0 = me; None: none known within the horizon; absent
+    # on the wire). The team judges obstacles by its footprint while one is blind, and
+    # stops (sensing.blind_speed_factor) while one is blind and uncovered.
+    blind_hops: Annotated[int, Field(ge=0, le=64)] | None = None
+    halt_hops: Annotated[int, Field(ge=0, le=64)] | None = None
 
 
 @dataclass(frozen=True, slots=True)

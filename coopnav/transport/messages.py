@@ -93,6 +93,10 @@ class Envelope:
         parts.append(f',"informed":{"true" if st.informed else "false"}')
         if st.avoid_hops is not None:
             parts.append(f',"avoid_hops":{st.avoid_hops}')
+        if st.blind_hops is not None:
+            parts.append(f',"blind_hops":{st.blind_hops}')
+        if st.halt_hops is not None:
+            parts.append(f',"halt_hops":{st.halt_hops}')
         if self.position_m is None:
             parts.append("}}}")
         else:

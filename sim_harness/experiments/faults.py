@@ -8,8 +8,15 @@ success protocol.
 - **Sensor faults** of robot 0 (``coopnav.hal.faults``): half the range beams return
   nothing, half read NaN, a third of the scans read all infinite, a range sensor that
   sticks after 2 s, light bearing noise of 45° with 30 % of readings lost.
+  The stuck sensor also on robot 0 of six, whom a teammate covers.
 - **Failed robots**, 0 up to all but one, for teams of 3, 6 and 9 on the wide arena of
   the robustness bench.
+- **A flooding peer** (``coopnav-sim flood``) at 15,000 and 50,000 payloads a second,
+  malformed and well-formed, against the team as processes (a lock-step world server
+  and three agents over Zenoh on loopback), with the team key the world makes and
+  without one: one run each on arena ``seed*100+1``, goal 0 (``--quick``: 15,000
+  malformed, no key, on the quick arena). Its rows carry the flood's figures
+  (deadline misses, the agents' control-loop period, drops by reason).
 
 The runs of the first three groups are the success protocol's random arenas
 ``seed*100+1..3``, goals 0 and 1, one run each (``--quick``: one quick arena, goal 0);
@@ -46,6 +53,7 @@ class Condition:
     sensor: str = ""
     robots: int = 3
     fail: int = 0
+    flood: str = ""  # "RATE:KIND:keyed|unkeyed": a flooding peer against processes
 
 
 SENSOR_LABELS = {
@@ -56,6 +64,14 @@ SENSOR_LABELS = {
     "light": "robot 0: light bearing noise 45°, 30% of readings lost",
 }
 TEAMS = (3, 6, 9)
+STUCK_6_LABEL = "6 robots, robot 0: range sensor stuck after 2 s (a teammate beside it)"
+# Flooding peers (sim_harness.serve.flood), each against the team as processes.
+FLOODS = [
+    (rate, kind, keying)
+    for keying in ("unkeyed", "keyed")
+    for rate in (15000, 50000)
+    for kind in ("malformed", "well-formed")
+]
 
 
 def conditions(quick: bool = False) -> list[Condition]:
@@ -72,6 +88,19 @@ def conditions(quick: bool = False) -> list[Condition]:
         out.append(Condition(name, "latency", label, latency_ticks=ticks, jitter_ticks=jitter))
     for s in ("stuck", "nan") if quick else tuple(SENSOR_FAULTS):
         out.append(Condition(f"sensor-{s}", "sensor", SENSOR_LABELS[s], sensor=s))
+    # A blind robot that a teammate covers (robot 0 of six, at a front corner beside
+    # robot 1), where the team of three's front robot is covered by none.
+    if not quick:
+        out.append(Condition("sensor-stuck-6", "sensor", STUCK_6_LABEL, sensor="stuck", robots=6))
+    for rate, kind, keying in FLOODS[:1] if quick else FLOODS:
+        out.append(
+            Condition(
+                f"flood-{rate}-{kind}-{keying}",
+                "flood",
+                f"flood {rate}/s, {kind}, {'team key' if keying == 'keyed' else 'no key'}",
+                flood=f"{rate}:{kind}:{keying}",
+            )
+        )
     for n in (3,) if quick else TEAMS:
         for f in range(n):
             out.append(
@@ -100,7 +129,11 @@ def select(conds: list[Condition], names: str | None) -> list[Condition]:
 def plan(conds: list[Condition], seed: int, quick: bool) -> list[Job]:
     jobs = []
     for c in conds:
-        if c.group == "failed":
+        if c.group == "flood":  # one run: processes on loopback, not a batch run
+            where = [f"quick:{seed * 100 + 1}" if quick else f"random:{seed * 100 + 1}"]
+            goals = [0]
+            seeds = [seed * 1000]
+        elif c.group == "failed":
             where = ["quick-wide" if quick else "scalability"]
             goals = [0]
             seeds = [seed * 1000 + r for r in range(1 if quick else 2)]
@@ -126,6 +159,7 @@ def plan(conds: list[Condition], seed: int, quick: bool) -> list[Job]:
                 jitter_ticks=c.jitter_ticks,
                 sensor=c.sensor,
                 condition=c.name,
+                flood=c.flood,
             )
             for a in where
             for g in goals
@@ -178,6 +212,18 @@ def summarise(conds: Iterable[Condition], rows: list[dict[str, Any]]) -> dict[st
         }
     if teams:
         out["failed_robots"] = teams
+    floods = {n: s for n, s in cs.items() if s["group"] == "flood"}
+    for r in rows:
+        name = r["job"]["condition"]
+        if name in floods and "flood" in r["result"]:
+            f = r["result"]["flood"]
+            floods[name].update(
+                late_ticks=f["late_ticks"],
+                loop_p99_ms=f["loop_p99_ms"],
+                loop_max_ms=f["loop_max_ms"],
+                dropped=f["dropped"],
+                flood_rate_hz=(f["flood"] or {}).get("rate_hz"),
+            )
     sensor = [s for s in cs.values() if s["group"] == "sensor"]
     if sensor:
         out["sensor_collisions_major"] = sum(s["collisions_major"] for s in sensor)
@@ -203,6 +249,19 @@ def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0) -> str:
             f"{fmt(s['completion_time_mean_s'])} |"
         )
     lines.append("")
+    floods = [s for s in summary["conditions"].values() if s["group"] == "flood" and s["runs"]]
+    if floods:
+        lines += [
+            "| flood | sent (/s) | late ticks | loop p99 (ms) | loop max (ms) | dropped |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for s in floods:
+            drops = ", ".join(f"{k} {v}" for k, v in (s.get("dropped") or {}).items())
+            lines.append(
+                f"| {s['label']} | {fmt(s.get('flood_rate_hz'))} | {s.get('late_ticks')} | "
+                f"{fmt(s.get('loop_p99_ms'))} | {fmt(s.get('loop_max_ms'))} | {drops} |"
+            )
+        lines.append("")
     for n, t in summary.get("failed_robots", {}).items():
         lines.append(
             f"- team of {n}: every run finished with up to {fmt(t['all_finished_up_to_failed'])} "

@@ -48,6 +48,9 @@ class Job:
     jitter_ticks: int = 0
     sensor: str = ""
     condition: str = ""
+    # A flooding peer against a team of processes (``bench faults``' flood conditions):
+    # "RATE:KIND:keyed" or "RATE:KIND:unkeyed" ("" = an in-process batch run).
+    flood: str = ""
     # Configuration fields replaced for this run (``coopnav-sim sweep`` and ``tune``): a
     # JSON object of dotted field names and values, keys sorted ("" = none).
     overrides: str = ""
@@ -154,6 +157,11 @@ def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
         cfg = with_overrides(cfg, json.loads(job.overrides), source=f"run {job.key}")
     arena = arena_for(job.arena)
     row: dict[str, Any] = {"key": job.key, "job": asdict(job)}
+    if job.flood:
+        from sim_harness.experiments.flooded import run_flooded
+
+        row["result"] = run_flooded(job, arena)
+        return row
     faults = {}
     if job.sensor:
         from coopnav.hal.faults import SensorFaults

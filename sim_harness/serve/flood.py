@@ -12,10 +12,12 @@ It publishes on every key a team uses (each robot's ``state``, ``beacon``,
   robot's key;
 - ``well-formed``: messages that decode, in the canonical encoding, with what
   a peer reading the network learns (each robot's live incarnation, the run
-  id, each agent's incarnation; ``learn``) where it has learnt it, random
+  id, each agent's incarnation; ``Learned``) where it has learnt it, random
   values where not: negotiation messages numbered below the sender's
-  announced sequence number, commands and reports for a tick not served yet,
-  frames for a tick far ahead, announcements and joins of unknown starts.
+  announced sequence number, commands for a tick not served yet, frames for a
+  tick far ahead, announcements and joins of unknown starts, another run's end.
+  (The live run's end would be taken by a team without a key: one such message
+  ends the run, a forgery a key prevents, not a cost a flood imposes.)
 
 The flood's own count and rate go to stdout as JSON when it stops (after
 ``seconds``, or SIGTERM/Ctrl-C).
@@ -125,7 +127,9 @@ def well_formed(team: str, robots: int, learned: Learned) -> list[tuple[str, byt
                 ),
             ),
         ]  # fmt: skip
-    end = {"v": PROTOCOL_VERSION, "team": team, "run": run, "reason": "stopped"}
+    # Another run's end: the live run's would be taken by a keyless team (that is a
+    # forgery, not a flood: docs/reliability.md).
+    end = {"v": PROTOCOL_VERSION, "team": team, "run": secrets.token_hex(8), "reason": "stopped"}
     out.append((keys.world_end_key(team), _json(end)))
     return out
 

@@ -71,3 +71,50 @@ def test_the_watch_can_be_turned_off() -> None:
     r = controller(cfg)
     run(r, [scan(1.0)] * 120, [0.002 * k for k in range(120)])
     assert not r.range_stuck
+
+
+def _blind(r: RobotController, nearest_m: float | None):
+    """Make ``r``'s sensor stuck while it turns, with its nearest teammate ``nearest_m``
+    away; its last output."""
+    frozen = scan(1.0)
+    out = None
+    for k in range(120):
+        out = r.step(
+            Perception(0.002 * k, frozen, LightReading(0.5)), [], k / 60, None, nearest_m
+        )
+    assert r.range_stuck and out is not None
+    return out
+
+
+def test_a_blind_robot_no_teammate_covers_stops_the_team() -> None:
+    out = _blind(controller(), None)
+    assert out.message.blind_hops == 0 and out.message.halt_hops == 0
+    assert out.command.drive_force_n == 0.0  # sensing.blind_speed_factor = 0: it stops
+    # A teammate that hears it stops too, and passes the news on.
+    mate = RobotController(1, Mounting(-0.5, 0.0, 0.5), ControllerConfig(), 0.0, LIMITS)
+    heard = mate.step(Perception(0.0, scan(5.0), LightReading(0.5)), [out.message], 0.0)
+    assert heard.command.drive_force_n == 0.0
+    assert heard.message.halt_hops == 1 and heard.message.blind_hops == 1
+    # Once the sensor sees again (its readings change) the news stops; counts that
+    # linger expire past the horizon.
+    r = controller()
+    _blind(r, None)
+    again = r.step(Perception(0.3, scan(0.9), LightReading(0.5)), [], 2.1, None, None)
+    assert not r.range_stuck and again.message.halt_hops is None
+
+
+def test_a_blind_robot_a_teammate_covers_does_not_stop_the_team() -> None:
+    out = _blind(controller(), 0.6)  # a teammate 0.6 m away (sensing.blind_cover_m 0.75)
+    assert out.message.blind_hops == 0 and out.message.halt_hops is None
+    assert out.command.drive_force_n > 0.0
+    # Its teammates judge obstacles by the team's footprint meanwhile, as with a silent
+    # teammate: one beside another part of the team counts by its distance from it.
+    mount = Mounting(-0.5, 0.0, 0.5, half_width_m=0.3)
+    mate = RobotController(1, mount, ControllerConfig(), 0.0, LIMITS)
+    ahead = scan(1.1)  # 1.1 m ahead of the trailing robot: 0.1 m ahead of the payload
+    step = mate.step(Perception(0.0, ahead, LightReading(0.5)), [out.message], 0.0)
+    assert step.obstacle is not None and step.obstacle.too_close
+    assert step.command.drive_force_n != 0.0  # it drives on (backing off), not stopped
+    alone = RobotController(1, mount, ControllerConfig(team_size=3), 0.0, LIMITS)
+    calm = alone.step(Perception(0.0, ahead, LightReading(0.5)), [], 0.0, 2)
+    assert calm.obstacle is not None and not calm.obstacle.too_close

@@ -421,3 +421,36 @@ def test_a_flooding_peer_does_not_take_the_agents_control_rate(team: Team) -> No
             assert rss1[k] - rss0[k] < 20.0, (rss0, rss1)
     finally:
         hub.close()
+
+
+@pytest.mark.parametrize("keyed", [True, False], ids=["team-key", "no-key"])
+def test_a_flooding_peer_costs_the_team_of_processes_nothing(tmp_path: Path, keyed: bool) -> None:
+    """``coopnav-sim flood`` sends 15,000 well-formed payloads a second on every key of
+    the team (with what it reads from the keyless team's traffic) for the whole run,
+    against the lock-step world and three agent processes: the team arrives, no robot
+    fails, and every payload is dropped before it could count (unauthenticated with a
+    key; without one by the cheap checks, the decoder and the freshness rules)."""
+    from sim_harness.serve.flood import FloodSpec
+    from sim_harness.serve.process_team import ProcessTeam, run_process_team, summary
+
+    arena = short_arena(tmp_path / "arena.json")
+    flood = FloodSpec("flooded", 15000.0, "well-formed", 3600.0)
+    result = run_process_team(
+        ProcessTeam(tmp_path / "team", ["--arena", str(arena)], keyed=keyed, flood=flood)
+    )
+    s = summary(result)
+    assert s["reached"] and s["collisions_major"] == 0 and s["failed"] == 0, s
+    assert all("ended the run (reached)" in a for a in s["agents_stopped"]), s
+    assert s["flood"]["sent"] > 50_000, s["flood"]
+    dropped = s["dropped"]
+    if keyed:
+        assert dropped.get("unauthenticated", 0) > 50_000, dropped
+    else:
+        # It read the team's incarnations and run: its messages pass the first checks
+        # and are refused by what they claim.
+        assert s["flood"]["learned_incarnations"] == 3 and s["flood"]["learned_run"], s
+        for reason in ("unverified", "replayed", "implausible", "wrong_run", "not_addressed"):
+            assert dropped.get(reason, 0) > 0, (reason, dropped)
+    # Nothing of the flood was taken for a teammate's message (a forged one taken would
+    # put the real sender's next ones out of order).
+    assert dropped.get("out_of_order", 0) <= 10, dropped

@@ -73,6 +73,9 @@ def test_the_summary_finds_where_a_team_can_no_longer_finish() -> None:
     assert s["unfinished_with_major_collision"] == 1
 
 
+FLOOD = "flood-15000-malformed-unkeyed"
+
+
 def test_bench_faults_writes_its_table_plot_and_json(tmp_path: Path) -> None:
     out = tmp_path / "faults"
     p = sim_cli(
@@ -80,25 +83,40 @@ def test_bench_faults_writes_its_table_plot_and_json(tmp_path: Path) -> None:
         "faults",
         "--quick",
         "--conditions",
-        "loss-50,sensor-nan",
+        f"loss-50,sensor-nan,sensor-stuck,{FLOOD}",
         "--jobs",
         "2",
         "--out",
         str(out),
         "--json",
-        timeout=600,
+        timeout=900,
     )
     assert p.returncode == 0, p.stderr[-3000:]
     summary = json.loads(p.stdout.splitlines()[-1])
-    assert set(summary["conditions"]) == {"loss-50", "sensor-nan"}
-    assert summary["runs"] == 2 and "loss_50_completed_rate" in summary
+    assert set(summary["conditions"]) == {"loss-50", "sensor-nan", "sensor-stuck", FLOOD}
+    assert summary["runs"] == 4 and "loss_50_completed_rate" in summary
     rows = [json.loads(ln) for ln in (out / "runs.jsonl").read_text().splitlines()]
     assert {r["job"]["condition"]: r["job"]["loss"] for r in rows} == {
         "loss-50": 0.5,
         "sensor-nan": 0.0,
+        "sensor-stuck": 0.0,
+        FLOOD: 0.0,
     }
+    # The front robot's stuck sensor: no teammate covers it, so the team stops rather
+    # than drive where no working sensor sees (docs/reliability.md).
+    assert summary["conditions"]["sensor-stuck"]["collisions_major"] == 0
+    # A real flooding process against the team as processes, without a key: the flood
+    # is dropped and counted, and costs no robot.
+    flood = summary["conditions"][FLOOD]
+    assert flood["completed_rate"] == 1.0 and flood["collisions_major"] == 0, flood
+    (row,) = [r for r in rows if r["job"]["condition"] == FLOOD]
+    f = row["result"]["flood"]
+    assert f["failed"] == 0 and f["flood"]["sent"] > 100_000, f
+    assert {"malformed", "wrong_version", "foreign_team", "oversized"} <= set(f["dropped"]), f
+    assert "agents_stopped" in f and all("ended the run" in a for a in f["agents_stopped"]), f
     table = (out / "summary.md").read_text()
     assert "message loss 50%" in table and "half the range beams read NaN" in table
+    assert "flood 15000/s, malformed, no key" in table
     assert (out / "faults.png").stat().st_size > 10_000
     # Bad input: a clear message, exit 2.
     bad = sim_cli("bench", "faults", "--conditions", "loss-7", timeout=120)
