@@ -15,7 +15,6 @@ from sim_harness.serve.flood import FloodSpec
 from sim_harness.serve.process_team import ProcessTeam, run_process_team, summary
 
 if TYPE_CHECKING:
-    from sim_harness.experiments.jobs import Job
     from sim_harness.world.arena import Arena
 
 FLOOD_S = 3600.0  # longer than any run: the flood stops with the run
@@ -29,17 +28,16 @@ def parse_flood(text: str) -> tuple[float, str, bool]:
     return float(rate), kind, keying == "keyed"
 
 
-def run_flooded(job: Job, arena: Arena) -> dict[str, Any]:
-    rate, kind, keyed = parse_flood(job.flood)
+def run_flooded(flood: str, arena: Arena, goal: int, seed: int, robots: int) -> dict[str, Any]:
+    """One run of a team of ``robots`` processes on ``arena`` to ``goal`` under ``flood``
+    ("RATE:KIND:keyed|unkeyed"); the world's result with the flood's figures."""
+    rate, kind, keyed = parse_flood(flood)
     with tempfile.TemporaryDirectory(prefix="coopnav-flood-") as d:
         work = Path(d)
         (work / "arena.json").write_text(arena.to_json())
-        world = ["--arena", str(work / "arena.json"), "--goal", str(job.goal),
-                 "--seed", str(job.seed)]  # fmt: skip
-        spec = FloodSpec("flooded", rate, kind, FLOOD_S, job.robots)  # type: ignore[arg-type]
-        result = run_process_team(
-            ProcessTeam(work, world, robots=job.robots, keyed=keyed, flood=spec)
-        )
+        world = ["--arena", str(work / "arena.json"), "--goal", str(goal), "--seed", str(seed)]
+        spec = FloodSpec("flooded", rate, kind, FLOOD_S, robots)  # type: ignore[arg-type]
+        result = run_process_team(ProcessTeam(work, world, robots=robots, keyed=keyed, flood=spec))
     figures = summary(result)
     keep = (
         "reached", "completion_time_s", "sim_time_s", "collisions", "failed", "failed_ids",

@@ -160,7 +160,7 @@ def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
     if job.flood:
         from sim_harness.experiments.flooded import run_flooded
 
-        row["result"] = run_flooded(job, arena)
+        row["result"] = run_flooded(job.flood, arena, job.goal, job.seed, job.robots)
         return row
     faults = {}
     if job.sensor:

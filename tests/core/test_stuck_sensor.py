@@ -79,9 +79,7 @@ def _blind(r: RobotController, nearest_m: float | None):
     frozen = scan(1.0)
     out = None
     for k in range(120):
-        out = r.step(
-            Perception(0.002 * k, frozen, LightReading(0.5)), [], k / 60, None, nearest_m
-        )
+        out = r.step(Perception(0.002 * k, frozen, LightReading(0.5)), [], k / 60, None, nearest_m)
     assert r.range_stuck and out is not None
     return out
 
