@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 from coopnav.hal.base import ActuatorCommand, RobotHAL, SensorFrame
 from coopnav.transport import keys
+from coopnav.transport.gate import int_after
 from coopnav.transport.world_messages import (
     ActMessage,
     JoinMessage,
@@ -107,13 +108,24 @@ def why_silent(s: Served, silence: str) -> str:
 
 
 def refusal(
-    served: dict[int, Served], run_field: bytes, at: int, key_expr: str, data: bytes
+    served: dict[int, Served], run_field: bytes, at: int, key_expr: str, data: bytes, tick: int
 ) -> str | None:
     """The world's cheap checks of an agent's message (coopnav.transport.gate), before
     any decoding: it is for a robot the world serves (``not_served``), and an answer
-    carries this run's id (``run_field``, read from byte ``at`` on; ``wrong_run``)."""
+    carries this run's id (``run_field``, read from byte ``at`` on; ``wrong_run``) and a
+    tick the world could take at its ``tick`` (``implausible``, ``late``: as
+    ``answer_drop`` judges them), so answers that cannot be taken do not spend the
+    rate limit its agent's own answers need."""
     if keys.robot_id_of(key_expr) not in served:
         return "not_served"
-    if not key_expr.endswith("/join") and data.find(run_field, at) < 0:
+    if key_expr.endswith("/join"):
+        return None
+    if data.find(run_field, at) < 0:
         return "wrong_run"
+    answered = int_after(data, b',"tick":', at)
+    if answered is not None:
+        if answered > tick:
+            return "implausible"
+        if answered < tick - REJOIN_LAG:
+            return "late"
     return None

@@ -1,10 +1,9 @@
 """The world server: owns a team's pybullet world and serves each robot to its agent process.
 
 Agents (``coopnav-agent --hal sim``) find their world by team name and robot
-number over Zenoh (docs/zenoh.md). Each tick the server sends every served
-robot its sensor frame (through the same sim HAL and sensor noise a batch run
-uses), applies the commands that come back, records the run exactly as
-``coopnav-sim run`` does and computes the same result.
+number over Zenoh (docs/zenoh.md). Each tick the server sends every served robot
+its sensor frame (the same sim HAL and sensor noise a batch run uses), applies the
+commands that come back, and records and reports the run as ``coopnav-sim run`` does.
 
 Modes:
 
@@ -154,7 +153,8 @@ class WorldServer:
             self._cv.notify_all()
 
     def _refuse(self, key_expr: str, data: bytes) -> str | None:
-        return refusal(self.served, self._run_field, len(self._gate.prefix), key_expr, data)
+        at = len(self._gate.prefix)
+        return refusal(self.served, self._run_field, at, key_expr, data, self.tick)
 
     def _on_agent_message(self, sample: zenoh.Sample) -> None:
         """An agent's ``act``, ``report`` or ``join``: checked, decoded and queued."""
@@ -212,8 +212,9 @@ class WorldServer:
         return s
 
     def _drain(self) -> None:
+        """Apply what is queued now (a flood that keeps the queue full cannot hold it)."""
         self.dropped.update(self._gate.take())
-        while True:
+        for _ in range(len(self._inbox)):
             with self._cv:
                 if not self._inbox:
                     return

@@ -142,7 +142,18 @@ class WorldLink:
         if key_expr == self._end_key:
             return None
         to = int_after(data, b'","to":', at)
-        return None if to == self.incarnation else "not_addressed"
+        if to != self.incarnation:
+            return "not_addressed"
+        # Its tick, as the frame rules below judge it (so that frames that cannot be
+        # taken do not spend the key's rate limit that the world's own frames need).
+        last, tick = self._latest, int_after(data, b',"tick":', at)
+        if last is not None and tick is not None:
+            if tick <= last.tick:
+                return "out_of_order"
+            recent = time.monotonic() - self._latest_wall_s < RESYNC_AFTER_S
+            if recent and tick - last.tick > MAX_TICK_JUMP:
+                return "implausible"
+        return None
 
     def _decoded(self, sample: zenoh.Sample, model: type[M]) -> M | None:
         """The checked message, or ``None`` with its drop counted."""
