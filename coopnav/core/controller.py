@@ -311,7 +311,8 @@ class RobotController:
             if stuck:
                 log.warning(
                     "robot %d: range readings unchanged for over %.1f s while moving: the "
-                    "sensor is stuck; ignoring it and following the neighbours",
+                    "sensor is stuck; ignoring it, following the neighbours and telling the team "
+                    "(which stops unless a teammate covers this robot)",
                     self.robot_id,
                     after,
                 )

@@ -117,10 +117,11 @@ class Gate:
             return "oversized"
         if payload.startswith(self.prefix):
             return None
-        if not payload.startswith(_VERSION):
-            return "malformed"
         if not payload.startswith(self._version):
-            return "wrong_version"
+            # Another version in the canonical layout ({"v":N,), or not a coopnav message.
+            n = int_after(payload[:24], _VERSION)
+            canonical = n is not None and payload.startswith(b'{"v":%d,' % n)
+            return "wrong_version" if canonical else "malformed"
         return "foreign_team" if b'"team":"' in payload[: len(self.prefix)] else "malformed"
 
     def _spend(self, key_expr: str) -> bool:

@@ -12,18 +12,24 @@ incarnation that teammate's announcement proved live
 presence is also a liveliness token
 ``@coopnav/v2/<team>/agent/<id>/<incarnation>``, for discovery and
 diagnostics only: a token anyone may declare is not acted on. Zenoh delivers on its own
-threads; the callbacks only decode and queue, and the agent's thread takes
+threads; the callbacks only check and queue, and the agent's thread decodes
 the queue at ``heard()``, so the selection rule (team, order, staleness,
 range, ``max_neighbours`` nearest first) is the same ``NeighbourSelector`` the
 in-memory bus uses.
+
+Zenoh's callbacks run only the cheap checks (``coopnav.transport.gate``: size,
+version and team, MAC, the handshake's incarnation and number read in place, a
+rate limit per key) and queue what passes; ``poll()`` decodes at most
+``decode_budget`` of it per tick, the newest.
 
 Drops, all counted in ``stats.dropped`` and never raised: ``oversized``,
 ``unauthenticated`` (team key set and the tag is missing or wrong),
 ``malformed``, ``non_finite``, ``wrong_version``, ``key_mismatch`` (the
 message's robot is not the key's), ``foreign_team``, ``unverified`` (not from
 the sender's verified incarnation), ``replayed`` (numbered below what the
-sender announced), ``out_of_order``, ``stale``, ``departed`` (the sender said
-bye).
+sender announced), ``implausible`` (numbered beyond what it could have
+counted), ``rate_limited``, ``over_budget``, ``out_of_order``, ``stale``,
+``departed`` (the sender said bye).
 """
 
 from __future__ import annotations

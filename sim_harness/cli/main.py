@@ -5,9 +5,11 @@
     coopnav-sim arena --seed N --out FILE
     coopnav-sim demo [--out DIR]
     coopnav-sim world --robots N --team T [--arena FILE | --arena-seed N] [--goal K]
-                      [--lockstep | --realtime] [--zenoh-config FILE] [--out DIR] [--json]
+                      [--lockstep | --realtime] [--late wait|last] [--gone-after-s S]
+                      [--team-key FILE | --insecure] [--zenoh-config FILE] [--out DIR] [--json]
     coopnav-sim hil [--robots N] [--serial [--baud B]] [--signing-key FILE]
                     [--profile contract|ardupilot] [--config FILE] [--out DIR] [--json]
+    coopnav-sim flood --team T [--rate HZ] [--kind malformed|well-formed] [--seconds S]
     coopnav-sim replay RECORD [--tolerance-m X] [--json]
     coopnav-sim bench {success,scalability,robustness,convergence,all,faults} [--jobs N]
                       [--executor local|dask] [--scheduler ADDRESS] [--seed S] [--quick]
@@ -16,7 +18,7 @@
     coopnav-sim tune --param FIELD=RANGE ... --trials N [--storage URL] [--executor ...]
 
 Each command group's module adds its own subcommands (sim_harness.cli.team: run,
-arena, demo, replay; serve: world, hil; bench; search: sweep, tune); this one
+arena, demo, replay; serve: world, hil, flood; bench; search: sweep, tune); this one
 assembles them. User errors (a malformed arena or config file, an impossible
 option) are reported as ``error: ...`` naming the file, the field and the
 problem, with exit status 2. SIGTERM stops every command as Ctrl-C does, keeping
