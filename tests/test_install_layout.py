@@ -101,7 +101,7 @@ def test_the_mavlink_backend_without_its_extra_says_what_to_install() -> None:
     r = _run(
         "import sys\nfrom coopnav.agent.cli import main\n"
         "sys.exit(main(['--hal', 'mavlink', '--device', 'udpout:127.0.0.1:9', '--team', 't', "
-        "'--robot', '0']))",
+        "'--robot', '0', '--insecure']))",
         SIM_ONLY + MAVLINK_ONLY,
     )
     assert r.returncode == 2, r.stderr

@@ -290,7 +290,10 @@ def test_unauthenticated_messages_cannot_steer_the_team(team: Team) -> None:
 
 
 def test_each_robot_hears_only_its_neighbours_within_range(team: Team) -> None:
-    # Five fake robots in a row, 2 m apart, all driving the same way; range 3 m.
+    # Five fake robots in a row, 2 m apart, all driving the same way; range 3 m. They
+    # are not on one payload: the controller takes teammates where they are.
+    loose = team.dir / "loose.toml"
+    loose.write_text("[negotiation]\nreject_implausible = false\n")
     agents = []
     for k in range(5):
         cfg = team.dir / f"fake{k}.json"
@@ -299,6 +302,7 @@ def test_each_robot_hears_only_its_neighbours_within_range(team: Team) -> None:
         # connects the rest peer to peer.
         conf = team.world_conf if k == 0 else team.peer_conf
         args = ["--fake-config", str(cfg), "--comm-range-m", "3", "--zenoh-config", str(conf)]
+        args += ["--config", str(loose)]
         agents.append(team.agent(k, *args, hal="fake"))
     team.wait_publishing(5, 60)
     # Every robot hears its neighbours for a while: 2 s of messages (at 60 Hz) from each.
