@@ -69,8 +69,9 @@ def _last_json(p: subprocess.Popen[str], timeout_s: float) -> dict[str, Any] | N
         return None
 
 
-def _key_file(err: Path, world: subprocess.Popen[str], timeout_s: float = 60.0) -> Path:
-    """The team key file the world names in its first line of output."""
+def named_key_file(err: Path, world: subprocess.Popen[str], timeout_s: float = 60.0) -> Path:
+    """The team key file the world (writing its stderr to ``err``) names in its first
+    line of output."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         lines = err.read_text().splitlines() if err.exists() else []
@@ -103,7 +104,7 @@ def run_process_team(spec: ProcessTeam) -> dict[str, Any]:
             w / "world.err",
         )  # fmt: skip
         procs.append(world)
-        key = ["--team-key", str(_key_file(w / "world.err", world))] if spec.keyed else []
+        key = ["--team-key", str(named_key_file(w / "world.err", world))] if spec.keyed else []
         peer = ["--zenoh-config", str(w / "peer.json5")]
         flood = None
         if spec.flood is not None:

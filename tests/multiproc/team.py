@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -120,16 +118,10 @@ class Team:
 
     def world_key(self, timeout_s: float = 30.0) -> Path:
         """The key file the world named in its first line of output."""
-        err = self.dir / "world.err"
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            lines = err.read_text().splitlines() if err.exists() else []
-            if lines:
-                m = re.search(r"--team-key (\S+)\)$", lines[0])
-                assert m, f"the world's first line names no key file: {lines[0]!r}"
-                return Path(m.group(1))
-            time.sleep(0.05)
-        raise AssertionError(f"the world printed nothing in {timeout_s} s")
+        from sim_harness.serve.process_team import named_key_file
+
+        world = next(p for p in self.procs if "world" in p.args)
+        return named_key_file(self.dir / "world.err", world, timeout_s)
 
     def agent(self, robot: int, *extra: str, hal: str = "sim") -> subprocess.Popen[str]:
         conf = [] if "--zenoh-config" in extra else ["--zenoh-config", str(self.peer_conf)]
