@@ -21,7 +21,6 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -31,16 +30,9 @@ from typing import Any
 
 from coopnav.transport.auth import TeamKey
 from coopnav.transport.zenoh_session import loopback_config_text
-from sim_harness.serve.processes import free_tcp_port, free_udp_port
+from sim_harness.serve.processes import free_tcp_port, free_udp_port, tool
 
-BIN = Path(sys.executable).parent
 STOP_TIMEOUT_S = 10.0
-
-
-def _tool(name: str) -> str:
-    """The console script next to this interpreter (a venv's), else on PATH."""
-    here = BIN / name
-    return str(here) if here.exists() else (shutil.which(name) or name)
 
 
 @dataclass
@@ -132,7 +124,7 @@ class Hil:
         self._start(
             "world",
             [
-                _tool("coopnav-sim"),
+                tool("coopnav-sim"),
                 "world",
                 "--realtime",
                 "--team",
@@ -155,7 +147,7 @@ class Hil:
             self._start(
                 f"bridge{k}",
                 [
-                    _tool("firmware-bridge"),
+                    tool("firmware-bridge"),
                     "--hal",
                     "sim",
                     "--team",
@@ -180,7 +172,7 @@ class Hil:
             self._start(
                 f"agent{k}",
                 [
-                    _tool("coopnav-agent"),
+                    tool("coopnav-agent"),
                     "--hal",
                     "mavlink",
                     "--team",

@@ -14,7 +14,6 @@ import json
 import re
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,9 +21,8 @@ from typing import Any
 
 from coopnav.transport.zenoh_session import loopback_config_text
 from sim_harness.serve.flood import FloodSpec
-from sim_harness.serve.processes import free_tcp_port
+from sim_harness.serve.processes import free_tcp_port, tool
 
-BIN = Path(sys.executable).parent
 RUN_TIMEOUT_S = 900.0
 
 
@@ -44,10 +42,6 @@ class ProcessTeam:
     flood: FloodSpec | None = None
     agent_args: list[str] = field(default_factory=list)
     timeout_s: float = RUN_TIMEOUT_S
-
-
-def _tool(name: str) -> str:
-    return str(BIN / name)
 
 
 def _start(argv: list[str], err: Path) -> subprocess.Popen[str]:
@@ -97,7 +91,7 @@ def run_process_team(spec: ProcessTeam) -> dict[str, Any]:
     procs: list[subprocess.Popen[str]] = []
     try:
         world = _start(
-            [_tool("coopnav-sim"), "world", "--lockstep", "--team", spec.team,
+            [tool("coopnav-sim"), "world", "--lockstep", "--team", spec.team,
              "--robots", str(spec.robots), "--zenoh-config", str(w / "world.json5"),
              "--out", str(w / "out"), "--json", *spec.world_args,
              *([] if spec.keyed else ["--insecure"])],
@@ -110,7 +104,7 @@ def run_process_team(spec: ProcessTeam) -> dict[str, Any]:
         if spec.flood is not None:
             f = spec.flood
             flood = _start(
-                [_tool("coopnav-sim"), "flood", "--team", spec.team, "--rate", str(f.rate_hz),
+                [tool("coopnav-sim"), "flood", "--team", spec.team, "--rate", str(f.rate_hz),
                  "--kind", f.kind, "--seconds", str(f.seconds), "--robots", str(f.robots),
                  *peer],
                 w / "flood.err",
@@ -118,7 +112,7 @@ def run_process_team(spec: ProcessTeam) -> dict[str, Any]:
             procs.append(flood)
         agents = [
             _start(
-                [_tool("coopnav-agent"), "--hal", "sim", "--team", spec.team,
+                [tool("coopnav-agent"), "--hal", "sim", "--team", spec.team,
                  "--robot", str(k), *peer, *key, *spec.agent_args],
                 w / f"agent{k}.err",
             )

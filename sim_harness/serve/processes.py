@@ -1,10 +1,21 @@
-"""Small helpers for running coopnav's processes on one machine: free loopback ports and
-a process's resident memory (used by ``coopnav-sim hil``, the benchmarks and the tests)."""
+"""Small helpers for running coopnav's processes on one machine: their console scripts,
+free loopback ports and a process's resident memory (used by ``coopnav-sim hil``, the
+process team, the benchmarks and the tests)."""
 
 from __future__ import annotations
 
+import shutil
 import socket
+import sys
 from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+def tool(name: str) -> str:
+    """The console script next to this interpreter (a venv's), else on PATH."""
+    here = BIN / name
+    return str(here) if here.exists() else (shutil.which(name) or name)
 
 
 def free_tcp_port() -> int:
