@@ -9,7 +9,8 @@ checked against this robot's own pose and mounting (``coopnav.core.types.Mountin
   footprint margin and ``POSITION_TOLERANCE_M`` of estimation error, of the payload
   centre this robot computes from its own position, heading and mounting;
 - a backtrack episode it reports lasts no longer than the team's configuration
-  lets one last (``backtrack.duration_s``, ``turn_reverse_s``).
+  lets one last (``backtrack.duration_s``, ``turn_reverse_s``), and an escape
+  episode no longer than ``escape.max_s``.
 
 A message that fails is discarded, counted as ``implausible`` (once per message).
 What a forger that claims only what is physically possible can still do is in
@@ -42,6 +43,7 @@ class Plausibility:
         )
         bt = cfg.backtrack
         self.max_episode_s = max(bt.duration_s, bt.turn_reverse_s) + DURATION_TOLERANCE_S
+        self.max_escape_s = cfg.escape.max_s + DURATION_TOLERANCE_S
         self._judged: dict[int, tuple[int, int]] = {}  # robot -> (incarnation, seq) refused
 
     def why(self, msg: Envelope, centre_m: tuple[float, float] | None) -> str | None:
@@ -56,6 +58,8 @@ class Plausibility:
             return "off the payload"
         if st.backtrack_remaining_s > self.max_episode_s:
             return "episode longer than any"
+        if st.escape_remaining_s > self.max_escape_s:
+            return "escape episode longer than any"
         return None
 
     def keep(

@@ -242,6 +242,69 @@ class BacktrackConfig(ConfigModel):
     turn_reverse_s: float = Field(2.0, gt=0.0, le=30.0)
 
 
+class EscapeConfig(ConfigModel):
+    """Escaping traps by following the boundary as one team (coopnav.core.escape)."""
+
+    enabled: bool = Field(
+        True,
+        description="a team held in a dead end (no progress toward the goal for "
+        "stuck_after_s while avoiding) follows the obstacle's boundary on one side, decided "
+        "as one team, until it is nearer the goal than it has been (coopnav.core.escape)",
+    )
+    stuck_after_s: float = Field(
+        20.0,
+        gt=0.0,
+        le=600.0,
+        description="time without a new progress record (by progress_m), counted while the "
+        "team avoids an obstacle, after which the team is in a trap",
+    )
+    progress_m: float = Field(
+        0.5, gt=0.0, le=50.0, description="progress toward the goal that counts as a record"
+    )
+    leave_margin_m: float = Field(
+        1.0,
+        ge=0.0,
+        le=50.0,
+        description="the team leaves the boundary once this much nearer the goal than its "
+        "record when it began following",
+    )
+    follow_m: float = Field(
+        0.9,
+        gt=0.0,
+        le=20.0,
+        description="distance kept from the boundary while following (from the team's "
+        "footprint where it is judged so, else from the sensor); below sensing.d_max_m",
+    )
+    look_ahead_m: float = Field(
+        1.2,
+        gt=0.0,
+        le=20.0,
+        description="while following, a return this near in the direction of travel turns "
+        "the team further from the boundary (a concave corner ahead)",
+    )
+    max_s: float = Field(
+        150.0,
+        gt=0.0,
+        le=3600.0,
+        description="an episode ends after this long on each robot's own clock; one that "
+        "ran out is followed by one on the other side",
+    )
+    lost_turn_deg: float = Field(
+        60.0,
+        gt=0.0,
+        le=180.0,
+        description="no robot sees the boundary any more (the team rounded a corner): turn "
+        "this far toward its side",
+    )
+    log_intensity_per_m: float = Field(
+        0.1,
+        gt=0.0,
+        le=10.0,
+        description="without a position, progress is the logarithm of the light's "
+        "intensity; it grows by about this much per metre toward the goal",
+    )
+
+
 class MotionConfig(ConfigModel):
     """The fuzzy motion controller. Its outputs are normalised; the platform's limits
     (steering angle, drive force) come from the robot's HAL, not from here."""
@@ -281,6 +344,7 @@ class ControllerConfig(ConfigModel):
     negotiation: NegotiationConfig = NegotiationConfig()
     cooperative: CooperativeConfig = CooperativeConfig()
     backtrack: BacktrackConfig = BacktrackConfig()
+    escape: EscapeConfig = EscapeConfig()
     motion: MotionConfig = MotionConfig()
 
     @model_validator(mode="before")
@@ -304,6 +368,15 @@ class ControllerConfig(ConfigModel):
             data = dict(data)
             data["cooperative"] = data.pop(DEPRECATED_SECTION)
         return data
+
+    @model_validator(mode="after")
+    def _follow_within_reach(self) -> ControllerConfig:
+        if self.escape.enabled and self.escape.follow_m >= self.sensing.d_max_m:
+            raise ValueError(
+                f"escape.follow_m ({self.escape.follow_m}) must be smaller than sensing.d_max_m "
+                f"({self.sensing.d_max_m}): the boundary must stay in view while following"
+            )
+        return self
 
     @property
     def control_period_s(self) -> float:

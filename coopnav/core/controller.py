@@ -2,10 +2,9 @@
 
 Deterministic given its inputs: no clock (the caller passes ``now_s``, this
 robot's own clock, which is never compared with another robot's), no I/O.
-``step`` follows the paper's Fig. 6: perceive the goal and the nearest
-obstacle, join a neighbour's backtrack episode or start one of this robot's
-own when too close, propose a heading, negotiate it with the neighbours
-(Fig. 4), then drive.
+``step`` follows the paper's Fig. 6: perceive the goal and the nearest obstacle,
+join a neighbour's backtrack episode or start one when too close, propose a heading
+(along a trap's boundary while escaping it), negotiate it (Fig. 4), then drive.
 """
 
 from __future__ import annotations
@@ -15,7 +14,6 @@ import logging
 import math
 from collections import deque
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
@@ -26,8 +24,10 @@ from coopnav.core.behaviours import (
     obstacle_estimate,
     proximity_weight,
 )
+from coopnav.core.blind import blind_news, range_stuck
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
+from coopnav.core.escape import Escape, EscapeState, payload_centre, side_toward
 from coopnav.core.estimators import GoalEstimator, StallDetector
 from coopnav.core.geometry import blend, wrap
 from coopnav.core.mediation import mediate, select_neighbours
@@ -50,9 +50,6 @@ log = logging.getLogger(__name__)
 # closer than this fraction of d_safe_m, it is about to be hit.
 IN_THE_WAY = math.cos(math.radians(60.0))
 IMMINENT = 0.5
-# How far a robot must turn or move with unchanged range readings for them to be stuck.
-STUCK_TURN_RAD = math.radians(3.0)
-STUCK_MOVE_M = 0.1
 
 
 class NotConfiguredError(RuntimeError):
@@ -102,6 +99,9 @@ class RobotController:
         self._last_message: NeighbourState | None = None
         self.goal = GoalEstimator(self.cfg.cooperative)
         self.stall = StallDetector(self.cfg.backtrack)
+        self.escape = (
+            Escape(robot_id, cfg.escape, cfg.sensing.d_max_m) if cfg.escape.enabled else None
+        )
         # The last scan seen and its nearest return (sensor frame).
         self._scan_seen: RangeScan | None = None
         self._nearest: tuple[float, float] | None = None
@@ -160,11 +160,12 @@ class RobotController:
         """The state last published to neighbours (None before the first step)."""
         return self._last_message
 
-    def _tolerant(self, teammates_heard: int | None) -> bool:
+    def _tolerant(self, teammates_heard: int | None, now_s: float) -> bool:
         """Whether the failure-tolerant options act now (they may wait for a silent
-        teammate: fewer heard than the team has)."""
+        teammate: fewer heard than the team has). They do while the team follows a
+        boundary, which it passes closely."""
         cfg = self.cfg
-        if cfg.failure_tolerant_when == "always":
+        if cfg.failure_tolerant_when == "always" or (self.escape and self.escape.active(now_s)):
             return True
         if cfg.team_size is None:
             return False  # cannot tell that a teammate is silent
@@ -256,56 +257,12 @@ class RobotController:
             return dataclasses.replace(command, drive_force_n=command.drive_force_n * factor)
         return command
 
-    def _blind_news(
-        self, heard: Sequence[NeighbourState], nearest_teammate_m: float | None
-    ) -> tuple[int | None, int | None]:
-        """Hops to the nearest robot whose range sensor is stuck (``blind``), and to the
-        nearest such robot that no teammate covers (``halt``): 0 is this robot, None
-        none known within ``sensing.blind_horizon_hops`` (distance-vector counts, like
-        the avoidance news: stale counts grow until they expire). A blind robot is
-        covered when a teammate it hears is within ``sensing.blind_cover_m`` of it (that
-        teammate's scan sees nearly what its own would)."""
-        horizon = self.cfg.sensing.blind_horizon_hops
-
-        def spread(own: bool, hops: list[int]) -> int | None:
-            if own:
-                return 0
-            h = min(hops) + 1 if hops else None
-            return h if h is not None and h <= horizon else None
-
-        stuck = self.range_stuck
-        cover = self.cfg.sensing.blind_cover_m
-        covered = nearest_teammate_m is not None and nearest_teammate_m <= cover
-        blind = spread(stuck, [n.blind_hops for n in heard if n.blind_hops is not None])
-        halt = spread(
-            stuck and not covered, [n.halt_hops for n in heard if n.halt_hops is not None]
-        )
-        return blind, halt
-
     def _watch_range(self, perception: Perception, now_s: float) -> None:
-        """A range sensor whose readings stay the same while the robot turns or moves is
-        stuck (``sensing.range_stuck_after_s``): its scan no longer says where obstacles
-        are. It is trusted again as soon as its readings change. (One stuck showing no
-        return at all cannot be told from open space.)"""
+        """Notice a stuck range sensor, or one seeing again (``blind.range_stuck``)."""
         after = self.cfg.sensing.range_stuck_after_s
         if not after:
             return
-
-        def unchanged_while_moving(since: tuple[float, float, Any] | None) -> bool:
-            if since is None:
-                return False
-            t0, yaw0, pos0 = since
-            pos = perception.position_m
-            return now_s - t0 > after and (
-                abs(wrap(perception.yaw_rad - yaw0)) > STUCK_TURN_RAD
-                or (pos0 is not None and pos is not None and math.dist(pos0, pos) > STUCK_MOVE_M)
-            )
-
-        # The same readings, or no new scan at all (a sensor that stopped, whatever it
-        # last showed).
-        stuck = unchanged_while_moving(self._scan_changed) or unchanged_while_moving(
-            self._scan_fresh
-        )
+        stuck = range_stuck(perception, now_s, after, self._scan_changed, self._scan_fresh)
         if stuck != self.range_stuck:
             self.range_stuck = stuck
             if stuck:
@@ -363,6 +320,54 @@ class RobotController:
             if self.stall.turn_stalled(wrap(self.theta_social_rad - team_yaw), now_s):
                 self._start_backtrack(now_s, -1, self.cfg.backtrack.turn_reverse_s)
 
+    def _escape_watch(
+        self,
+        heard: Sequence[NeighbourState],
+        perception: Perception,
+        goal: float | None,
+        avoiding: bool,
+        team_yaw: float,
+        now_s: float,
+    ) -> Escape | None:
+        """Join or end the team's escape episode, measure progress, start one when trapped
+        (coopnav.core.escape). It revives a robot that gave up: it is the way past."""
+        if (escape := self.escape) is None:
+            return None
+        joined = self.cfg.negotiation.scheme != "none" and escape.hear(heard, now_s)
+        centre = payload_centre(perception.position_m, team_yaw, self.mounting)
+        light = perception.light
+        measured = escape.progress.measure(centre, goal, light and light.intensity)
+        side = side_toward(goal, self.theta_social_rad or 0.0)
+        if (escape.watch(measured, avoiding, now_s, side) or joined) and self.gave_up:
+            self.gave_up = False
+            self._stalls.clear()
+            log.warning("robot %d: following the boundary out of the trap", self.robot_id)
+        return escape
+
+    def _configured(self) -> MotionController:
+        if self.motion is None:
+            raise NotConfiguredError(
+                f"robot {self.robot_id}: configure(limits) the controller with its "
+                "platform's limits before step()"
+            )
+        return self.motion
+
+    def _proposal(
+        self,
+        escape: Escape | None,
+        goal: float | None,
+        obstacle: ObstacleEstimate | None,
+        team_avoiding: bool,
+        perception: Perception,
+        now_s: float,
+    ) -> tuple[float, float] | None:
+        """Fig. 6 steps 3-17, or along the boundary while the team escapes a trap."""
+        team_yaw = self.team_yaw(perception.yaw_rad)
+        if escape is not None and escape.active(now_s):
+            scan = self._scan_seen
+            return escape.proposal(obstacle, team_avoiding, team_yaw, scan, perception.yaw_rad)
+        return proposed_heading(goal, obstacle, team_avoiding, self.cfg, self.theta_social_rad)
+
     def step(
         self,
         perception: Perception,
@@ -371,20 +376,15 @@ class RobotController:
         teammates_heard: int | None = None,
         nearest_teammate_m: float | None = None,
     ) -> ControlOutput:
-        """One control step. ``teammates_heard``: how many other robots of the team this
-        robot hears at all (its bus knows; used by ``failure_tolerant_when``);
-        ``nearest_teammate_m``: how far the nearest teammate heard is (from the positions
-        in their messages; used by the blind watch, ``sensing.blind_cover_m``)."""
-        if self.motion is None:
-            raise NotConfiguredError(
-                f"robot {self.robot_id}: configure(limits) the controller with its "
-                "platform's limits before step()"
-            )
+        """One control step. ``teammates_heard``: how many teammates this robot hears at
+        all (``failure_tolerant_when``); ``nearest_teammate_m``: how far the nearest
+        teammate heard is, from its messages (``sensing.blind_cover_m``)."""
+        motion = self._configured()
         cfg = self.cfg
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
-        blind, _ = self._blind_news(heard, nearest_teammate_m)
+        blind, _ = blind_news(heard, self.range_stuck, nearest_teammate_m, self.cfg.sensing)
         # A blind teammate's side is seen only by the others: judge by the footprint.
-        tolerant = self._tolerant(teammates_heard) or blind is not None
+        tolerant = self._tolerant(teammates_heard, now_s) or blind is not None
         team_yaw = self.team_yaw(perception.yaw_rad)
         goal, seen, obstacle = self._sense(perception, team_yaw, tolerant, now_s)
         if self.theta_social_rad is None:
@@ -397,9 +397,11 @@ class RobotController:
         self._own_backtrack(seen, obstacle, perception, team_yaw, now_s, tolerant)
         episodes = self.episodes
         backtracking = episodes.active(now_s)
-        # (3-17) the heading this robot proposes, blended into its own.
+        # (3-17) the heading this robot proposes, blended into its own: along the
+        # boundary while the team escapes a trap (coopnav.core.escape).
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
-        proposal = proposed_heading(goal, obstacle, hops is not None, cfg, self.theta_social_rad)
+        escape = self._escape_watch(heard, perception, goal, hops is not None, team_yaw, now_s)
+        proposal = self._proposal(escape, goal, obstacle, hops is not None, perception, now_s)
         theta = self.theta_social_rad
         if proposal is not None:
             theta_new, weight = proposal
@@ -407,7 +409,7 @@ class RobotController:
         # (19) social mediation with the neighbours.
         state = MotionState.BACKTRACK if backtracking else MotionState.FORWARD
         # This tick's blind watch may have changed (its own sensor): the news it sends.
-        blind_now, halt_now = self._blind_news(heard, nearest_teammate_m)
+        blind_now, halt_now = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
         me = NeighbourState(
             robot_id=self.robot_id,
             theta_social_rad=theta,
@@ -421,17 +423,19 @@ class RobotController:
             avoid_hops=hops,
             blind_hops=blind_now,
             halt_hops=halt_now,
+            **(escape.fields(now_s) if escape is not None else {}),
         )
         result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
         self.theta_social_rad = result.theta_social_rad
 
         # The motion controller drives the negotiated heading.
-        command, error = self.motion.command(
+        command, error = motion.command(
             result.theta_social_rad, team_yaw, self.mounting.placement, state, episodes.direction
         )
         command = self._restrained(command, halt_now is not None)
         message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
         self._last_message = message
+        following = escape.state(now_s) if escape is not None else EscapeState()
         return ControlOutput(
             theta_social_rad=result.theta_social_rad,
             state=state,
@@ -441,4 +445,6 @@ class RobotController:
             goal_bearing_rad=goal,
             obstacle=obstacle,
             neighbours_used=result.neighbours_used,
+            escape_side=following.side,
+            escape_for_s=following.for_s,
         )

@@ -147,6 +147,13 @@ class NeighbourState:
     # stops (sensing.blind_speed_factor) while one is blind and uncovered.
     blind_hops: Annotated[int, Field(ge=0, le=64)] | None = None
     halt_hops: Annotated[int, Field(ge=0, le=64)] | None = None
+    # The escape episode the robot follows, or followed last (coopnav.core.escape): its
+    # generation and origin (0 and None: none yet; absent on the wire), the side (+1: the
+    # boundary on the team's right) and how long it still lasts (0: ended).
+    escape_gen: Annotated[int, Field(ge=0, lt=2**53)] = 0
+    escape_origin: RobotId | None = None
+    escape_side: Literal[-1, 1] = 1
+    escape_remaining_s: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=3600.0)] = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,6 +176,9 @@ class ControlOutput:
     goal_bearing_rad: float | None
     obstacle: ObstacleEstimate | None
     neighbours_used: tuple[int, ...] = field(default=())
+    # Following a boundary (coopnav.core.escape): the side, and for how long (None: not).
+    escape_side: int | None = None
+    escape_for_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

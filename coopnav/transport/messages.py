@@ -97,6 +97,11 @@ class Envelope:
             parts.append(f',"blind_hops":{st.blind_hops}')
         if st.halt_hops is not None:
             parts.append(f',"halt_hops":{st.halt_hops}')
+        if st.escape_origin is not None:
+            parts.append(
+                f',"escape_gen":{st.escape_gen},"escape_origin":{st.escape_origin},'
+                f'"escape_side":{st.escape_side},"escape_remaining_s":{st.escape_remaining_s!r}'
+            )
         if self.position_m is None:
             parts.append("}}}")
         else:

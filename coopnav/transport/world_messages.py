@@ -200,6 +200,10 @@ class TickReport(Strict):
     state: MotionState
     backtrack_dir: Literal[-1, 1] = -1
     heading_error_rad: Finite | None = None
+    # Following a boundary out of a trap (coopnav.core.escape): the side (+1: the boundary
+    # on the team's right) and for how long on the robot's own clock; None: not following.
+    escape_side: Literal[-1, 1] | None = None
+    escape_for_s: NonNegative | None = None
     heard: list[HeardWire] = Field(default_factory=list, max_length=64)
 
     @staticmethod
@@ -218,6 +222,8 @@ class TickReport(Strict):
             state=output.state,
             backtrack_dir=output.message.backtrack_dir,
             heading_error_rad=err if err is not None and math.isfinite(err) else None,
+            escape_side=output.escape_side,
+            escape_for_s=output.escape_for_s,
             heard=[
                 HeardWire.model_construct(
                     sender=m.robot_id,

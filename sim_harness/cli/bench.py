@@ -17,9 +17,10 @@ def add_commands(sub: Any) -> None:
     )
     bench.add_argument(
         "bench",
-        choices=["success", "scalability", "robustness", "convergence", "all", "faults"],
+        choices=["success", "scalability", "robustness", "convergence", "all", "faults", "traps"],
         help="all: the paper's four; faults: message loss, latency and jitter, sensor "
-        "faults and failed robots (docs/reliability.md)",
+        "faults and failed robots (docs/reliability.md); traps: dead ends that heading "
+        "straight at the light leads into (docs/experiments.md)",
     )
     bench.add_argument(
         "--conditions",
@@ -38,7 +39,8 @@ def add_commands(sub: Any) -> None:
         action="append",
         help="a controller configuration (TOML or JSON) to bench, one column of the "
         "summary each; 'defaults' for the defaults. Give it again for more columns. "
-        "Default: configs/paper.toml (the paper's scheme only) and the defaults",
+        "Default: configs/paper.toml (the paper's scheme only) and the defaults (bench "
+        "traps: also configs/ablation/no_escape.toml between them)",
     )
     bench.add_argument(
         "--neighbour-selection",
@@ -81,6 +83,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.bench == "faults":
         return _bench_faults(args)
+    if args.bench == "traps":
+        return _bench_traps(args)
     if args.conditions is not None:
         raise UserError("--conditions is for `bench faults`")
     if args.repeats is not None and args.repeats < 1:
@@ -131,4 +135,28 @@ def _bench_faults(args: argparse.Namespace) -> int:
     meta = {"bench": "faults", **_meta(args, wall, rerun), "runs": len(rows)}
     result = faults.write_outputs(args.out, faults.summarise(conds, rows), rows, meta)
     more = f"{len(rows)} runs in {wall:.0f} s; {args.out}/results.json, {args.out}/faults.png"
+    return print_outputs(args, result, args.out / "summary.md", more)
+
+
+def _bench_traps(args: argparse.Namespace) -> int:
+    """``bench traps``: the trap courses for teams of 3 and 6, one column per
+    configuration, the fault cases on the last (sim_harness.experiments.traps)."""
+    from sim_harness.experiments import bench as bn
+    from sim_harness.experiments import traps
+
+    for opt in ("conditions", "sizes", "repeats", "neighbour_selection"):
+        if getattr(args, opt) is not None:
+            raise UserError(f"--{opt.replace('_', '-')} is not an option of `bench traps`")
+    schemes = list(bn.SCHEMES) if args.negotiation == "all" else args.negotiation.split(",")
+    try:
+        cols = bn.columns(args.config or traps.DEFAULT_CONFIGS, schemes)
+    except bn.BenchError as exc:
+        raise UserError(str(exc)) from None
+    rows, wall, rerun = run_jobs(args, traps.plan(cols, args.seed, args.quick))
+    meta = {"bench": "traps", **_meta(args, wall, rerun), "runs": len(rows)}
+    result = traps.write_outputs(args.out, cols, rows, meta)
+    more = (
+        f"{len(rows)} runs in {wall:.0f} s; {args.out}/results.json, "
+        f"{args.out}/traps.png, {args.out}/traps-6.png"
+    )
     return print_outputs(args, result, args.out / "summary.md", more)

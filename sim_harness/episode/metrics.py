@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable
 from typing import Any
@@ -98,6 +99,14 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
     failed = set(run["failed"]) | at_end
     last_t = record["/payload"][-1]["t_s"] if record["/payload"] else 0.0
     closest = min((p["goal_distance_m"] for p in record["/payload"]), default=None)
+    pay = record["/payload"]
+    path = sum(
+        math.hypot(b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]) for a, b in itertools.pairwise(pay)
+    )
+    # Time some robot followed a boundary out of a trap (coopnav.core.escape; records
+    # written before it have no such field: 0).
+    rate = run.get("control_hz") or 60.0
+    escaping = sum(any(r.get("escape_side") is not None for r in rob["robots"]) for rob in rows)
     return {
         "reached": completion is not None,
         "completion_time_s": completion,
@@ -111,6 +120,8 @@ def compute_metrics(record: dict[str, list[Any]]) -> dict[str, Any]:
         "failed": len(failed),
         "failed_ids": sorted(failed),
         "recovered_ids": sorted(ever - failed),
+        "escaping_s": escaping / rate,
+        "path_m": path,
     }
 
 
@@ -138,3 +149,13 @@ def avoidance_series(record: dict[str, list[Any]], every: int = 6) -> dict[str, 
             "steps": len(avoid_conv),
         },
     }
+
+
+def payload_path(record: dict[str, list[Any]], every: int = 30) -> list[list[float | bool]]:
+    """The payload centre's path, every ``every``-th step: [x, y, whether some robot
+    followed a boundary then] (coopnav.core.escape)."""
+    out: list[list[float | bool]] = []
+    for p, rob in list(zip(record["/payload"], record["/robots"], strict=False))[::every]:
+        follow = any(r.get("escape_side") is not None for r in rob["robots"])
+        out.append([round(p["x_m"], 3), round(p["y_m"], 3), follow])
+    return out

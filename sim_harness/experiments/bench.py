@@ -226,7 +226,10 @@ def columns(configs: list[str] | None, schemes: list[str]) -> list[Column]:
             p = Path(c)
             load_config(p)  # report a bad file now, not in every worker
             path = str(p.resolve())
-            label = f"configs/{p.name}" if p.resolve().parent.name == "configs" else str(p)
+            parts = p.resolve().parts
+            inside = "configs" in parts
+            tail = parts[len(parts) - parts[::-1].index("configs") :] if inside else ()
+            label = "/".join(("configs", *tail)) if inside else str(p)
         for s in schemes:
             name = label if s == "paper" and len(schemes) == 1 else f"{label}, {s}"
             out.append((name, path, s))

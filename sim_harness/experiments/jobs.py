@@ -54,6 +54,8 @@ class Job:
     # Configuration fields replaced for this run (``coopnav-sim sweep`` and ``tune``): a
     # JSON object of dotted field names and values, keys sorted ("" = none).
     overrides: str = ""
+    max_time_s: float | None = None  # the run's time limit (None: the default for its distance)
+    path: bool = False  # keep the payload's path, and where a boundary was followed
 
     @property
     def key(self) -> str:
@@ -129,6 +131,10 @@ def arena_for(name: str) -> Arena:
         return scalability_arena()
     if name == "convergence":
         return convergence_arena()
+    if name.startswith("trap-"):
+        from sim_harness.world.traps import trap_arena
+
+        return trap_arena(name.removeprefix("trap-"))
     raise ValueError(f"unknown bench arena {name!r}")
 
 
@@ -140,7 +146,7 @@ def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
 
     from coopnav.config_files import load_config
     from coopnav.core.config import with_overrides
-    from sim_harness.episode.metrics import avoidance_series
+    from sim_harness.episode.metrics import avoidance_series, payload_path
     from sim_harness.episode.record import load_record
     from sim_harness.episode.run import run_team
     from sim_harness.episode.spec import RunSpec
@@ -181,11 +187,16 @@ def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
                 loss=job.loss,
                 latency_ticks=job.latency_ticks,
                 jitter_ticks=job.jitter_ticks,
+                max_time_s=job.max_time_s,
                 **faults,
             )
         )
-        if job.series:
-            row.update(avoidance_series(load_record(Path(d) / "record.mcap")))
+        if job.series or job.path:
+            record = load_record(Path(d) / "record.mcap")
+            if job.series:
+                row.update(avoidance_series(record))
+            if job.path:
+                row["path"] = payload_path(record)
     row["result"] = {k: v for k, v in result.items() if k != "faults"}
     row["result"]["faults"] = len(result["faults"])
     return row

@@ -37,6 +37,11 @@ def test_positions_off_the_payload_and_endless_episodes_are_implausible() -> Non
     assert p.why(teammate((5.0, 5.0), **back), centre) == "episode longer than any"
     ok = dict(back, backtrack_remaining_s=cfg.backtrack.duration_s)
     assert p.why(teammate((5.0, 5.0), **ok), centre) is None
+    # An escape episode (coopnav.core.escape) lasts no longer than escape.max_s.
+    escape = {"escape_gen": 3, "escape_origin": 1, "escape_remaining_s": cfg.escape.max_s}
+    assert p.why(teammate((5.0, 5.0), **escape), centre) is None
+    endless = dict(escape, escape_remaining_s=cfg.escape.max_s + 60.0)
+    assert p.why(teammate((5.0, 5.0), **endless), centre) == "escape episode longer than any"
 
 
 def test_an_agent_discards_a_forged_teammate_and_counts_it_once() -> None:

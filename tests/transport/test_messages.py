@@ -26,8 +26,10 @@ coordinate = st.floats(min_value=-MAX_POSITION_M, max_value=MAX_POSITION_M)
     t=finite,
     hops=st.none() | st.integers(0, 64),
     pos=st.none() | st.tuples(coordinate, coordinate),
+    escape=st.none()
+    | st.tuples(st.integers(0, 2**40), st.integers(0, 1023), st.sampled_from([-1, 1]), finite),
 )
-def test_roundtrip(theta, d, state, seq, t, hops, pos):
+def test_roundtrip(theta, d, state, seq, t, hops, pos, escape):
     backing = state is MotionState.BACKTRACK
     ns = NeighbourState(
         3,
@@ -41,6 +43,15 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
         informed=True,
         avoid_hops=hops,
     )
+    if escape is not None:  # an escape episode (coopnav.core.escape): all four fields
+        gen, origin, side, remaining = escape
+        ns = dataclasses.replace(
+            ns,
+            escape_gen=gen,
+            escape_origin=origin,
+            escape_side=side,
+            escape_remaining_s=min(abs(remaining), 3600.0),
+        )
     e = Envelope("team-a", 77, seq, t, ns, pos)
     assert decode(e.encode()) == e
     # The wire message: the version, then the envelope; unset options left out.
@@ -51,6 +62,9 @@ def test_roundtrip(theta, d, state, seq, t, hops, pos):
     expect = {
         k: v for k, v in state_fields.items() if v is not None and unset.get(k, object()) != v
     }
+    if escape is None:  # no episode yet: none of its fields on the wire
+        for k in ("escape_gen", "escape_side", "escape_remaining_s"):
+            del expect[k]
     assert wire["msg"]["state"] == expect
     assert wire["msg"].get("position_m") == (list(pos) if pos is not None else None)
 
