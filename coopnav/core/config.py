@@ -282,6 +282,14 @@ class EscapeConfig(ConfigModel):
         description="while following, a return this near in the direction of travel turns "
         "the team further from the boundary (a concave corner ahead)",
     )
+    wedged_after_s: float = Field(
+        15.0,
+        gt=0.0,
+        le=600.0,
+        description="while following, a payload centre that stays within progress_m of one "
+        "place this long is wedged (a corner it cannot turn out of): the team follows the "
+        "other side instead (needs a position)",
+    )
     max_s: float = Field(
         150.0,
         gt=0.0,

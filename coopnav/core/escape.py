@@ -20,6 +20,9 @@ team, the decision to follow, the side and the moment to leave must be one:
   (by ``escape.progress_m``) for ``escape.stuck_after_s`` of the time it was
   measured while the team avoided an obstacle. Any robot may start the
   episode; the others join it as they hear it.
+- **Wedged**: a payload centre that stays within ``escape.progress_m`` of one
+  place for ``escape.wedged_after_s`` while following (a corner the payload cannot
+  turn out of) starts a new episode on the other side (needs a position).
 - **Out**: the robot that finds itself past its record at the start of the
   episode (by ``escape.leave_margin_m``) ends it for everyone; the end spreads
   as the episode did. An episode also ends after ``escape.max_s`` on each
@@ -88,6 +91,11 @@ class Progress:
         self._centre: tuple[float, float] | None = None
         self.best = -math.inf
 
+    @property
+    def centre(self) -> tuple[float, float] | None:
+        """The payload centre last measured (None: no position)."""
+        return self._centre
+
     def measure(
         self,
         centre_m: tuple[float, float] | None,
@@ -132,9 +140,10 @@ class Escape:
         self.progress = Progress()
         self._since_s: float | None = None  # when it began following (own clock)
         self._hit: float | None = None  # its record when it began
-        self._mark: float | None = None  # progress at the last record
+        self._mark: float | None = None  # the best progress at the last record
         self._stuck_s = 0.0  # time measured while avoiding since then
         self._last_s: float | None = None
+        self._anchor: tuple[tuple[float, float], float] | None = None  # (centre, since)
 
     def active(self, now_s: float) -> bool:
         return now_s < self.until_s
@@ -164,11 +173,13 @@ class Escape:
 
     def _begin(self, now_s: float) -> None:
         self._since_s = now_s
+        self._anchor = None
         self._hit = self.progress.best if self.progress.value is not None else None
         self._restart_watch()
 
     def _restart_watch(self) -> None:
-        self._mark = self.progress.value
+        p = self.progress
+        self._mark = None if p.value is None else p.best
         self._stuck_s = 0.0
 
     def _end(self) -> None:
@@ -229,7 +240,14 @@ class Escape:
             if measured and out and value > hit + self._margin(self.cfg.leave_margin_m):  # type: ignore[operator]
                 self._end()
                 self.expired = False
-            return False
+                return False
+            if not self._wedged(now_s):
+                return False
+            # Wedged (in a corner the payload cannot turn out of): the other side, as
+            # a new episode, so the whole team turns with it.
+            self.side = -self.side
+            self._start(now_s, self.side)
+            return True
         if not measured or p.value is None:
             return False
         if self._mark is None or p.value > self._mark + self._margin(self.cfg.progress_m):
@@ -239,13 +257,28 @@ class Escape:
             self._stuck_s += dt
         if self._stuck_s < self.cfg.stuck_after_s:
             return False
+        self._start(now_s, -self.side if self.expired else side_hint)
+        return True
+
+    def _start(self, now_s: float, side: int) -> None:
         self.known_gen = max(self.known_gen, self.gen) + 1
         self.gen, self.origin = self.known_gen, self.robot_id
-        self.side = -self.side if self.expired else side_hint
+        self.side = side
         self.expired = False
         self.until_s = now_s + self.cfg.max_s
         self._begin(now_s)
-        return True
+
+    def _wedged(self, now_s: float) -> bool:
+        """The payload centre has stayed within ``progress_m`` of one place for
+        ``wedged_after_s`` while following (needs a position)."""
+        centre = self.progress.centre
+        if centre is None:
+            return False
+        anchor = self._anchor
+        if anchor is None or math.dist(anchor[0], centre) > self.cfg.progress_m:
+            self._anchor = (centre, now_s)
+            return False
+        return now_s - anchor[1] > self.cfg.wedged_after_s
 
     def _margin(self, metres: float) -> float:
         """A distance in the progress measure's unit (the log of the light's intensity

@@ -297,3 +297,30 @@ def test_the_paper_scheme_has_no_escape_and_a_follow_distance_out_of_view_is_ref
         assert "follow_m" in str(exc)
     else:
         raise AssertionError("a follow distance beyond the sensor's reach was taken")
+
+
+def test_a_wedged_team_turns_to_the_other_side_together() -> None:
+    a, b = Escape(0, CFG), Escape(1, CFG)
+    for e in (a, b):
+        e.progress.measure((0.0, 0.0), 0.0, None)
+    a._mark, a._stuck_s = 0.0, CFG.stuck_after_s
+    assert trapped(a, 0.0, 1)
+    b.hear([report(a, 0.0)], 0.0)
+    t = 0.0
+    # The centre moves about, but never farther than progress_m from where it was.
+    while t <= CFG.wedged_after_s + 0.5 and a.side == 1:
+        t += DT
+        wobble = (0.1 * math.sin(t), 0.0)
+        a.watch(a.progress.measure(wobble, 0.0, None), True, t, 1)
+    assert t == pytest.approx(CFG.wedged_after_s, abs=2 * DT)
+    assert (a.gen, a.origin, a.side) == (2, 0, -1) and a.active(t)
+    b.hear([report(a, t)], t)
+    assert (b.gen, b.side) == (2, -1) and b.active(t)
+    # Without a position it cannot tell that it is wedged.
+    c = Escape(2, CFG)
+    c.hear([report(a, t)], t)
+    k = 0
+    while k * DT < c.remaining_s(t) - 1.0:
+        c.watch(c.progress.measure(None, 0.0, 0.2), True, t + k * DT, 1)
+        k += 1
+    assert k * DT > CFG.wedged_after_s and (c.gen, c.side) == (2, -1)
