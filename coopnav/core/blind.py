@@ -6,13 +6,14 @@ team stops (``sensing.blind_speed_factor``; docs/reliability.md)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Any
 
 from coopnav.core.config import SensingConfig
 from coopnav.core.geometry import wrap
-from coopnav.core.types import NeighbourState, Perception
+from coopnav.core.types import DriveCommand, NeighbourState, Perception
 
 
 def blind_news(
@@ -67,3 +68,17 @@ def range_stuck(
         )
 
     return unchanged_while_moving(changed) or unchanged_while_moving(fresh)
+
+
+def restrained(
+    command: DriveCommand, gave_up: bool, halted: bool, cfg: SensingConfig
+) -> DriveCommand:
+    """The command as a robot may drive it: not at all once it gave up
+    (``backtrack.give_up_after_stalls``); at ``cfg.blind_speed_factor`` of its force
+    while an uncovered robot is blind (``halted``)."""
+    if gave_up:
+        return dataclasses.replace(command, steering_rad=0.0, drive_force_n=0.0)
+    factor = cfg.blind_speed_factor
+    if halted and factor < 1.0:
+        return dataclasses.replace(command, drive_force_n=command.drive_force_n * factor)
+    return command

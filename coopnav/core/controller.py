@@ -24,10 +24,10 @@ from coopnav.core.behaviours import (
     obstacle_estimate,
     proximity_weight,
 )
-from coopnav.core.blind import blind_news, range_stuck
+from coopnav.core.blind import blind_news, range_stuck, restrained
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
-from coopnav.core.escape import Escape, EscapeState, payload_centre, side_toward
+from coopnav.core.escape import Escape, EscapeState, payload_centre, side_toward, way_clear
 from coopnav.core.estimators import GoalEstimator, StallDetector
 from coopnav.core.geometry import blend, wrap
 from coopnav.core.mediation import mediate, select_neighbours
@@ -35,7 +35,6 @@ from coopnav.core.motion import MotionController
 from coopnav.core.types import (
     ActuatorLimits,
     ControlOutput,
-    DriveCommand,
     MotionState,
     Mounting,
     NeighbourState,
@@ -247,16 +246,6 @@ class RobotController:
         seen, obstacle = self._obstacle(perception, team_yaw, tolerant, now_s)
         return (None if self.range_stuck else goal), seen, obstacle
 
-    def _restrained(self, command: DriveCommand, halted: bool) -> DriveCommand:
-        """The command as this robot may drive it: not at all once it gave up; at
-        ``sensing.blind_speed_factor`` of its force while an uncovered robot is blind."""
-        if self.gave_up:
-            return dataclasses.replace(command, steering_rad=0.0, drive_force_n=0.0)
-        factor = self.cfg.sensing.blind_speed_factor
-        if halted and factor < 1.0:
-            return dataclasses.replace(command, drive_force_n=command.drive_force_n * factor)
-        return command
-
     def _watch_range(self, perception: Perception, now_s: float) -> None:
         """Notice a stuck range sensor, or one seeing again (``blind.range_stuck``)."""
         after = self.cfg.sensing.range_stuck_after_s
@@ -326,7 +315,6 @@ class RobotController:
         perception: Perception,
         goal: float | None,
         avoiding: bool,
-        team_yaw: float,
         now_s: float,
     ) -> Escape | None:
         """Join or end the team's escape episode, measure progress, start one when trapped
@@ -334,11 +322,13 @@ class RobotController:
         if (escape := self.escape) is None:
             return None
         joined = self.cfg.negotiation.scheme != "none" and escape.hear(heard, now_s)
+        team_yaw, light = self.team_yaw(perception.yaw_rad), perception.light
         centre = payload_centre(perception.position_m, team_yaw, self.mounting)
-        light = perception.light
-        measured = escape.progress.measure(centre, goal, light and light.intensity)
+        seen = None if self.range_stuck else self.goal.remembered(now_s)
+        measured = escape.progress.measure(centre, seen, light and light.intensity)
         side = side_toward(goal, self.theta_social_rad or 0.0)
-        if (escape.watch(measured, avoiding, now_s, side) or joined) and self.gave_up:
+        clear = way_clear(self._scan_seen, perception.yaw_rad, goal, self.cfg.sensing.d_max_m)
+        if (escape.watch(measured, avoiding, now_s, side, clear) or joined) and self.gave_up:
             self.gave_up = False
             self._stalls.clear()
             log.warning("robot %d: following the boundary out of the trap", self.robot_id)
@@ -362,10 +352,11 @@ class RobotController:
         now_s: float,
     ) -> tuple[float, float] | None:
         """Fig. 6 steps 3-17, or along the boundary while the team escapes a trap."""
-        team_yaw = self.team_yaw(perception.yaw_rad)
+        yaw = perception.yaw_rad
         if escape is not None and escape.active(now_s):
-            scan = self._scan_seen
-            return escape.proposal(obstacle, team_avoiding, team_yaw, scan, perception.yaw_rad)
+            return escape.proposal(
+                obstacle, team_avoiding, self.team_yaw(yaw), self._scan_seen, yaw
+            )
         return proposed_heading(goal, obstacle, team_avoiding, self.cfg, self.theta_social_rad)
 
     def step(
@@ -400,7 +391,7 @@ class RobotController:
         # (3-17) the heading this robot proposes, blended into its own: along the
         # boundary while the team escapes a trap (coopnav.core.escape).
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
-        escape = self._escape_watch(heard, perception, goal, hops is not None, team_yaw, now_s)
+        escape = self._escape_watch(heard, perception, goal, hops is not None, now_s)
         proposal = self._proposal(escape, goal, obstacle, hops is not None, perception, now_s)
         theta = self.theta_social_rad
         if proposal is not None:
@@ -432,7 +423,7 @@ class RobotController:
         command, error = motion.command(
             result.theta_social_rad, team_yaw, self.mounting.placement, state, episodes.direction
         )
-        command = self._restrained(command, halt_now is not None)
+        command = restrained(command, self.gave_up, halt_now is not None, cfg.sensing)
         message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
         self._last_message = message
         following = escape.state(now_s) if escape is not None else EscapeState()

@@ -24,13 +24,16 @@ team, the decision to follow, the side and the moment to leave must be one:
   place for ``escape.wedged_after_s`` while following (a corner the payload cannot
   turn out of) starts a new episode on the other side (needs a position).
 - **Out**: the robot that finds itself past its record at the start of the
-  episode (by ``escape.leave_margin_m``) ends it for everyone; the end spreads
+  episode (by ``escape.leave_margin_m``), with its way to the goal clear, ends it
+  for everyone; the end spreads
   as the episode did. An episode also ends after ``escape.max_s`` on each
   robot's own clock, so a silent or failed robot never holds the team in it;
   the next one, if the team is still held, follows the other side.
 - **Progress** is measured by each robot alone, on its own clock: with a
-  position from its HAL, the payload centre's displacement along the goal
-  bearing, summed (metres, the change in the distance to the goal); without
+  position from its HAL, the payload centre's displacement along the light's
+  bearing as this robot last saw it (within ``cooperative.goal_memory_s``),
+  summed (metres, the change in the distance to the goal; the located fix would
+  let the sum drift); without
   one, the light's intensity (its logarithm, which grows as the goal nears),
   while the light is in view. A robot with neither cannot tell that the team is
   trapped, nor that it is out: it starts no episode and ends none, but it
@@ -221,11 +224,13 @@ class Escape:
         avoiding: bool,
         now_s: float,
         side_hint: int,
+        way_clear: bool = True,
     ) -> bool:
         """This robot's own decisions, once per step after ``hear``: end the episode it
-        follows when it is past its record (or the episode's time is up), or start one
-        when it is trapped. ``side_hint``: the side it would choose (+1 left, -1 right).
-        Whether it started one."""
+        follows when it is past its record and its way to the goal is clear
+        (``way_clear``: no return that way within reach; or the episode's time is up),
+        or start one when it is trapped. ``side_hint``: the side it would choose (+1
+        left, -1 right). Whether it started one."""
         dt = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         self._last_s = now_s
         p = self.progress
@@ -237,7 +242,8 @@ class Escape:
                 self._hit = p.best  # joined before it measured anything: from now
             hit, value = self._hit, p.value
             out = hit is not None and value is not None
-            if measured and out and value > hit + self._margin(self.cfg.leave_margin_m):  # type: ignore[operator]
+            past = out and value > hit + self._margin(self.cfg.leave_margin_m)  # type: ignore[operator]
+            if measured and past and way_clear:
                 self._end()
                 self.expired = False
                 return False
@@ -339,3 +345,22 @@ def payload_centre(
     c, s = math.cos(team_yaw_rad), math.sin(team_yaw_rad)
     x, y = mounting.x_m, mounting.y_m
     return (position_m[0] - c * x + s * y, position_m[1] - s * x - c * y)
+
+
+CLEAR_HALF_WIDTH_RAD = math.radians(30.0)  # the way to the goal: this either side of it
+
+
+def way_clear(
+    scan: RangeScan | None, yaw_rad: float, goal_rad: float | None, reach_m: float
+) -> bool:
+    """Whether this robot sees the way to the goal (world bearing ``goal_rad``) clear:
+    its ``scan`` (body frame; ``yaw_rad`` its heading) covers that bearing and has no
+    return nearer than ``reach_m`` within 30° of it (DistBug's free-range test)."""
+    if scan is None or goal_rad is None or not scan.angles_rad.size:
+        return False
+    rel = np.angle(np.exp(1j * (goal_rad - yaw_rad)))
+    lo, hi = float(scan.angles_rad.min()), float(scan.angles_rad.max())
+    if not lo - 1e-9 <= rel <= hi + 1e-9:
+        return False
+    off = np.abs(np.angle(np.exp(1j * (scan.angles_rad - rel))))
+    return not bool(((off < CLEAR_HALF_WIDTH_RAD) & (scan.ranges_m < reach_m)).any())

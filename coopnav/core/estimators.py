@@ -66,6 +66,13 @@ class GoalEstimator:
             return self._seen[0]
         return None
 
+    def remembered(self, now_s: float) -> float | None:
+        """The light's world bearing as last seen, if within ``goal_memory_s`` (not the
+        located fix: a bearing this robot saw itself)."""
+        if self._seen is None or now_s - self._seen[1] > self.cfg.goal_memory_s:
+            return None
+        return self._seen[0]
+
     def _sighting(self, pos: tuple[float, float], bearing: float) -> None:
         """Keep the light's bearing as seen from here (one sighting per 0.25 m moved)."""
         sights = self._sights

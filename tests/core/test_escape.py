@@ -14,7 +14,7 @@ from coopnav.config_files import PAPER_CONFIG, load_config
 from coopnav.core import ControllerConfig, LightReading, Perception, RangeScan
 from coopnav.core.config import EscapeConfig
 from coopnav.core.controller import RobotController
-from coopnav.core.escape import Escape, Progress, rank, side_toward
+from coopnav.core.escape import Escape, Progress, rank, side_toward, way_clear
 from coopnav.core.model import ConfigError
 from coopnav.core.types import ActuatorLimits, Mounting, NeighbourState, ObstacleEstimate
 
@@ -324,3 +324,23 @@ def test_a_wedged_team_turns_to_the_other_side_together() -> None:
         c.watch(c.progress.measure(None, 0.0, 0.2), True, t + k * DT, 1)
         k += 1
     assert k * DT > CFG.wedged_after_s and (c.gen, c.side) == (2, -1)
+
+
+def test_a_robot_leaves_only_with_its_way_to_the_goal_clear() -> None:
+    angles = np.linspace(-math.radians(135), math.radians(135), 25)
+    free = RangeScan(angles, np.full(angles.shape, np.inf))
+    wall = RangeScan(angles, np.where(np.abs(angles) < 0.2, 0.7, np.inf))
+    assert way_clear(free, 0.0, 0.1, 1.5)
+    assert not way_clear(wall, 0.0, 0.1, 1.5)  # a return within reach that way
+    assert way_clear(wall, 0.0, 0.1, 0.5)  # nearer than it, nothing
+    assert not way_clear(free, 0.0, math.pi, 1.5)  # behind, outside the scan: unknown
+    assert not way_clear(free, 0.0, None, 1.5) and not way_clear(None, 0.0, 0.1, 1.5)
+    e = Escape(0, CFG)
+    e.progress.measure((0.0, 0.0), 0.0, None)
+    e._mark, e._stuck_s = 0.0, CFG.stuck_after_s
+    assert trapped(e, 0.0, 1)
+    e.progress.measure((CFG.leave_margin_m + 0.5, 0.0), 0.0, None)
+    e.watch(True, True, 1.0, 1, way_clear=False)
+    assert e.active(1.0)  # past its record, but facing a wall
+    e.watch(True, True, 1.1, 1, way_clear=True)
+    assert not e.active(1.1)

@@ -152,3 +152,17 @@ def test_hil_refuses_a_bad_signing_key_before_starting_anything(tmp_path: Path, 
     bad.write_text("abcd")
     assert sim_main(["hil", "--robots", "3", "--signing-key", str(bad)]) == 2
     assert "need a 32-byte key" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "hal", [["--hal", "fake"], ["--hal", "mavlink", "--device", "udpin:127.0.0.1:14599"]]
+)
+def test_the_escape_settings_reach_the_agent_on_every_backend(hal, tmp_path: Path, capsys) -> None:
+    """The escape's switch and settings are the controller configuration's: the agent
+    reads them from --config whatever its HAL (coopnav.core.escape), and names a bad one."""
+    cfg = tmp_path / "escape.toml"
+    cfg.write_text("[escape]\nfollow_m = 3.0\n")
+    assert agent_main([*hal, "--team", "t", "--robot", "0", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "escape.follow_m (3.0) must be smaller than sensing.d_max_m (1.5)" in err
+    assert "escape.toml" in err and "Traceback" not in err
