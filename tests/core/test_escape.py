@@ -41,6 +41,15 @@ def trapped(e: Escape, now_s: float, side: int) -> bool:
     return e.watch(measured, True, now_s, side)
 
 
+def held(e: Escape, now_s: float, side: int) -> None:
+    """Robot ``e`` has been held (no progress while avoiding) long enough: it starts an
+    episode at ``now_s`` on ``side``."""
+    if e.progress.value is None:
+        e.progress.measure((0.0, 0.0), 0.0, None)
+    e._mark, e._stuck_s = e.progress.best, CFG.stuck_after_s
+    assert trapped(e, now_s, side)
+
+
 def ring_round(robots: list[Escape], now_s: float, silent: set[int] = frozenset()) -> None:
     """Each robot hears its two ring neighbours' reports of the last round."""
     reports = {e.robot_id: report(e, now_s) for e in robots}
@@ -84,9 +93,7 @@ def test_concurrent_starts_resolve_to_the_lowest_robots_side() -> None:
     t = 0.0
     robots[4].known_gen = robots[1].known_gen = 3
     for e, side in ((robots[4], 1), (robots[1], -1)):
-        e._stuck_s = CFG.stuck_after_s
-        e._mark = 0.0
-        assert trapped(e, t, side)
+        held(e, t, side)
     assert robots[4].gen == robots[1].gen == 4
     for _ in range(6):
         t += DT
@@ -100,8 +107,7 @@ def test_the_end_spreads_and_a_late_report_of_the_running_episode_changes_nothin
     robots = [Escape(k, CFG) for k in range(5)]
     for e in robots:  # every robot measures from where the team stands
         e.progress.measure((0.0, 0.0), 0.0, None)
-    robots[0]._mark, robots[0]._stuck_s = 0.0, CFG.stuck_after_s
-    assert trapped(robots[0], 0.0, 1)
+    held(robots[0], 0.0, 1)
     t = 0.0
     for _ in range(4):
         t += DT
@@ -126,9 +132,7 @@ def test_the_end_spreads_and_a_late_report_of_the_running_episode_changes_nothin
 def test_an_old_episode_cannot_be_replayed_into_a_new_one() -> None:
     a, b = Escape(0, CFG), Escape(1, CFG)
     a.known_gen = 6
-    a._mark, a._stuck_s = 0.0, CFG.stuck_after_s
-    a.progress.measure((0.0, 0.0), 0.0, None)
-    assert trapped(a, 0.0, 1)
+    held(a, 0.0, 1)
     old = NeighbourState(
         robot_id=2,
         theta_social_rad=0.0,
@@ -151,9 +155,7 @@ def test_a_late_joiner_takes_the_teams_episode_and_its_stale_one_is_ignored() ->
     late.gen, late.origin, late.side, late.until_s = 2, 3, -1, 100.0
     late._since_s = 0.0
     robots[0].known_gen = 5
-    robots[0]._mark, robots[0]._stuck_s = 0.0, CFG.stuck_after_s
-    robots[0].progress.measure((0.0, 0.0), 0.0, None)
-    assert trapped(robots[0], 10.0, 1)
+    held(robots[0], 10.0, 1)
     t = 10.0
     for _ in range(3):
         t += DT
@@ -167,9 +169,7 @@ def test_a_late_joiner_takes_the_teams_episode_and_its_stale_one_is_ignored() ->
 
 def test_a_silent_originator_does_not_hold_the_team() -> None:
     robots = [Escape(k, CFG) for k in range(4)]
-    robots[0]._mark, robots[0]._stuck_s = 0.0, CFG.stuck_after_s
-    robots[0].progress.measure((0.0, 0.0), 0.0, None)
-    assert trapped(robots[0], 0.0, 1)
+    held(robots[0], 0.0, 1)
     t = 0.0
     for _ in range(3):
         t += DT
@@ -209,9 +209,7 @@ def test_with_neither_a_position_nor_the_light_a_robot_only_follows_its_team() -
     for k in range(200):
         assert not blind.watch(blind.progress.measure(None, None, None), True, k * DT, 1)
     assert not blind.active(20.0)
-    teammate._mark, teammate._stuck_s = 0.0, CFG.stuck_after_s
-    teammate.progress.measure((0.0, 0.0), 0.0, None)
-    assert trapped(teammate, 20.0, -1)
+    held(teammate, 20.0, -1)
     assert blind.hear([report(teammate, 20.0)], 20.1)
     assert blind.active(20.1) and blind.side == -1
     # It cannot tell it is out, but it leaves when its teammate says so.
@@ -303,8 +301,7 @@ def test_a_wedged_team_turns_to_the_other_side_together() -> None:
     a, b = Escape(0, CFG), Escape(1, CFG)
     for e in (a, b):
         e.progress.measure((0.0, 0.0), 0.0, None)
-    a._mark, a._stuck_s = 0.0, CFG.stuck_after_s
-    assert trapped(a, 0.0, 1)
+    held(a, 0.0, 1)
     b.hear([report(a, 0.0)], 0.0)
     t = 0.0
     # The centre moves about, but never farther than progress_m from where it was.
@@ -337,8 +334,7 @@ def test_a_robot_leaves_only_with_its_way_to_the_goal_clear() -> None:
     assert not way_clear(free, 0.0, None, 1.5) and not way_clear(None, 0.0, 0.1, 1.5)
     e = Escape(0, CFG)
     e.progress.measure((0.0, 0.0), 0.0, None)
-    e._mark, e._stuck_s = 0.0, CFG.stuck_after_s
-    assert trapped(e, 0.0, 1)
+    held(e, 0.0, 1)
     e.progress.measure((CFG.leave_margin_m + 0.5, 0.0), 0.0, None)
     e.watch(True, True, 1.0, 1, way_clear=False)
     assert e.active(1.0)  # past its record, but facing a wall

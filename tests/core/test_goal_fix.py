@@ -62,3 +62,23 @@ def test_no_fix_from_a_short_baseline() -> None:
     last = math.atan2(LIGHT[1], LIGHT[0] - 0.5)
     out = ctrl.step(_perceive(2.0, -1.0, False), [], 0.5)
     assert out.goal_bearing_rad == pytest.approx(last)
+
+
+def test_the_remembered_bearing_is_the_one_seen_not_the_fix() -> None:
+    """What the escape from traps measures progress along (coopnav.core.escape): the
+    light's bearing as this robot last saw it, for goal_memory_s, never the fix."""
+    from coopnav.core.config import CooperativeConfig
+    from coopnav.core.estimators import GoalEstimator
+
+    g = GoalEstimator(CooperativeConfig(goal_memory_s=5.0))
+    assert g.remembered(0.0) is None
+    for k in range(10):  # sightings across the light's bearings: a fix exists
+        x, y = 0.6 * k, 0.7 * k
+        g.bearing(math.atan2(LIGHT[1] - y, LIGHT[0] - x), (x, y), float(k))
+    last = math.atan2(LIGHT[1] - 6.3, LIGHT[0] - 5.4)
+    assert g.fix() == pytest.approx(LIGHT, abs=1e-6)
+    assert g.remembered(9.0) == pytest.approx(last)
+    # Moved on, out of sight: the controller steers by the fix, progress by the bearing seen.
+    assert g.bearing(None, (8.0, 8.0), 12.0) != pytest.approx(last)
+    assert g.remembered(12.0) == pytest.approx(last)
+    assert g.remembered(14.5) is None  # beyond goal_memory_s
