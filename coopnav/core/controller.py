@@ -27,7 +27,7 @@ from coopnav.core.behaviours import (
 from coopnav.core.blind import blind_news, range_stuck, restrained
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
-from coopnav.core.escape import Escape, EscapeState, payload_centre, side_toward, way_clear
+from coopnav.core.escape import Escape, EscapeState, payload_centre, side_toward, way_to_goal
 from coopnav.core.estimators import GoalEstimator, StallDetector
 from coopnav.core.geometry import blend, wrap
 from coopnav.core.mediation import mediate, select_neighbours
@@ -327,8 +327,9 @@ class RobotController:
         seen = None if self.range_stuck else self.goal.remembered(now_s)
         measured = escape.progress.measure(centre, seen, light and light.intensity)
         side = side_toward(goal, self.theta_social_rad or 0.0)
-        clear = way_clear(self._scan_seen, perception.yaw_rad, goal, self.cfg.sensing.d_max_m)
-        if (escape.watch(measured, avoiding, now_s, side, clear) or joined) and self.gave_up:
+        way = way_to_goal(self._scan_seen, perception.yaw_rad, goal, self.cfg.sensing.d_max_m)
+        started = escape.watch(measured, avoiding, now_s, side, way is True, way is False)
+        if (started or joined) and self.gave_up:
             self.gave_up = False
             self._stalls.clear()
             log.warning("robot %d: following the boundary out of the trap", self.robot_id)

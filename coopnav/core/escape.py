@@ -18,7 +18,9 @@ team, the decision to follow, the side and the moment to leave must be one:
   older episode (late, or captured and replayed) changes nothing.
 - **In a trap**: this robot's progress toward the goal has not set a record
   (by ``escape.progress_m``) for ``escape.stuck_after_s`` of the time it was
-  measured while the team avoided an obstacle. Any robot may start the
+  measured while the team avoided an obstacle, and it sees its way to the goal
+  blocked (a team that is only slow, as one dragging failed robots, is not
+  trapped). Any robot may start the
   episode; the others join it as they hear it.
 - **Wedged**: a payload centre that stays within ``escape.progress_m`` of one
   place for ``escape.wedged_after_s`` while following (a corner the payload cannot
@@ -225,12 +227,15 @@ class Escape:
         now_s: float,
         side_hint: int,
         way_clear: bool = True,
+        way_blocked: bool = True,
     ) -> bool:
         """This robot's own decisions, once per step after ``hear``: end the episode it
         follows when it is past its record and its way to the goal is clear
         (``way_clear``: no return that way within reach; or the episode's time is up),
-        or start one when it is trapped. ``side_hint``: the side it would choose (+1
-        left, -1 right). Whether it started one."""
+        or start one when it is trapped and sees its way to the goal blocked
+        (``way_blocked``: a return that way within reach; a team that is only slow is
+        not trapped). ``side_hint``: the side it would choose (+1 left, -1 right).
+        Whether it started one."""
         dt = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         self._last_s = now_s
         p = self.progress
@@ -261,7 +266,7 @@ class Escape:
             return False
         if avoiding:
             self._stuck_s += dt
-        if self._stuck_s < self.cfg.stuck_after_s:
+        if self._stuck_s < self.cfg.stuck_after_s or not way_blocked:
             return False
         self._start(now_s, -self.side if self.expired else side_hint)
         return True
@@ -350,17 +355,25 @@ def payload_centre(
 CLEAR_HALF_WIDTH_RAD = math.radians(30.0)  # the way to the goal: this either side of it
 
 
-def way_clear(
+def way_to_goal(
     scan: RangeScan | None, yaw_rad: float, goal_rad: float | None, reach_m: float
-) -> bool:
-    """Whether this robot sees the way to the goal (world bearing ``goal_rad``) clear:
-    its ``scan`` (body frame; ``yaw_rad`` its heading) covers that bearing and has no
-    return nearer than ``reach_m`` within 30° of it (DistBug's free-range test)."""
+) -> bool | None:
+    """What this robot sees of the way to the goal (world bearing ``goal_rad``): True
+    clear, False blocked (a return nearer than ``reach_m`` within 30° of it: DistBug's
+    free-range test), None when its ``scan`` (body frame; ``yaw_rad`` its heading)
+    does not cover that bearing or the goal is not known."""
     if scan is None or goal_rad is None or not scan.angles_rad.size:
-        return False
+        return None
     rel = np.angle(np.exp(1j * (goal_rad - yaw_rad)))
     lo, hi = float(scan.angles_rad.min()), float(scan.angles_rad.max())
     if not lo - 1e-9 <= rel <= hi + 1e-9:
-        return False
+        return None
     off = np.abs(np.angle(np.exp(1j * (scan.angles_rad - rel))))
     return not bool(((off < CLEAR_HALF_WIDTH_RAD) & (scan.ranges_m < reach_m)).any())
+
+
+def way_clear(
+    scan: RangeScan | None, yaw_rad: float, goal_rad: float | None, reach_m: float
+) -> bool:
+    """Whether this robot sees the way to the goal clear (``way_to_goal``)."""
+    return way_to_goal(scan, yaw_rad, goal_rad, reach_m) is True

@@ -14,7 +14,7 @@ from coopnav.config_files import PAPER_CONFIG, load_config
 from coopnav.core import ControllerConfig, LightReading, Perception, RangeScan
 from coopnav.core.config import EscapeConfig
 from coopnav.core.controller import RobotController
-from coopnav.core.escape import Escape, Progress, rank, side_toward, way_clear
+from coopnav.core.escape import Escape, Progress, rank, side_toward, way_clear, way_to_goal
 from coopnav.core.model import ConfigError
 from coopnav.core.types import ActuatorLimits, Mounting, NeighbourState, ObstacleEstimate
 
@@ -340,3 +340,22 @@ def test_a_robot_leaves_only_with_its_way_to_the_goal_clear() -> None:
     assert e.active(1.0)  # past its record, but facing a wall
     e.watch(True, True, 1.1, 1, way_clear=True)
     assert not e.active(1.1)
+
+
+def test_a_slow_team_with_a_clear_way_is_not_trapped() -> None:
+    """Held without progress, but nothing in the way to the goal (a team dragging
+    failed robots, say): no episode; with the way blocked, one."""
+    angles = np.linspace(-math.radians(135), math.radians(135), 25)
+    free = RangeScan(angles, np.full(angles.shape, np.inf))
+    wall = RangeScan(angles, np.where(np.abs(angles) < 0.2, 0.7, np.inf))
+    assert way_to_goal(free, 0.0, 0.1, 1.5) is True
+    assert way_to_goal(wall, 0.0, 0.1, 1.5) is False
+    assert way_to_goal(free, 0.0, math.pi, 1.5) is None
+    e = Escape(0, CFG)
+    e.progress.measure((0.0, 0.0), 0.0, None)
+    t = 0.0
+    while t < 3 * CFG.stuck_after_s:
+        measured = e.progress.measure((0.0, 0.0), 0.0, None)
+        assert not e.watch(measured, True, t, 1, way_clear=True, way_blocked=False)
+        t += DT
+    assert e.watch(True, True, t, 1, way_clear=False, way_blocked=True)
