@@ -370,10 +370,3 @@ def way_to_goal(
         return None
     off = np.abs(np.angle(np.exp(1j * (scan.angles_rad - rel))))
     return not bool(((off < CLEAR_HALF_WIDTH_RAD) & (scan.ranges_m < reach_m)).any())
-
-
-def way_clear(
-    scan: RangeScan | None, yaw_rad: float, goal_rad: float | None, reach_m: float
-) -> bool:
-    """Whether this robot sees the way to the goal clear (``way_to_goal``)."""
-    return way_to_goal(scan, yaw_rad, goal_rad, reach_m) is True

@@ -14,7 +14,7 @@ from coopnav.config_files import PAPER_CONFIG, load_config
 from coopnav.core import ControllerConfig, LightReading, Perception, RangeScan
 from coopnav.core.config import EscapeConfig
 from coopnav.core.controller import RobotController
-from coopnav.core.escape import Escape, Progress, rank, side_toward, way_clear, way_to_goal
+from coopnav.core.escape import Escape, Progress, rank, side_toward, way_to_goal
 from coopnav.core.model import ConfigError
 from coopnav.core.types import ActuatorLimits, Mounting, NeighbourState, ObstacleEstimate
 
@@ -327,11 +327,12 @@ def test_a_robot_leaves_only_with_its_way_to_the_goal_clear() -> None:
     angles = np.linspace(-math.radians(135), math.radians(135), 25)
     free = RangeScan(angles, np.full(angles.shape, np.inf))
     wall = RangeScan(angles, np.where(np.abs(angles) < 0.2, 0.7, np.inf))
-    assert way_clear(free, 0.0, 0.1, 1.5)
-    assert not way_clear(wall, 0.0, 0.1, 1.5)  # a return within reach that way
-    assert way_clear(wall, 0.0, 0.1, 0.5)  # nearer than it, nothing
-    assert not way_clear(free, 0.0, math.pi, 1.5)  # behind, outside the scan: unknown
-    assert not way_clear(free, 0.0, None, 1.5) and not way_clear(None, 0.0, 0.1, 1.5)
+    assert way_to_goal(free, 0.0, 0.1, 1.5) is True
+    assert way_to_goal(wall, 0.0, 0.1, 1.5) is False  # a return within reach that way
+    assert way_to_goal(wall, 0.0, 0.1, 0.5) is True  # nearer than it, nothing
+    assert way_to_goal(free, 0.0, math.pi, 1.5) is None  # behind, outside the scan: unknown
+    assert way_to_goal(free, 0.0, None, 1.5) is None
+    assert way_to_goal(None, 0.0, 0.1, 1.5) is None
     e = Escape(0, CFG)
     e.progress.measure((0.0, 0.0), 0.0, None)
     held(e, 0.0, 1)
