@@ -289,10 +289,15 @@ class WorldServer:
             limits=s.hal.limits,
             range_reach_m=s.hal.range_reach_m,
         )
-        self._put(keys.sense_key(self.team, k), encode_world(msg))
+        # In lock-step a live robot's frame waits for room in Zenoh's send queue (the
+        # world waits for its answer anyway); a failed robot's, or any in real time, is
+        # dropped when the queue is full, so that a stopped agent cannot stall the world.
+        block = self.mode == "lockstep" and s.live
+        self._put(keys.sense_key(self.team, k), encode_world(msg), block)
 
-    def _put(self, key_expr: str, data: bytes) -> None:
-        self.session.put(key_expr, seal(self.key, key_expr, data))
+    def _put(self, key_expr: str, data: bytes, block: bool = False) -> None:
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self.session.put(key_expr, seal(self.key, key_expr, data), congestion_control=cc)
 
     def _wait(self, until_wall_s: float, done: Callable[[], bool]) -> None:
         """Apply what arrives until ``done()`` or the wall clock reaches ``until_wall_s``."""
@@ -419,6 +424,7 @@ class WorldServer:
         self._put(
             keys.world_end_key(self.team),
             encode_world(EndMessage(team=self.team, run=self.run_id, reason=reason)),
+            block=True,
         )
         time.sleep(END_GRACE_S)
 

@@ -105,8 +105,17 @@ class WorldLink:
         self._act_key = keys.act_key(team, robot_id)
         self._report_key = keys.report_key(team, robot_id)
         self._join_key = keys.join_key(team, robot_id)
-        self._act_pub = session.declare_publisher(self._act_key, express=True)
-        self._report_pub = session.declare_publisher(self._report_key, express=True)
+        # The answers wait for room in Zenoh's send queue rather than being dropped
+        # (its default for data): a lock-step world waits for both, and on a starved
+        # machine the second of two back-to-back puts found the queue full. An agent
+        # sends two answers per frame it got, so it cannot fill a stalled world's link.
+        block = zenoh.CongestionControl.BLOCK
+        self._act_pub = session.declare_publisher(
+            self._act_key, express=True, congestion_control=block
+        )
+        self._report_pub = session.declare_publisher(
+            self._report_key, express=True, congestion_control=block
+        )
         self._join_pub = session.declare_publisher(self._join_key, express=True)
         self._join_data = encode_world(
             JoinMessage(team=team, robot_id=robot_id, incarnation=incarnation)
