@@ -94,6 +94,7 @@ class Progress:
         self.value: float | None = None
         self.unit: str | None = None  # "m" (along the goal bearing) or "log_intensity"
         self._centre: tuple[float, float] | None = None
+        self.goal_rad: float | None = None  # the goal bearing it last measured along
         self.best = -math.inf
 
     @property
@@ -112,10 +113,12 @@ class Progress:
         if centre_m is not None:
             if self.unit != "m":
                 self.unit, self.value, self.best, self._centre = "m", 0.0, 0.0, centre_m
+                self.goal_rad = goal_rad
                 return goal_rad is not None
             prev, self._centre = self._centre, centre_m
             if goal_rad is None or prev is None or self.value is None:
                 return False
+            self.goal_rad = goal_rad
             self.value += (centre_m[0] - prev[0]) * math.cos(goal_rad) + (
                 centre_m[1] - prev[1]
             ) * math.sin(goal_rad)
@@ -146,6 +149,8 @@ class Escape:
         self._since_s: float | None = None  # when it began following (own clock)
         self._hit: float | None = None  # its record when it began
         self._mark: float | None = None  # the best progress at the last record
+        # Where the payload centre was then, and the goal bearing there (a position only).
+        self._mark_at: tuple[tuple[float, float], float] | None = None
         self._stuck_s = 0.0  # time measured while avoiding since then
         self._last_s: float | None = None
         self._anchor: tuple[tuple[float, float], float] | None = None  # (centre, since)
@@ -185,7 +190,24 @@ class Escape:
     def _restart_watch(self) -> None:
         p = self.progress
         self._mark = None if p.value is None else p.best
+        at = p.centre
+        self._mark_at = None if at is None or p.goal_rad is None else (at, p.goal_rad)
         self._stuck_s = 0.0
+
+    def _advanced(self) -> bool:
+        """Whether progress grew by ``progress_m`` past the record at the watch's mark.
+        With a position, the payload centre must also have moved that far from where it
+        was then, along the goal bearing there: one fixed direction, so a team circling
+        at the bottom of a trap (where its summed progress drifts, the light's bearing
+        stale while the walls hide it) is not advancing."""
+        p, mark, margin = self.progress, self._mark, self.cfg.progress_m
+        if mark is None or p.value is None or p.value <= mark + self._margin(margin):
+            return False
+        if p.unit != "m" or self._mark_at is None or p.centre is None:
+            return True
+        (x0, y0), g = self._mark_at
+        x, y = p.centre
+        return (x - x0) * math.cos(g) + (y - y0) * math.sin(g) > margin
 
     def _end(self) -> None:
         self.until_s = -math.inf
@@ -261,7 +283,7 @@ class Escape:
             return True
         if not measured or p.value is None:
             return False
-        if self._mark is None or p.value > self._mark + self._margin(self.cfg.progress_m):
+        if self._mark is None or self._advanced():
             self._restart_watch()
             return False
         if avoiding:

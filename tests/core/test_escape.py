@@ -87,6 +87,28 @@ def test_progress_or_a_clear_way_keeps_a_robot_out_of_the_escape() -> None:
     assert not moving.active(20.0) and not clear.active(20.0)
 
 
+def test_a_team_circling_in_a_trap_is_stuck_though_its_summed_progress_drifts() -> None:
+    """At the bottom of a trap the walls hide the light, so each step's displacement is
+    taken along a stale bearing: here, at worst, along the team's own motion round a
+    circle 0.4 m across, so the summed progress grows every step. The payload centre
+    never gets ``progress_m`` (0.5 m) further from where the watch's mark was set, along
+    the bearing there: the robot is stuck and starts an episode."""
+    e = Escape(0, CFG)
+    r, w = 0.2, 1.0  # radius (m), turn rate (rad/s)
+    started = None
+    for k in range(200):
+        t = k * DT
+        a = w * t
+        centre = (r * math.cos(a), r * math.sin(a))
+        measured = e.progress.measure(centre, a + math.pi / 2, None)
+        if e.watch(measured, True, t, 1):
+            started = t
+            break
+    # It drifted up by more than the 0.5 m that restarted the watch before.
+    assert e.progress.value is not None and e.progress.value > 0.9
+    assert started is not None and started <= CFG.stuck_after_s + 1.0, started
+
+
 def test_concurrent_starts_resolve_to_the_lowest_robots_side() -> None:
     robots = [Escape(k, CFG) for k in range(6)]
     # Robots 4 and 1 start in the same round, on opposite sides.
