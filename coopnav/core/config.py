@@ -298,7 +298,7 @@ class EscapeConfig(ConfigModel):
         "ran out is followed by one on the other side",
     )
     lost_turn_deg: float = Field(
-        60.0,
+        35.0,
         gt=0.0,
         le=180.0,
         description="no robot sees the boundary any more (the team rounded a corner): turn "
