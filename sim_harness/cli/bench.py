@@ -7,8 +7,16 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from sim_harness.cli.options import executor_options, json_option, print_outputs, run_jobs, sizes
+from sim_harness.cli.options import (
+    executor_options,
+    json_option,
+    kept_runs,
+    print_outputs,
+    run_jobs,
+    sizes,
+)
 from sim_harness.errors import UserError
+from sim_harness.experiments.formatting import runs_note
 
 
 def add_commands(sub: Any) -> None:
@@ -65,21 +73,30 @@ def add_commands(sub: Any) -> None:
     bench.set_defaults(func=cmd_bench)
 
 
-def _meta(args: argparse.Namespace, wall: float, rerun: int) -> dict[str, Any]:
-    return {
+def _run(args: argparse.Namespace, jobs: list) -> tuple[list, dict[str, Any]]:
+    """The jobs run (``run_jobs``), and the meta every bench's results carry."""
+    kept = kept_runs(args, jobs)
+    rows, wall, rerun = run_jobs(args, jobs)
+    return rows, {
         "seed": args.seed,
         "quick": args.quick,
         "jobs": args.jobs,
         "executor": args.executor,
         "rerun": rerun,
+        "kept": kept,
         "wall_time_s": wall,
     }
+
+
+def _more(rows: list, meta: dict[str, Any], outputs: str) -> str:
+    """The line after a bench's table: its runs, their time, and where its outputs are."""
+    note = runs_note(len(rows), meta["wall_time_s"], meta["rerun"], meta["kept"])
+    return f"{note}; {outputs}"
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from sim_harness.experiments import bench as bn
     from sim_harness.experiments.bench_report import write_outputs
-    from sim_harness.experiments.formatting import rerun_note
 
     if args.bench == "faults":
         return _bench_faults(args)
@@ -98,9 +115,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     selection = args.neighbour_selection or ""
     jobs = bn.jobs_of(cols, benches, args.seed, args.quick, selection, args.repeats, team_sizes)
-    rows, wall, rerun = run_jobs(args, jobs)
+    rows, meta = _run(args, jobs)
     meta = {
-        **_meta(args, wall, rerun),
+        **meta,
         "schemes": schemes,
         "repeats": args.repeats,
         "sizes": list(team_sizes) if team_sizes else None,
@@ -108,9 +125,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     }
     result = write_outputs(args.out, cols, benches, rows, meta)
     figures = result.pop("figures")
-    more = (
-        f"{len(rows)} runs in {wall:.0f} s{rerun_note(rerun)}; results in "
-        f"{args.out}/results.json, {len(figures)} figures in {args.out}/"
+    more = _more(
+        rows, meta, f"results in {args.out}/results.json, {len(figures)} figures in {args.out}/"
     )
     return print_outputs(args, result, args.out / "summary.md", more)
 
@@ -131,10 +147,10 @@ def _bench_faults(args: argparse.Namespace) -> int:
         conds = faults.select(faults.conditions(args.quick), args.conditions)
     except ValueError as exc:
         raise UserError(f"--conditions: {exc}") from None
-    rows, wall, rerun = run_jobs(args, faults.plan(conds, args.seed, args.quick))
-    meta = {"bench": "faults", **_meta(args, wall, rerun), "runs": len(rows)}
+    rows, meta = _run(args, faults.plan(conds, args.seed, args.quick))
+    meta = {"bench": "faults", **meta, "runs": len(rows)}
     result = faults.write_outputs(args.out, faults.summarise(conds, rows), rows, meta)
-    more = f"{len(rows)} runs in {wall:.0f} s; {args.out}/results.json, {args.out}/faults.png"
+    more = _more(rows, meta, f"{args.out}/results.json, {args.out}/faults.png")
     return print_outputs(args, result, args.out / "summary.md", more)
 
 
@@ -152,11 +168,10 @@ def _bench_traps(args: argparse.Namespace) -> int:
         cols = bn.columns(args.config or traps.DEFAULT_CONFIGS, schemes)
     except bn.BenchError as exc:
         raise UserError(str(exc)) from None
-    rows, wall, rerun = run_jobs(args, traps.plan(cols, args.seed, args.quick))
-    meta = {"bench": "traps", **_meta(args, wall, rerun), "runs": len(rows)}
+    rows, meta = _run(args, traps.plan(cols, args.seed, args.quick))
+    meta = {"bench": "traps", **meta, "runs": len(rows)}
     result = traps.write_outputs(args.out, cols, rows, meta)
-    more = (
-        f"{len(rows)} runs in {wall:.0f} s; {args.out}/results.json, "
-        f"{args.out}/traps.png, {args.out}/traps-6.png"
+    more = _more(
+        rows, meta, f"{args.out}/results.json, {args.out}/traps.png, {args.out}/traps-6.png"
     )
     return print_outputs(args, result, args.out / "summary.md", more)

@@ -279,6 +279,15 @@ def counting_bar(args: argparse.Namespace, label: str) -> Any:  # -> rich.progre
     )
 
 
+def kept_runs(args: argparse.Namespace, jobs: list) -> int:
+    """How many of ``jobs`` an earlier command finished in ``--out`` (with ``--resume``)."""
+    from sim_harness.experiments.runs import load_done
+
+    if not args.resume:
+        return 0
+    return len(set(load_done(args.out / "runs.jsonl")) & {j.key for j in jobs})
+
+
 def run_jobs(args: argparse.Namespace, jobs: list) -> tuple[list, float, int]:
     """The jobs run with the command's executor options, under a progress bar: the rows,
     the wall time and how many runs started again because their worker died. A bad

@@ -28,6 +28,7 @@ from sim_harness.cli.options import (
     executor_errors,
     executor_options,
     json_option,
+    kept_runs,
     print_outputs,
     run_jobs,
     runner,
@@ -147,7 +148,6 @@ def _experiment(args: argparse.Namespace) -> Any:  # (Experiment, base config, O
 def cmd_sweep(args: argparse.Namespace) -> int:
     from sim_harness.experiments import params as pm
     from sim_harness.experiments import sweep as sw
-    from sim_harness.experiments.runs import load_done
 
     exp, base, objective = _experiment(args)
     try:
@@ -163,9 +163,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"{', '.join(sw.METRICS[exp.bench])}"
         )
     jobs = [j for pt in points for j in exp.jobs(pt)]
-    kept = (
-        len(set(load_done(args.out / "runs.jsonl")) & {j.key for j in jobs}) if args.resume else 0
-    )
+    kept = kept_runs(args, jobs)
     rows, wall, rerun = run_jobs(args, jobs)
     meta = {"kept": kept, "wall_time_s": wall, "executor": args.executor, "jobs": args.jobs}
     summary = sw.write_outputs(

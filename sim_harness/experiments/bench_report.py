@@ -42,7 +42,9 @@ ROWS = (
 )
 
 
-def markdown(summaries: dict[str, dict[str, Any]], wall_s: float, rerun: int = 0) -> str:
+def markdown(
+    summaries: dict[str, dict[str, Any]], wall_s: float, rerun: int = 0, kept: int = 0
+) -> str:
     """summary.md: each figure of the paper beside each column's, then the per-team-size
     and per-failures tables of each column."""
     columns = list(summaries)
@@ -60,7 +62,8 @@ def markdown(summaries: dict[str, dict[str, Any]], wall_s: float, rerun: int = 0
     for c in columns:
         out += _by_team_size(c, summaries[c].get("scalability", {}).get("by_team_size"))
         out += _by_failed(c, summaries[c].get("robustness", {}).get("by_failed"))
-    out.append(f"Wall time of this bench: {wall_s:.0f} s{rerun_note(rerun)}.")
+    kept_note = f" ({kept} runs kept from an earlier command)" if kept else ""
+    out.append(f"Wall time of this bench: {wall_s:.0f} s{rerun_note(rerun)}{kept_note}.")
     return "\n".join(out) + "\n"
 
 
@@ -277,7 +280,9 @@ def write_outputs(
             indent=1,
         )
     )
-    (out_dir / "summary.md").write_text(markdown(summaries, meta["wall_time_s"], meta["rerun"]))
+    (out_dir / "summary.md").write_text(
+        markdown(summaries, meta["wall_time_s"], meta["rerun"], meta.get("kept", 0))
+    )
     figures = plots(summaries, rows, out_dir, meta["columns"])
     primary = summaries["defaults"] if "defaults" in summaries else summaries[cols[-1][0]]
     return {**primary, "by_column": summaries, "meta": meta, "figures": [str(f) for f in figures]}

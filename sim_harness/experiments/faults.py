@@ -36,7 +36,7 @@ from typing import Any
 
 from coopnav.core import ControllerConfig
 from sim_harness.episode.metrics import mean_or_none
-from sim_harness.experiments.formatting import fmt, rerun_note
+from sim_harness.experiments.formatting import fmt, runs_note
 from sim_harness.experiments.jobs import SENSOR_FAULTS, Job
 
 CONTROL_HZ = 60  # ticks per second of the default physics (latency is given in ticks)
@@ -234,7 +234,7 @@ def summarise(conds: Iterable[Condition], rows: list[dict[str, Any]]) -> dict[st
     return out
 
 
-def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0) -> str:
+def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0, kept: int = 0) -> str:
     lines = [
         "# coopnav under faults",
         "",
@@ -271,7 +271,7 @@ def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0) -> str:
         f"- runs that did not finish and ended in a major collision: "
         f"{summary['unfinished_with_major_collision']}"
     )
-    lines += ["", f"{summary['runs']} runs in {wall_s:.0f} s{rerun_note(rerun)}.", ""]
+    lines += ["", f"{runs_note(summary['runs'], wall_s, rerun, kept)}.", ""]
     return "\n".join(lines)
 
 
@@ -349,7 +349,7 @@ def write_outputs(
         json.dumps({"meta": meta, "summary": summary, "runs": rows}, indent=1)
     )
     (out_dir / "summary.md").write_text(
-        markdown(summary, meta["wall_time_s"], meta.get("rerun", 0))
+        markdown(summary, meta["wall_time_s"], meta.get("rerun", 0), meta.get("kept", 0))
     )
     plot(summary, out_dir / "faults.png")
     return {**round_rates(summary), "meta": meta}

@@ -18,6 +18,17 @@ def fmt(x: Any, pct: bool = False, digits: int = 1) -> str:
     return str(x)
 
 
+def runs_note(runs: int, wall_s: float, rerun: int = 0, kept: int = 0) -> str:
+    """``54 runs in 590 s``; with ``kept`` runs taken from an earlier command
+    (``--resume``), ``54 runs (50 kept from an earlier command); 4 in 40 s``."""
+    if not kept:
+        return f"{runs} runs in {wall_s:.0f} s{rerun_note(rerun)}"
+    return (
+        f"{runs} runs ({kept} kept from an earlier command); {runs - kept} in {wall_s:.0f} s"
+        f"{rerun_note(rerun)}"
+    )
+
+
 def rerun_note(rerun: int) -> str:
     """`` (2 runs started again: their worker died)``, or nothing."""
     if not rerun:

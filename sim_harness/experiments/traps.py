@@ -23,7 +23,7 @@ from typing import Any
 from coopnav.config_files import PAPER_CONFIG
 from sim_harness.experiments.bench import Column
 from sim_harness.experiments.faults import round_rates
-from sim_harness.experiments.formatting import fmt, rerun_note
+from sim_harness.experiments.formatting import fmt, runs_note
 from sim_harness.experiments.jobs import Job
 from sim_harness.world.traps import TRAPS, time_limit_s, trap_arena
 
@@ -137,7 +137,7 @@ def summarise(cols: list[Column], rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0) -> str:
+def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0, kept: int = 0) -> str:
     cols = list(summary["columns"])
     limits = ", ".join(f"{t} {time_limit_s(t):.0f} s" for t in TRAPS)
     out = [
@@ -171,7 +171,7 @@ def markdown(summary: dict[str, Any], wall_s: float, rerun: int = 0) -> str:
                 else ""
             )
         )
-    out += ["", f"{summary['runs']} runs in {wall_s:.0f} s{rerun_note(rerun)}.", ""]
+    out += ["", f"{runs_note(summary['runs'], wall_s, rerun, kept)}.", ""]
     return "\n".join(out)
 
 
@@ -256,7 +256,7 @@ def write_outputs(
         json.dumps({"meta": meta, "summary": summary, "runs": rows}, indent=1)
     )
     (out_dir / "summary.md").write_text(
-        markdown(summary, meta["wall_time_s"], meta.get("rerun", 0))
+        markdown(summary, meta["wall_time_s"], meta.get("rerun", 0), meta.get("kept", 0))
     )
     plot(cols, rows, out_dir / "traps.png", 3)
     plot(cols, rows, out_dir / "traps-6.png", 6)

@@ -111,6 +111,13 @@ def test_bench_traps_resumes_and_refuses_options_of_other_benches(u3) -> None:
     out, summary, args = u3
     again = sim_cli(*args, "--resume", "--json", timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert json.loads(again.stdout.strip().splitlines()[-1])["columns"] == summary["columns"]
+    resumed = json.loads(again.stdout.strip().splitlines()[-1])
+    assert resumed["columns"] == summary["columns"]
+    # Every run was kept: the summary says so rather than timing them at a second.
+    runs = resumed["meta"]["runs"]
+    assert resumed["meta"]["kept"] == runs > 0
+    assert f"{runs} runs ({runs} kept from an earlier command); 0 in" in (
+        out / "summary.md"
+    ).read_text()
     bad = sim_cli("bench", "traps", "--sizes", "3,6", "--out", str(out / "x"))
     assert bad.returncode != 0 and "--sizes is not an option of `bench traps`" in bad.stderr
