@@ -276,7 +276,7 @@ class EscapeConfig(ConfigModel):
         "footprint where it is judged so, else from the sensor); below sensing.d_max_m",
     )
     look_ahead_m: float = Field(
-        1.2,
+        1.4,
         gt=0.0,
         le=20.0,
         description="while following, a return this near in the direction of travel turns "

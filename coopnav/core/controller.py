@@ -356,7 +356,13 @@ class RobotController:
         yaw = perception.yaw_rad
         if escape is not None and escape.active(now_s):
             return escape.proposal(
-                obstacle, team_avoiding, self.team_yaw(yaw), self._scan_seen, yaw
+                obstacle,
+                team_avoiding,
+                self.team_yaw(yaw),
+                self._scan_seen,
+                yaw,
+                perception.position_m,
+                now_s,
             )
         return proposed_heading(goal, obstacle, team_avoiding, self.cfg, self.theta_social_rad)
 

@@ -68,6 +68,9 @@ CORRECTION_MAX_RAD = math.radians(45.0)  # the largest turn away from or toward 
 LOOK_HALF_WIDTH_RAD = math.radians(20.0)
 LOOK_STEP_RAD = math.radians(15.0)
 LOOK_STEPS = 7
+# How long a robot that lost the boundary goes round the last return it saw (beyond,
+# it turns toward its side): about the time to round a wall's end at a follow speed.
+CONTACT_MEMORY_S = 15.0
 
 
 def rank(gen: int, origin: int | None, ended: bool) -> tuple[int, int, bool]:
@@ -154,6 +157,8 @@ class Escape:
         self._stuck_s = 0.0  # time measured while avoiding since then
         self._last_s: float | None = None
         self._anchor: tuple[tuple[float, float], float] | None = None  # (centre, since)
+        # The nearest return it last saw while following: (world position, when).
+        self._contact: tuple[tuple[float, float], float] | None = None
 
     def active(self, now_s: float) -> bool:
         return now_s < self.until_s
@@ -313,6 +318,14 @@ class Escape:
             return False
         return now_s - anchor[1] > self.cfg.wedged_after_s
 
+    def _along(self, theta_obs_rad: float, d_obs_m: float) -> float:
+        """The tangent to a boundary at ``d_obs_m`` in world direction ``theta_obs_rad``,
+        on this episode's side, turned away from it when nearer than ``follow_m`` and
+        toward it when farther (by up to ``CORRECTION_MAX_RAD``)."""
+        error = (self.cfg.follow_m - d_obs_m) / self.cfg.follow_m
+        turn = max(-CORRECTION_MAX_RAD, min(CORRECTION_MAX_RAD, error * CORRECTION_MAX_RAD))
+        return theta_obs_rad + self.side * (math.pi / 2 + turn)
+
     def _margin(self, metres: float) -> float:
         """A distance in the progress measure's unit (the log of the light's intensity
         changes by about ``log_intensity_per_m`` per metre)."""
@@ -327,22 +340,33 @@ class Escape:
         team_yaw_rad: float,
         scan: RangeScan | None = None,
         yaw_rad: float = 0.0,
+        position_m: tuple[float, float] | None = None,
+        now_s: float = 0.0,
     ) -> tuple[float, float] | None:
         """(θ_new, weight) while following: along the boundary this robot sees, nothing
-        when only teammates see it, a turn toward its side when none does. Along the
-        boundary is the tangent at the nearest return, turned away when nearer than
-        ``follow_m`` and toward it when farther, then turned further from the boundary
-        while this robot's ``scan`` (body frame; ``yaw_rad`` its heading) has a return
-        within ``look_ahead_m`` that way: a payload turns early at a concave corner."""
+        when only teammates see it, and when none does, round the last return this robot
+        saw (with a position: ``position_m``, within ``CONTACT_MEMORY_S``) or a turn
+        toward its side. Along the boundary is the tangent at the nearest return, turned
+        away when nearer than ``follow_m`` and toward it when farther, then turned
+        further from the boundary while this robot's ``scan`` (body frame; ``yaw_rad``
+        its heading) has a return within ``look_ahead_m`` that way: a payload turns
+        early at a concave corner."""
         cfg = self.cfg
         s = self.side
         if obstacle is None:
             if team_avoiding:
                 return None
-            return wrap(team_yaw_rad - s * math.radians(cfg.lost_turn_deg)), 1.0
-        error = (cfg.follow_m - obstacle.d_obs_m) / cfg.follow_m
-        turn = max(-CORRECTION_MAX_RAD, min(CORRECTION_MAX_RAD, error * CORRECTION_MAX_RAD))
-        heading = obstacle.theta_obs_rad + s * (math.pi / 2 + turn)
+            contact = self._contact
+            if position_m is None or contact is None or now_s - contact[1] > CONTACT_MEMORY_S:
+                return wrap(team_yaw_rad - s * math.radians(cfg.lost_turn_deg)), 1.0
+            # Round the end of what it followed: the last return seen, as a boundary.
+            dx, dy = contact[0][0] - position_m[0], contact[0][1] - position_m[1]
+            return self._along(math.atan2(dy, dx), math.hypot(dx, dy)), 1.0
+        if position_m is not None:
+            theta, d = obstacle.theta_obs_rad, obstacle.d_obs_m
+            where = (position_m[0] + d * math.cos(theta), position_m[1] + d * math.sin(theta))
+            self._contact = (where, now_s)
+        heading = self._along(obstacle.theta_obs_rad, obstacle.d_obs_m)
         if scan is not None and scan.ranges_m.size:
             near = scan.ranges_m < min(self.d_max_m, cfg.look_ahead_m)
             bearings = yaw_rad + scan.angles_rad[near]

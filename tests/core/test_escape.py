@@ -14,7 +14,14 @@ from coopnav.config_files import PAPER_CONFIG, load_config
 from coopnav.core import ControllerConfig, LightReading, Perception, RangeScan
 from coopnav.core.config import EscapeConfig
 from coopnav.core.controller import RobotController
-from coopnav.core.escape import Escape, Progress, rank, side_toward, way_to_goal
+from coopnav.core.escape import (
+    CONTACT_MEMORY_S,
+    Escape,
+    Progress,
+    rank,
+    side_toward,
+    way_to_goal,
+)
 from coopnav.core.model import ConfigError
 from coopnav.core.types import ActuatorLimits, Mounting, NeighbourState, ObstacleEstimate
 
@@ -271,6 +278,29 @@ def test_following_turns_along_the_boundary_and_toward_it_when_lost() -> None:
     corner = e.proposal(wall, True, 0.0, RangeScan(angles, ranges), 0.0)
     assert corner[0] > math.pi / 2 + math.radians(10)
     assert side_toward(-0.2, 0.0) == -1 and side_toward(0.2, 0.0) == 1
+
+
+def test_a_robot_that_lost_the_boundary_goes_round_the_last_return_it_saw() -> None:
+    """Past a wall's end nobody sees the wall: a robot with a position steers round the
+    last return it saw (tangent to it, turned toward it when farther than
+    ``follow_m``), for ``CONTACT_MEMORY_S``; without a position, or later, it turns
+    ``lost_turn_deg`` toward its side."""
+    e = Escape(0, CFG)
+    e.side = 1  # heading = the obstacle's direction + 90°: the boundary on the right
+    end = ObstacleEstimate(theta_obs_rad=0.0, d_obs_m=CFG.follow_m, weight=0.5, too_close=False)
+    e.proposal(end, True, 0.0, position_m=(0.0, 0.0), now_s=10.0)  # the end at (0.9, 0)
+    # Moved on by 1 m along the tangent (+y): the end is behind on the right, now
+    # farther than follow_m, so the heading turns from the tangent toward it.
+    heading, _ = e.proposal(None, False, math.pi / 2, position_m=(0.0, 1.0), now_s=12.0)
+    to_end = math.atan2(-1.0, CFG.follow_m)
+    tangent = to_end + math.pi / 2
+    assert to_end < heading < tangent, (heading, to_end, tangent)
+    # Without a position, or once the return is older than the memory: the fixed turn.
+    blind = e.proposal(None, False, 0.3, now_s=12.0)
+    assert blind[0] == pytest.approx(0.3 - math.radians(CFG.lost_turn_deg))
+    late = 10.0 + CONTACT_MEMORY_S + 0.1
+    stale = e.proposal(None, False, 0.3, position_m=(0.0, 1.0), now_s=late)
+    assert stale[0] == pytest.approx(0.3 - math.radians(CFG.lost_turn_deg))
 
 
 def _controller(k: int, cfg: ControllerConfig) -> RobotController:
