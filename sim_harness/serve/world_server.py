@@ -7,29 +7,26 @@ commands that come back, and records and reports the run as ``coopnav-sim run`` 
 
 Modes:
 
-- lock-step: the world steps when every live agent has answered the current
-  tick (its report arrived) or ``deadline_s`` of wall time passes. An agent
-  that misses the deadline is *late*, counted in ``late_ticks``: the world
-  waits for it (``late="wait"``, the default: simulated time does not pass, so
-  a loaded machine runs the same run) or steps with its last command
-  (``late="last"``). An agent silent for longer than ``gone_after_s`` is
-  *gone*: a failed robot (no steering, no drive, wheels drag) until it answers
-  again. The result's ``failed`` counts the robots that did not come back.
-- real-time: the world steps at ``rate`` × real time whatever the agents do;
-  commands apply as they arrive; an agent silent for ``silent_after_s`` is a
-  failed robot until it answers again.
+- lock-step: the world steps when every live agent has answered the current tick (its
+  report arrived) or ``deadline_s`` of wall time passes. An agent that misses the
+  deadline is *late*, counted in ``late_ticks``: the world waits for it
+  (``late="wait"``, the default: simulated time does not pass, so a loaded machine
+  runs the same run) or steps with its last command (``late="last"``). An agent silent
+  for longer than ``gone_after_s`` is *gone*: a failed robot (no steering, no drive,
+  wheels drag) until it answers again (``failed``: the robots that did not come back).
+- real-time: the world steps at ``rate`` × real time whatever the agents do; commands
+  apply as they arrive; an agent silent for ``silent_after_s`` is a failed robot until
+  it answers again.
 
-Freshness (docs/zenoh.md): each run has a random run id, carried by every
-message of the run. An agent asks for its robot's frames with its
-incarnation (``JoinMessage``); the server addresses that robot's frames to
-the incarnation it serves and to those that asked since (the last
-``MAX_CANDIDATES``; frames go to those that asked within
-``CANDIDATE_TTL_S``), and an asking incarnation is served from its first
-answer of this run to a current tick (an answer to a frame of this run
-addressed to it proves it live, however long it took). Answers of
-another run, of an incarnation not asked for, to a tick already answered or
-no longer current, are dropped and counted. A presence token that goes is
-not acted on by itself (anyone may undeclare one): it names the reason when
+Freshness (docs/zenoh.md): each run has a random run id, carried by every message of the
+run. An agent asks for its robot's frames with its incarnation (``JoinMessage``); the
+server addresses that robot's frames to the incarnation it serves and to those that
+asked since (the last ``MAX_CANDIDATES``; frames go to those that asked within
+``CANDIDATE_TTL_S``), and an asking incarnation is served from its first answer of this
+run to a current tick (an answer to a frame of this run addressed to it proves it live,
+however long it took). Answers of another run, of an incarnation not asked for, to a
+tick already answered or no longer current, are dropped and counted. A presence token
+that goes is not acted on by itself (anyone may undeclare one): it names the reason when
 the robot then misses its deadline or falls silent.
 
 All Zenoh callbacks only queue; pybullet is touched by the server's thread.
@@ -289,13 +286,11 @@ class WorldServer:
             limits=s.hal.limits,
             range_reach_m=s.hal.range_reach_m,
         )
-        # In lock-step a live robot's frame waits for room in Zenoh's send queue (the
-        # world waits for its answer anyway); a failed robot's, or any in real time, is
-        # dropped when the queue is full, so that a stopped agent cannot stall the world.
-        block = self.mode == "lockstep" and s.live
+        block = self.mode == "lockstep" and s.live  # waits for room: docs/zenoh.md
         self._put(keys.sense_key(self.team, k), encode_world(msg), block)
 
-    def _put(self, key_expr: str, data: bytes, block: bool = False) -> None:
+    def _put(self, key_expr: str, data: bytes, block: bool = True) -> None:
+        """Sealed; ``block``: wait for room in Zenoh's send queue, else drop when full."""
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self.session.put(key_expr, seal(self.key, key_expr, data), congestion_control=cc)
 
@@ -424,7 +419,6 @@ class WorldServer:
         self._put(
             keys.world_end_key(self.team),
             encode_world(EndMessage(team=self.team, run=self.run_id, reason=reason)),
-            block=True,
         )
         time.sleep(END_GRACE_S)
 
