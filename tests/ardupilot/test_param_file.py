@@ -48,7 +48,7 @@ def test_mavproxys_param_load_sets_the_file_on_the_robot(tmp_path):
     )
     conn = c.open_connection(b.agent_device, source_system=255, source_component=190)
     try:
-        wait_heartbeat(b.port)
+        wait_heartbeat(b)
         conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         d = mavparm.MAVParmDict()
         conn.mav.param_request_list_send(1, 1)

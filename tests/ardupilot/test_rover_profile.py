@@ -37,7 +37,7 @@ def fake_config(tmp_path):
 
 def rover(tmp_path, fake_config, *extra: str, name: str = "rover"):
     b = start_bridge(tmp_path, "--profile", "ardupilot", *extra, hal_config=fake_config, name=name)
-    wait_heartbeat(b.port)
+    wait_heartbeat(b)
     return b
 
 

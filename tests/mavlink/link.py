@@ -97,16 +97,22 @@ def broken_robot(fault: str) -> list[str]:
     return [sys.executable, str(HERE / "broken_robot.py"), "--fault", fault]
 
 
-def wait_heartbeat(port: int, timeout_s: float = 15.0) -> None:
-    """Block until the bridge on ``port`` answers a heartbeat (it has started)."""
+def wait_heartbeat(bridge: BridgeProc, timeout_s: float = 15.0) -> None:
+    """Block until ``bridge`` answers a heartbeat (it has started); on failure, say whether
+    it is still running and what it printed."""
     from coopnav.hal.mavlink.signing_setup import wait_rover
 
     conn = c.open_connection(
-        f"udpout:127.0.0.1:{port}", source_system=200, source_component=c.AGENT_COMPONENT
+        f"udpout:127.0.0.1:{bridge.port}", source_system=200, source_component=c.AGENT_COMPONENT
     )
     try:
         if wait_rover(conn, None, timeout_s) is None:
-            raise AssertionError(f"no heartbeat from a bridge on UDP port {port} in {timeout_s} s")
+            code = bridge.popen.poll()
+            state = "still running" if code is None else f"exited with {code}"
+            raise AssertionError(
+                f"no heartbeat from a bridge on UDP port {bridge.port} in {timeout_s} s "
+                f"({state}); its stderr: {bridge.err.read_text()[-2000:]!r}"
+            )
     finally:
         conn.close()
 

@@ -38,7 +38,7 @@ def fake_config(tmp_path):
 @pytest.fixture
 def bridge(tmp_path, fake_config):
     b = start_bridge(tmp_path, hal_config=fake_config)
-    wait_heartbeat(b.port)
+    wait_heartbeat(b)
     yield b
     if b.popen.poll() is None:
         b.stop()
@@ -278,7 +278,7 @@ def test_another_vehicle_type_is_refused():
 
 def test_a_robot_signing_with_another_key_is_named(tmp_path, fake_config):
     b = start_bridge(tmp_path, "--signing-key", str(write_key(tmp_path / "robot.key")))
-    wait_heartbeat(b.port)  # its heartbeats go out signed; this end does not check them
+    wait_heartbeat(b)  # its heartbeats go out signed; this end does not check them
     hal = hal_for(
         b.agent_device, signing_key=write_key(tmp_path / "agent.key"), connect_timeout_s=2.0
     )
@@ -301,7 +301,7 @@ def test_fixed_rangers_arrive_as_distance_sensors_and_make_the_same_scan(tmp_pat
         "rays = 5\nfov_deg = 180.0\nobstacles = [{x_m = 0.0, y_m = 0.9, radius_m = 0.3}]\n"
     )
     b = start_bridge(tmp_path, hal_config=cfg)
-    wait_heartbeat(b.port)
+    wait_heartbeat(b)
     hal = hal_for(b.agent_device)
     try:
         with hal:

@@ -27,7 +27,7 @@ M = c.M
 
 def test_killing_the_agent_stops_the_robot_within_the_deadman(tmp_path):
     bridge = start_bridge(tmp_path)
-    wait_heartbeat(bridge.port)
+    wait_heartbeat(bridge)
     agent = subprocess.Popen(
         [
             str(BIN / "coopnav-agent"),

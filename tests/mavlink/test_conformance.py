@@ -32,7 +32,7 @@ def check(tmp_path, *bridge_args: str, script: list[str] | None = None, key=None
     signing = ["--signing-key", str(key)] if key is not None else []
     b = start_bridge(tmp_path, *bridge_args, *signing, script=script)
     try:
-        wait_heartbeat(b.port)
+        wait_heartbeat(b)
         code, out = conformance(b.port, *signing)
     finally:
         b.stop()
