@@ -116,8 +116,9 @@ def test_bench_traps_resumes_and_refuses_options_of_other_benches(u3) -> None:
     # Every run was kept: the summary says so rather than timing them at a second.
     runs = resumed["meta"]["runs"]
     assert resumed["meta"]["kept"] == runs > 0
-    assert f"{runs} runs ({runs} kept from an earlier command); 0 in" in (
-        out / "summary.md"
-    ).read_text()
+    assert (
+        f"{runs} runs ({runs} kept from an earlier command); 0 in"
+        in (out / "summary.md").read_text()
+    )
     bad = sim_cli("bench", "traps", "--sizes", "3,6", "--out", str(out / "x"))
     assert bad.returncode != 0 and "--sizes is not an option of `bench traps`" in bad.stderr
