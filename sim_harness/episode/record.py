@@ -1,6 +1,6 @@
-"""Per-step record of a run in MCAP with JSON-schema channels (opens in Foxglove).
+"""Per-step record of a run in MCAP, written through the Foxglove SDK (opens in Foxglove).
 
-Channels (one message per control step unless noted):
+The record's data, on JSON-schema channels (one message per control step unless noted):
 
 - ``/run`` (once, first): arena, goal, team layout, robots, failed robots, seed, configuration
 - ``/payload``: payload centre pose and velocity
@@ -10,7 +10,11 @@ Channels (one message per control step unless noted):
 - ``/collisions``: one message per collision event when it ends (or at the end of the run)
 - ``/result`` (once, last): the run's summary
 
-Metrics are computed from the record alone (``sim_harness.episode.metrics``).
+Metrics are computed from the record alone (``sim_harness.episode.metrics``), and
+``coopnav-sim replay`` re-simulates its physics from these channels. The scene drawn from
+the same run, in Foxglove's own schemas (``sim_harness.view.scene``), goes on channels of
+the same recorder's context: the file, and a live view's WebSocket server when one is
+attached to ``RunRecorder.context``, carry the same messages (docs/viewing.md).
 """
 
 from __future__ import annotations
@@ -20,8 +24,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import foxglove
+from foxglove.mcap import MCAPWriteOptions
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 from pydantic_core import from_json, to_json
 
 from coopnav.transport.world_messages import HeardWire, TickReport
@@ -147,7 +152,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 
 class RunRecorder:
     """Writes the record. Always ``close()`` it (it is a context manager): the
-    file is finished even when a run is interrupted, so nothing recorded is lost."""
+    file is finished even when a run is interrupted, so nothing recorded is lost.
+
+    ``context`` is the Foxglove SDK context its channels log to: other channels created on
+    it (the scene) go into the same file, and a WebSocket server started on it serves them
+    all live."""
 
     def __init__(self, path: str | Path, keep: bool = False) -> None:
         """``keep``: also keep every message written, by topic, in ``kept`` (the record's
@@ -155,38 +164,42 @@ class RunRecorder:
         self.path = Path(path)
         self.kept: dict[str, list[Any]] | None = {t: [] for t in SCHEMAS} if keep else None
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = self.path.open("wb")
-        self._w = Writer(self._f, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library="coopnav")
-        self._ch: dict[str, int] = {}
-        for topic, schema in SCHEMAS.items():
-            sid = self._w.register_schema(
-                name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
+        self.context = foxglove.Context()
+        # One compression thread: a run's recording stays on the run's own core (benches
+        # run one process per core).
+        self._w = foxglove.open_mcap(
+            self.path,
+            allow_overwrite=True,
+            context=self.context,
+            writer_options=MCAPWriteOptions(profile="", compression_threads=0),
+        )
+        self._ch = {
+            topic: foxglove.Channel(
+                topic,
+                message_encoding="json",
+                schema=foxglove.Schema(
+                    name=schema["title"],
+                    encoding="jsonschema",
+                    data=json.dumps(schema).encode(),
+                ),
+                context=self.context,
             )
-            self._ch[topic] = self._w.register_channel(
-                topic=topic, message_encoding="json", schema_id=sid
-            )
-        self._seq = 0
+            for topic, schema in SCHEMAS.items()
+        }
         self.closed = False
 
     def write(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
-        ns = round(t_s * 1e9)
-        self._seq += 1
         if self.kept is not None:
             self.kept.setdefault(topic, []).append(message)
-        self._w.add_message(
-            self._ch[topic],
-            log_time=ns,
-            publish_time=ns,
-            data=to_json(message),  # compact JSON, as json.dumps writes it but faster
-            sequence=self._seq,
-        )
+        # compact JSON, as json.dumps writes it but faster
+        self._ch[topic].log(to_json(message), log_time=round(t_s * 1e9))
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            self._w.finish()
-            self._f.close()
+            self._w.close()
+            for ch in self._ch.values():
+                ch.close()
 
     def __enter__(self) -> RunRecorder:
         return self
