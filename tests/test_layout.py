@@ -87,7 +87,7 @@ def test_no_import_circle() -> None:
     assert circles == []
 
 
-ROOMS = ("world", "episode", "serve", "experiments", "cli")
+ROOMS = ("world", "episode", "serve", "experiments", "view", "cli")
 # What each room of sim_harness may import besides itself (downward only).
 ALLOWED = {
     "world": set(),
@@ -95,7 +95,9 @@ ALLOWED = {
     "serve": {"episode", "world"},
     # The faults bench's flood conditions run a team of processes (serve.process_team).
     "experiments": {"serve", "episode", "world"},
-    "cli": {"experiments", "serve", "episode", "world"},
+    # Seeing a record: its animation, the Foxglove layout.
+    "view": {"episode", "world"},
+    "cli": {"experiments", "serve", "view", "episode", "world"},
 }
 
 

@@ -2,7 +2,7 @@
 
     coopnav-agent --hal BACKEND --team T --robot ID [--hal-config FILE] [--config FILE]
                   [--zenoh-config FILE] [--connect EP ...] [--listen EP ...]
-                  [--team-key FILE | --insecure] [--log-level L]
+                  [--team-key FILE | --insecure] [--live [HOST:PORT]] [--log-level L]
 
 The same runtime (``coopnav.agent.Agent``) the batch harness drives, with the
 Zenoh neighbour bus. The backends are the registered ones
@@ -19,6 +19,10 @@ messages the robot takes for a teammate's or its world's. An agent of a real
 robot (``--hal mavlink``) refuses to start without one unless told
 ``--insecure``; ``coopnav-sim world`` makes a key for its run and names its
 file in its first line of output.
+
+``--live`` serves the robot's own view (its scan, the neighbours' messages it used, its
+command, its controller's state) to Foxglove over WebSocket, on loopback unless told
+another address (``coopnav.agent.live``, docs/viewing.md).
 
 Exit status: 0 after SIGINT/SIGTERM (the robot is stopped, Zenoh resources are
 undeclared and the session closed) or when the run ends (the world server ends
@@ -47,6 +51,7 @@ from coopnav.core import RobotController
 from coopnav.core.controller import SensorReachError
 from coopnav.core.model import ConfigError, validate_model
 from coopnav.core.types import MAX_ROBOT_ID
+from coopnav.live import DEFAULT_ADDRESS, LiveAddress, LiveError, parse_address, require_sdk
 from coopnav.pacing import Pacer
 from coopnav.process import RobotShell, robot_main
 from coopnav.transport.auth import MAKE_KEY, TeamKey, TeamKeyError
@@ -109,8 +114,27 @@ def build_parser() -> argparse.ArgumentParser:
             g = ap.add_argument_group(f"--hal {b.name}")
             for o in b.options:
                 g.add_argument(o.flag, type=o.type, default=None, help=o.help)
+    ap.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_ADDRESS,
+        metavar="HOST:PORT",
+        help=f"serve this robot's view to Foxglove over WebSocket (default {DEFAULT_ADDRESS}; "
+        "needs the [live] extra)",
+    )
     ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap
+
+
+def _live(args: argparse.Namespace) -> LiveAddress | None:
+    """``--live``'s address, with the SDK checked for before anything starts."""
+    if args.live is None:
+        return None
+    try:
+        require_sdk()
+        return parse_address(args.live)
+    except LiveError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _backend_config(args: argparse.Namespace) -> Any:
@@ -183,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
     bus_cfg = _bus_config(args, cfg.negotiation.neighbour_selection)
     key = _team_key(args)
     hal_cfg = _backend_config(args)
+    live = _live(args)
 
     from coopnav.transport.handshake import new_incarnation
 
@@ -199,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         expected=(HalError, AgentFault),
     )
     shell.status.update({"robot": args.robot, "team": args.team, "incarnation": incarnation})
-    return shell.run(lambda: _serve(args, cfg, bus_cfg, key, hal_cfg, incarnation, shell))
+    return shell.run(lambda: _serve(args, cfg, bus_cfg, key, hal_cfg, incarnation, shell, live))
 
 
 def _serve(
@@ -210,6 +235,7 @@ def _serve(
     hal_cfg: Any,
     incarnation: int,
     shell: RobotShell,
+    live: LiveAddress | None = None,
 ) -> None:
     """Open the session, the robot and the bus, and run the agent until stopped; each
     thing opened is released by the shell, which reports its counters."""
@@ -259,8 +285,19 @@ def _serve(
         agent.start()
     except SensorReachError as exc:  # the configuration does not fit this robot
         raise ConfigError(f"--config: {exc}") from None
+    view = None
+    if live is not None:
+        from coopnav.agent.live import AgentView
+
+        try:
+            view = AgentView(args.robot, args.team, live)
+        except LiveError as exc:
+            raise ConfigError(str(exc)) from None
+        shell.on_exit(view.close)
+        shell.status["live"] = view.live.url
+        print(view.live.announce(), file=sys.stderr, flush=True)
     log.info("robot %d of team %r running (incarnation %d)", args.robot, args.team, incarnation)
-    _loop(agent, robot, seen, loop)
+    _loop(agent, robot, seen, loop, view)
 
 
 @dataclass
@@ -317,7 +354,7 @@ class LoopStats:
         }
 
 
-def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
+def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats, view: Any = None) -> None:
     """Tick until stopped. A paced backend's read waits for the next period (the world's
     next frame); otherwise the agent ticks at the backend's period on the wall clock,
     on a fixed grid of periods."""
@@ -327,6 +364,8 @@ def _loop(agent: Agent, robot: Any, seen: _Seen, stats: LoopStats) -> None:
         stats.tick(time.monotonic())
         rec = agent.tick()
         seen.add(agent, rec)
+        if view is not None:
+            view.tick(rec)
         if after is not None:
             after(rec, agent.bus.stats.as_dict())
         if pacer is not None:

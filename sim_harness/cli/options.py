@@ -16,6 +16,7 @@ from typing import Any
 
 from coopnav.config_files import load_config
 from coopnav.core.config import ControllerConfig
+from coopnav.live import DEFAULT_ADDRESS
 from sim_harness.errors import UserError
 
 
@@ -45,7 +46,28 @@ def team_options(
     g.add_argument(
         "--out", type=Path, default=out, help="write result.json, record.mcap, trajectory.png"
     )
+    g.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_ADDRESS,
+        metavar="HOST:PORT",
+        help=f"serve the run live to Foxglove over WebSocket (default {DEFAULT_ADDRESS}, "
+        "loopback only: docs/viewing.md)",
+    )
     return p
+
+
+def live_address(args: argparse.Namespace) -> Any:  # -> LiveAddress | None
+    """``--live``'s address, checked; None without ``--live``."""
+    from coopnav.live import LiveError, parse_address, require_sdk
+
+    if args.live is None:
+        return None
+    try:
+        require_sdk()
+        return parse_address(args.live)
+    except LiveError as exc:
+        raise UserError(str(exc)) from None
 
 
 def controller_options(p: argparse.ArgumentParser) -> None:
@@ -119,6 +141,7 @@ def team_spec(args: argparse.Namespace, **extra: Any) -> Any:  # -> RunSpec
         fail=args.fail,
         seed=args.seed,
         max_time_s=args.max_time_s,
+        live=live_address(args),
         **extra,
     )
 

@@ -33,33 +33,48 @@ def _live(robots: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [r for r in robots if not r["failed"] and r["theta_social_rad"] is not None]
 
 
+def step_values(
+    payload: dict[str, Any], robots: list[dict[str, Any]]
+) -> tuple[float | None, float | None, float | None]:
+    """One step's convergence error (deg), cooperation share and heading error (deg), from
+    its /payload message and its /robots rows (None where the step has none)."""
+    tol = math.radians(COOPERATION_TOLERANCE_DEG)
+    live = _live(robots)
+    thetas = [r["theta_social_rad"] for r in live]
+    conv = math.degrees(circular_std(thetas)) if thetas else None
+    good = total = 0
+    for r in live:
+        speed = math.hypot(r["vx_mps"], r["vy_mps"])
+        if speed < MOVING_MPS:
+            continue
+        if r["state"] == "backtrack":
+            required = r["yaw_rad"] + (0.0 if r["backtrack_dir"] > 0 else math.pi)
+        else:
+            required = r["theta_social_rad"]
+        total += 1
+        good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
+    coop = good / total if total else None
+    backtracking = any(r["state"] == "backtrack" for r in live)
+    head = None
+    if (
+        thetas
+        and not backtracking
+        and math.hypot(payload["vx_mps"], payload["vy_mps"]) >= MOVING_MPS
+    ):
+        travel = math.atan2(payload["vy_mps"], payload["vx_mps"])
+        head = math.degrees(abs(angle_diff(travel, circular_mean(thetas))))
+    return conv, coop, head
+
+
 def step_series(record: dict[str, list[Any]]) -> dict[str, list[float | None]]:
     """Per-step time series: t, convergence error (deg), cooperation share, heading error."""
     t, conv, coop, head = [], [], [], []
-    tol = math.radians(COOPERATION_TOLERANCE_DEG)
     for pay, rob in zip(record["/payload"], record["/robots"], strict=False):
-        live = _live(rob["robots"])
         t.append(rob["t_s"])
-        thetas = [r["theta_social_rad"] for r in live]
-        conv.append(math.degrees(circular_std(thetas)) if thetas else None)
-        good = total = 0
-        for r in live:
-            speed = math.hypot(r["vx_mps"], r["vy_mps"])
-            if speed < MOVING_MPS:
-                continue
-            if r["state"] == "backtrack":
-                required = r["yaw_rad"] + (0.0 if r["backtrack_dir"] > 0 else math.pi)
-            else:
-                required = r["theta_social_rad"]
-            total += 1
-            good += abs(angle_diff(math.atan2(r["vy_mps"], r["vx_mps"]), required)) < tol
-        coop.append(good / total if total else None)
-        backtracking = any(r["state"] == "backtrack" for r in live)
-        if thetas and not backtracking and math.hypot(pay["vx_mps"], pay["vy_mps"]) >= MOVING_MPS:
-            travel = math.atan2(pay["vy_mps"], pay["vx_mps"])
-            head.append(math.degrees(abs(angle_diff(travel, circular_mean(thetas)))))
-        else:
-            head.append(None)
+        c, o, h = step_values(pay, rob["robots"])
+        conv.append(c)
+        coop.append(o)
+        head.append(h)
     return {"t_s": t, "convergence_error_deg": conv, "cooperation": coop, "heading_error_deg": head}
 
 

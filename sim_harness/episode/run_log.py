@@ -4,6 +4,7 @@ the in-process runs and the world server, so both record a run the same way."""
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Collection
 from enum import StrEnum
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.hal.base import ActuatorCommand
+from coopnav.live import LiveView
 from coopnav.transport.world_messages import TickReport
 from sim_harness.episode.metrics import compute_metrics
 from sim_harness.episode.record import (
@@ -20,6 +22,7 @@ from sim_harness.episode.record import (
     RunRecorder,
     load_record,
 )
+from sim_harness.episode.scene import STATIC_TOPICS, RunScene
 from sim_harness.episode.spec import RunSpec
 from sim_harness.world.physics import World
 
@@ -83,6 +86,8 @@ class RunLog:
         self.out_dir = out_dir
         self.path = out_dir / "record.mcap"
         self.rec = RunRecorder(self.path, keep=True)
+        self.scene: RunScene | None = None
+        self.live: LiveView | None = None
         self._n_closed = 0
         # Wall time of the control loop's parts besides the world's own (World.wall_s):
         # the robots' ticks (timed by the loop) and recording (timed here).
@@ -111,6 +116,18 @@ class RunLog:
                 "max_time_s": max_time_s,
             },
         )
+        if spec.scene or spec.live is not None:
+            self.scene = RunScene(self.rec.context, world, failed)
+        if spec.live is not None:
+            self.live = LiveView(
+                self.rec.context, spec.live, f"coopnav: {arena.name}", self._subscribed
+            )
+            print(self.live.announce(), file=sys.stderr, flush=True)
+
+    def _subscribed(self, topic: str) -> None:
+        """A live client subscribed: the scene logged once goes again, for it."""
+        if self.scene is not None and topic in STATIC_TOPICS:
+            self.scene.resend = True
 
     def step(
         self,
@@ -124,19 +141,16 @@ class RunLog:
         x, y, yaw = world.payload_pose()
         vx, vy = world.payload_velocity()
         gd = world.distance_to_goal(x, y)
-        rec.write(
-            "/payload",
-            t,
-            {
-                "t_s": t,
-                "x_m": x,
-                "y_m": y,
-                "yaw_rad": yaw,
-                "vx_mps": vx,
-                "vy_mps": vy,
-                "goal_distance_m": gd,
-            },
-        )
+        payload = {
+            "t_s": t,
+            "x_m": x,
+            "y_m": y,
+            "yaw_rad": yaw,
+            "vx_mps": vx,
+            "vy_mps": vy,
+            "goal_distance_m": gd,
+        }
+        rec.write("/payload", t, payload)
         rows = []
         for k in range(self.spec.robots):
             rs = reports.get(k)
@@ -144,6 +158,8 @@ class RunLog:
                 _robot_row(world, k, k in dead, rs[0] if rs else None, rs[1] if rs else None)
             )
         rec.write("/robots", t, {"t_s": t, "robots": rows})
+        if self.scene is not None:
+            self.scene.step(t, (x, y, yaw), gd, payload, rows, dead)
         rec.write(
             "/neighbours",
             t,
@@ -177,7 +193,11 @@ class RunLog:
         )
 
     def close(self) -> None:
-        self.rec.close()
+        try:
+            self.rec.close()
+        finally:
+            if self.live is not None:
+                self.live.stop()
 
     def result(
         self, wall0: float, faults: list[str], write_files: bool, **extra: Any

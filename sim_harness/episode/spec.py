@@ -13,6 +13,7 @@ from coopnav.core import ControllerConfig
 from coopnav.hal.faults import SensorFaults
 from coopnav.hal.noise import NoiseConfig
 from coopnav.hal.sim import SimDriveConfig, SimSensorConfig
+from coopnav.live import LiveAddress
 from coopnav.transport.bus import BusConfig
 from sim_harness.world.arena import Arena
 from sim_harness.world.physics import PhysicsConfig
@@ -45,6 +46,11 @@ class RunSpec:
     out_dir: Path | None = None
     gui: bool = False
     plot: bool = True
+    # The record's Foxglove scene (sim_harness.view.scene); benches that read only the
+    # record's data leave it out.
+    scene: bool = True
+    # Serve the run live over the Foxglove WebSocket protocol here (coopnav.live).
+    live: LiveAddress | None = None
     # Each robot's own clock: robot k's reads sim time * (1 + drift_ppm[k] * 1e-6) +
     # offset_s[k] (cycled; empty: sim time). No robot compares another's clock with its own.
     clock_offsets_s: tuple[float, ...] = ()

@@ -184,6 +184,7 @@ def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
                 config=cfg,
                 out_dir=Path(d),
                 plot=False,
+                scene=False,
                 loss=job.loss,
                 latency_ticks=job.latency_ticks,
                 jitter_ticks=job.jitter_ticks,

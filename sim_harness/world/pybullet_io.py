@@ -93,6 +93,18 @@ class PybulletTeamIO:
         self._frames: list[SensorFrame] = []
         self.poses: list[tuple[float, float, float]] = []
 
+    @property
+    def scan_ranges(self) -> np.ndarray:
+        """Every robot's last range scan as cast (robots, rays), before any sensor noise;
+        inf where a ray hit nothing within reach. Its rays are ``ray_angles`` about each
+        robot's sensor direction."""
+        return self._ranges
+
+    @property
+    def scan_step(self) -> int:
+        """The control step the last range scan was cast at."""
+        return self._range_step
+
     # -- sensing -----------------------------------------------------------
     def _cast(self, step: int) -> None:
         c = self.client
