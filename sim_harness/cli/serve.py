@@ -278,6 +278,8 @@ def _hil_spec(args: argparse.Namespace, robots: int) -> Any:  # -> HilSpec
         world_args += ["--arena-seed", str(args.arena_seed)]
     if args.max_time_s is not None:
         world_args += ["--max-time-s", str(args.max_time_s)]
+    if args.live is not None:  # the world process owns the physics: it serves the view
+        world_args += ["--live", args.live]
     return HilSpec(
         team=args.team,
         robots=robots,
@@ -299,6 +301,13 @@ def cmd_hil(args: argparse.Namespace) -> int:
 
     spec = team_spec(args)  # the team run's options are checked before anything starts
     hil = _hil_spec(args, spec.robots)
+    if spec.live is not None:
+        print(
+            f"live view: ws://{spec.live} from the world process (its stderr in the run's "
+            "folder says where it serves)",
+            file=sys.stderr,
+            flush=True,
+        )
     show = not args.json and sys.stderr.isatty()
     t0 = time.monotonic()
 

@@ -211,16 +211,40 @@ class RunRecorder:
 def read_record(
     path: str | Path, topics: list[str] | None = None
 ) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    """(topic, t_s, message) in the order written (which is log-time order)."""
+    """(topic, t_s, message) of the data channels (JSON; not the scene's), in the order
+    written (which is log-time order)."""
     with Path(path).open("rb") as f:
         reader = make_reader(f)
         for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
-            yield channel.topic, message.log_time / 1e9, from_json(message.data)
+            if channel.message_encoding == "json":
+                yield channel.topic, message.log_time / 1e9, from_json(message.data)
+
+
+def read_scene(
+    path: str | Path, topics: list[str] | None = None
+) -> Iterator[tuple[str, str, int, Any]]:
+    """(topic, schema name, log time in ns, message) of every message, in the order
+    written: the scene's Foxglove messages decoded with their protobuf schemas (as
+    ``mcap_protobuf`` builds them from the file), the data channels' JSON as dicts."""
+    from mcap_protobuf.decoder import DecoderFactory
+
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
+    with Path(path).open("rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+            name = schema.name if schema is not None else ""
+            if channel.message_encoding == "json":
+                yield channel.topic, name, message.log_time, from_json(message.data)
+                continue
+            if channel.id not in decoders:
+                decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+            yield channel.topic, name, message.log_time, decoders[channel.id](message.data)
 
 
 def load_record(path: str | Path) -> dict[str, list[Any]]:
     """Every message grouped by topic (each a list of dicts, in time order)."""
     out: dict[str, list[Any]] = {t: [] for t in SCHEMAS}
-    for topic, _t, msg in read_record(path):
+    for topic, _t, msg in read_record(path, list(SCHEMAS)):
         out.setdefault(topic, []).append(msg)
     return out

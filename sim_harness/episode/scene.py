@@ -202,7 +202,7 @@ class RunScene:
             heading = row["theta_social_rad"]
             if heading is None:
                 continue
-            colour = (
+            rgb = (
                 ESCAPE_COLOUR
                 if row["escape_side"] is not None
                 else STATE_COLOURS.get(row["state"], (0.5, 0.5, 0.5))
@@ -214,7 +214,7 @@ class RunScene:
                     shaft_diameter=0.03,
                     head_length=0.1,
                     head_diameter=0.07,
-                    color=colour(colour),
+                    color=colour(rgb),
                 )
             )
         g = self.world.goal
