@@ -33,7 +33,7 @@ import sys
 
 from coopnav.core.model import ConfigError
 from coopnav.process import stop_on_sigterm
-from sim_harness.cli import bench, search, serve, team
+from sim_harness.cli import bench, search, serve, team, view
 from sim_harness.errors import UserError
 
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="coopnav-sim", description="Run robot teams in pybullet.")
     ap.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     sub = ap.add_subparsers(dest="command", required=True)
-    for group in (team, serve, bench, search):
+    for group in (team, serve, bench, search, view):
         group.add_commands(sub)
     return ap
 
