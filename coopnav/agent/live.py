@@ -46,11 +46,14 @@ class AgentView:
         self.context = foxglove.Context()
         self.scan = LaserScanChannel("/robot/scan", context=self.context)
         self.rays = SceneUpdateChannel("/robot/rays", context=self.context)
-        self.report = foxglove.Channel("/robot/tick", message_encoding="json", context=self.context)
-        self.heard = foxglove.Channel("/robot/heard", message_encoding="json", context=self.context)
-        self.command = foxglove.Channel(
-            "/robot/command", message_encoding="json", context=self.context
-        )
+
+        def channel(topic: str, title: str) -> Any:
+            schema = {"type": "object", "title": f"coopnav.{title}"}
+            return foxglove.Channel(topic, schema=schema, context=self.context)
+
+        self.report = channel("/robot/tick", "RobotTick")
+        self.heard = channel("/robot/heard", "RobotHeard")
+        self.command = channel("/robot/command", "RobotCommand")
         self.live = LiveView(self.context, address, f"coopnav: team {team} robot {robot_id}")
         self.ticks = 0
 

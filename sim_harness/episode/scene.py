@@ -12,13 +12,14 @@
   robot_k/wheel_right (the wheels turned by the steering sent);
 - ``/robots/K/scan`` (``foxglove.LaserScan``): robot K's range scan as cast, in its frame
   (the world's ranges, before the run's sensor noise), each time the sensors update;
-- ``/scene/headings``: each robot's negotiated heading as an arrow coloured by its state,
-  and the light's direction from the payload as a yellow arrow;
+- ``/scene/headings``: each robot's negotiated heading as an arrow coloured by its state
+  (green forward, orange avoiding an obstacle in range, purple backtracking, blue following
+  a boundary out of a trap), and the light's direction from the payload, yellow;
 - ``/scene/contacts`` and ``/log`` (``foxglove.Log``): a red marker on an obstacle while the
   team touches it, and a log line when each contact begins and ends;
 - ``/team`` (JSON): what a plot wants per view step: the goal distance, the convergence
   and heading errors (the metrics' own definitions), how many robots are in each state,
-  following a boundary, failed.
+  avoiding an obstacle in range, following a boundary, failed.
 
 Everything but the scans is logged ``VIEW_HZ`` times a simulated second (the robots'
 rows in ``/robots`` keep every control step); every message's timestamp and log time is
@@ -75,11 +76,11 @@ from sim_harness.world.physics import World
 VIEW_HZ = 20.0
 # What is logged once (and on a failure): a live client that subscribes late gets it again.
 STATIC_TOPICS = ("/scene/arena", "/scene/team")
-STATE_COLOURS = {
-    "free": (0.2, 0.7, 0.2),
-    "avoid": (1.0, 0.6, 0.0),
-    "backtrack": (0.8, 0.2, 0.8),
-}
+# A heading arrow's colour: green forward with nothing in range, orange forward avoiding
+# an obstacle in range, purple backtracking, blue following a boundary out of a trap.
+FREE_COLOUR = (0.2, 0.7, 0.2)
+AVOID_COLOUR = (1.0, 0.6, 0.0)
+BACKTRACK_COLOUR = (0.8, 0.2, 0.8)
 ESCAPE_COLOUR = (0.1, 0.6, 1.0)
 
 TEAM_SCHEMA: dict[str, Any] = {
@@ -91,10 +92,19 @@ TEAM_SCHEMA: dict[str, Any] = {
         "convergence_error_deg": {"type": ["number", "null"]},
         "heading_error_deg": {"type": ["number", "null"]},
         "states": {"type": "object"},
+        "avoiding": {"type": "integer"},
         "following_boundary": {"type": "integer"},
         "failed": {"type": "integer"},
     },
 }
+
+
+def _heading_colour(row: dict[str, Any]) -> tuple[float, float, float]:
+    if row["escape_side"] is not None:
+        return ESCAPE_COLOUR
+    if row["state"] == "backtrack":
+        return BACKTRACK_COLOUR
+    return AVOID_COLOUR if row["d_obs_m"] is not None else FREE_COLOUR
 
 
 def scan_topic(k: int) -> str:
@@ -202,11 +212,7 @@ class RunScene:
             heading = row["theta_social_rad"]
             if heading is None:
                 continue
-            rgb = (
-                ESCAPE_COLOUR
-                if row["escape_side"] is not None
-                else STATE_COLOURS.get(row["state"], (0.5, 0.5, 0.5))
-            )
+            rgb = _heading_colour(row)
             arrows.append(
                 ArrowPrimitive(
                     pose=pose(row["x_m"], row["y_m"], z, heading),
@@ -249,6 +255,7 @@ class RunScene:
             "convergence_error_deg": conv,
             "heading_error_deg": heading,
             "states": dict(states),
+            "avoiding": sum(r["d_obs_m"] is not None for r in rows if not r["failed"]),
             "following_boundary": sum(r["escape_side"] is not None for r in rows),
             "failed": sum(bool(r["failed"]) for r in rows),
         }
