@@ -7,9 +7,12 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import threading
 from pathlib import Path
 from typing import Any
 
+from sim_harness.serve.processes import free_tcp_port
+from sim_harness.view.watch import Watched, watch
 from tests.multiproc.team import BIN, ROOT, short_arena
 
 
@@ -35,8 +38,17 @@ def run_hil(tmp_path: Path, *options: str) -> tuple[dict[str, Any], Path]:
 
 def test_a_team_of_three_reaches_the_goal_hardware_in_the_loop(tmp_path):
     """The agents start 2.5 s apart, as robots that boot apart: the first ones' robots
-    keep streaming while the world waits for the last controller."""
-    result, out = run_hil(tmp_path, "--agent-gap-s", "2.5")
+    keep streaming while the world waits for the last controller. Watched live: the
+    world process serves the scene."""
+    port = free_tcp_port()
+    seen: list[Watched] = []
+    client = threading.Thread(
+        target=lambda: seen.append(watch(f"ws://127.0.0.1:{port}", None, connect_timeout_s=120))
+    )
+    client.start()
+    result, out = run_hil(tmp_path, "--agent-gap-s", "2.5", "--live", f"127.0.0.1:{port}")
+    client.join(timeout=30)
+    assert seen and seen[0].counts["/tf"] > 20 and seen[0].counts["/scene/team"] >= 1
     hil = result["hil"]
     for k in ("0", "1", "2"):
         link = hil["links"][k]

@@ -12,7 +12,9 @@ import pytest
 
 from sim_harness.episode.record import load_record
 from sim_harness.episode.replay import replay
+from sim_harness.serve.processes import free_tcp_port as free_port
 from sim_harness.serve.processes import rss_mb
+from sim_harness.view.watch import watch
 from tests.multiproc import intruder
 from tests.multiproc.team import (
     ROOT,
@@ -121,12 +123,20 @@ def test_agents_whose_clocks_differ_backtrack_together(team: Team) -> None:
 
 
 def test_realtime_team_of_processes_reaches_the_goal(team: Team) -> None:
+    """Watched live as it runs: the world server, which owns the physics, serves the scene."""
     arena = short_arena(team.dir / "arena.json")
-    world = team.world("--arena", str(arena), "--realtime", "--rate", "3")
+    live = free_port()
+    world = team.world(
+        "--arena", str(arena), "--realtime", "--rate", "3", "--live", f"127.0.0.1:{live}"
+    )
     # The failure-tolerant options need the payload's width and the team's size: the
     # world server sends both.
     options = ("--config", str(ROOT / "configs" / "failure_tolerant_when_silent.toml"))
     agents = [team.agent(k, *options) for k in range(3)]
+    seen = watch(f"ws://127.0.0.1:{live}", None, connect_timeout_s=60.0)
+    assert seen.closed_by_server and seen.counts["/scene/arena"] >= 1
+    assert seen.counts["/tf"] > 20 and seen.counts["/robots/0/scan"] > 20, seen.counts
+    assert len(seen.last["/tf"].transforms) == 1 + 3 * 3
     code, result = last_json(world, RUN_TIMEOUT_S)
     assert code == 0 and result["reached"], result
     assert result["mode"] == "realtime"
