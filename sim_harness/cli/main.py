@@ -37,7 +37,9 @@ from sim_harness.cli import bench, search, serve, team, view
 from sim_harness.errors import UserError
 
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
-SIM_EXTRA = frozenset({"pybullet", "matplotlib", "mcap", "rich", "tomli_w"})
+SIM_EXTRA = frozenset(
+    {"pybullet", "matplotlib", "mcap", "rich", "tomli_w", "foxglove", "mcap_protobuf", "websockets"}
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,5 +1,5 @@
-"""``coopnav-sim animate`` and ``watch``: a record as a moving picture, and a headless
-look at a live view."""
+"""``coopnav-sim animate``, ``watch`` and ``layout``: a record as a moving picture, a
+headless look at a live view, and the Foxglove layout."""
 
 from __future__ import annotations
 
@@ -43,6 +43,11 @@ def add_commands(sub: Any) -> None:
         "--seconds", type=float, default=5.0, help="how long to watch (0: until the run ends)"
     )
     w.set_defaults(func=cmd_watch)
+    lay = sub.add_parser(
+        "layout", help="write the Foxglove layout for coopnav runs (docs/foxglove-layout.json)"
+    )
+    lay.add_argument("--out", type=Path, required=True, help="the layout's JSON file")
+    lay.set_defaults(func=cmd_layout)
 
 
 def cmd_animate(args: argparse.Namespace) -> int:
@@ -87,4 +92,13 @@ def cmd_watch(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"{addr}: no live view answers there ({exc})") from None
     print(json.dumps(seen.as_dict()))
+    return 0
+
+
+def cmd_layout(args: argparse.Namespace) -> int:
+    from sim_harness.view.layout import layout_json
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(layout_json())
+    print(f"wrote {args.out}: import it in Foxglove (Layouts -> Import from file)")
     return 0

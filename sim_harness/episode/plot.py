@@ -20,7 +20,7 @@ from sim_harness.world.team import ROBOT_HALF_LENGTH_M, ROBOT_HALF_WIDTH_M
 
 SNAPSHOT_EVERY = 300
 LIVE_COLOUR = "tab:blue"
-FAILED_COLOUR = "tab:red"
+FAILED_COLOUR = "tab:purple"
 WHEEL_HALF_LENGTH_M = 0.05  # drawn a wheel's radius either side of its axle
 WHEEL_HALF_WIDTH_M = 0.012
 

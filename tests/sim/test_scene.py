@@ -19,6 +19,7 @@ from sim_harness.episode.run import run_team
 from sim_harness.episode.run_log import RunLog
 from sim_harness.episode.scene_shapes import relative_pose
 from sim_harness.episode.spec import RunSpec
+from sim_harness.view.layout import LAYOUT_FILE, SCENE_TOPICS, layout_json
 from sim_harness.world.physics import World
 from tests.sim.conftest import arena
 
@@ -150,7 +151,9 @@ def test_a_contact_is_marked_while_it_lasts_and_logged(tmp_path):
     finally:
         log.close()
         world.close()
-    _schemas, msgs = scene_of(tmp_path / "record.mcap")
+    schemas, msgs = scene_of(tmp_path / "record.mcap")
+    # Every channel the project's Foxglove layout shows is one the record has.
+    assert set(SCENE_TOPICS) | {"/team", "/log", "/robots/0/scan", "/robots"} <= set(schemas)
     updates = [u for _, u in msgs["/scene/contacts"]]
     assert [e.id for e in updates[0].entities] == ["contact-0"]
     assert [d.id for d in updates[1].deletions] == ["contact-0"]
@@ -160,3 +163,11 @@ def test_a_contact_is_marked_while_it_lasts_and_logged(tmp_path):
     began, ended = (t for t, _ in msgs["/log"][:2])
     assert began / 1e9 == pytest.approx(world.events[0].t_start_s, abs=0.02)
     assert ended / 1e9 == pytest.approx(world.events[0].t_end_s, abs=0.02)
+
+
+def test_the_layout_file_is_the_one_the_project_builds():
+    assert LAYOUT_FILE.read_text() == layout_json()
+    layout = json.loads(LAYOUT_FILE.read_text())
+    panels = json.dumps(layout)
+    for path in ("/team.convergence_error_deg", "/robots.robots[0].state", "/scene/arena"):
+        assert path in panels
