@@ -17,7 +17,16 @@ from pathlib import Path
 import coopnav
 
 ROOT = Path(__file__).resolve().parents[1]
-SIM_ONLY = ["pybullet", "pybullet_data", "matplotlib", "mcap", "rich"]
+SIM_ONLY = [
+    "pybullet",
+    "pybullet_data",
+    "matplotlib",
+    "mcap",
+    "rich",
+    "foxglove",  # also the [live] extra's
+    "mcap_protobuf",
+    "websockets",
+]
 MAVLINK_ONLY = ["pymavlink", "serial"]
 
 # A finder that refuses the named top-level packages, as on a robot without them.
@@ -95,6 +104,16 @@ def test_every_coopnav_module_imports_without_the_simulator_or_mavlink() -> None
 def test_a_robot_with_the_mavlink_extra_imports_everything_without_the_simulator() -> None:
     mods = _modules("coopnav") + _modules("firmware_bridge")
     assert _failed_imports(mods, SIM_ONLY) == {}
+
+
+def test_an_agents_live_view_without_the_sdk_names_the_extra() -> None:
+    r = _run(
+        "import sys\nfrom coopnav.agent.cli import main\n"
+        "sys.exit(main(['--hal', 'fake', '--team', 't', '--robot', '0', '--insecure', '--live']))",
+        ["foxglove"],
+    )
+    assert r.returncode == 2, r.stderr
+    assert "--live needs the Foxglove SDK" in r.stderr and "coopnav[live]" in r.stderr
 
 
 def test_the_mavlink_backend_without_its_extra_says_what_to_install() -> None:

@@ -86,6 +86,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     )
     result = _run(args, quiet=False)
     print(summary_paragraph(result, args.out))
+    if args.out is not None:
+        # An animation takes about a third of a second per simulated second: longer than
+        # the demo should wait, so it says how.
+        print(
+            f"To see it move: coopnav-sim animate {args.out / 'record.mcap'} --out "
+            f"{args.out / 'run.gif'}; or open the record in Foxglove with the layout "
+            "docs/foxglove-layout.json, or watch a run as it goes with --live "
+            "(docs/viewing.md)."
+        )
     return 0 if result["reached"] else 1
 
 

@@ -92,6 +92,7 @@ def watch(
 
     seen = Watched()
     subs: dict[int, tuple[str, _Decoder | None]] = {}
+    raw: dict[str, tuple[_Decoder | None, bytes]] = {}
     next_id = 1
     end = None if seconds is None else time.monotonic() + seconds
     with connect(url, connect_timeout_s) as ws:
@@ -124,6 +125,9 @@ def watch(
             topic, dec = subs[sub]
             seen.counts[topic] += 1
             seen.last_ns[topic] = ns
-            payload = bytes(frame[13:])
-            seen.last[topic] = dec(payload) if dec is not None else payload
+            raw[topic] = (dec, bytes(frame[13:]))
+    # Only each channel's last message is decoded: a client that decoded everything would
+    # fall behind a fast run and measure itself.
+    for topic, (dec, payload) in raw.items():
+        seen.last[topic] = dec(payload) if dec is not None else payload
     return seen
