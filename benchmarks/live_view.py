@@ -66,6 +66,7 @@ def one_run(n: int, mode: str, sim_s: float) -> dict[str, Any]:
             plot=False,
             scene=mode != "data",
             live=live,
+            live_wait_s=60.0 if live is not None else 0.0,  # the client sees the whole run
         )
         result = run_team(spec)
         size = (Path(d) / "record.mcap").stat().st_size

@@ -16,6 +16,7 @@ bind to an address only a trusted network reaches (docs/viewing.md).
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -89,10 +90,13 @@ class LiveView:
         from foxglove.websocket import ServerListener
 
         callback = on_subscribe
+        self.subscribed = threading.Event()  # a client has subscribed to some channel
+        subscribed = self.subscribed
 
         class _Listener(ServerListener):
             def on_subscribe(self, client: Any, channel: Any) -> None:
                 log.info("live view: client %s subscribed to %s", client.id, channel.topic)
+                subscribed.set()
                 if callback is not None:
                     callback(channel.topic)
 
@@ -117,6 +121,14 @@ class LiveView:
             f"live view: {self.url} (Foxglove: Open connection -> Foxglove WebSocket; "
             "docs/viewing.md)"
         )
+
+    def wait_for_client(self, timeout_s: float) -> bool:
+        """Block until a client subscribes, or ``timeout_s``; whether one did."""
+        if self.subscribed.wait(timeout_s):
+            # The client subscribes channel by channel: let its first requests land.
+            self.subscribed.wait(0.5)
+            return True
+        return False
 
     def stop(self) -> None:
         self.server.stop()

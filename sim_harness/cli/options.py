@@ -54,6 +54,13 @@ def team_options(
         help=f"serve the run live to Foxglove over WebSocket (default {DEFAULT_ADDRESS}, "
         "loopback only: docs/viewing.md)",
     )
+    g.add_argument(
+        "--live-wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="with --live: wait up to S seconds for a client before the first step",
+    )
     return p
 
 
@@ -61,7 +68,11 @@ def live_address(args: argparse.Namespace) -> Any:  # -> LiveAddress | None
     """``--live``'s address, checked; None without ``--live``."""
     from coopnav.live import LiveError, parse_address, require_sdk
 
+    if not 0.0 <= args.live_wait <= 3600.0:
+        raise UserError(f"--live-wait must be between 0 and 3600 s, got {args.live_wait}")
     if args.live is None:
+        if args.live_wait:
+            raise UserError("--live-wait waits for a client of --live; give --live too")
         return None
     try:
         require_sdk()
@@ -142,6 +153,7 @@ def team_spec(args: argparse.Namespace, **extra: Any) -> Any:  # -> RunSpec
         seed=args.seed,
         max_time_s=args.max_time_s,
         live=live_address(args),
+        live_wait_s=args.live_wait,
         **extra,
     )
 

@@ -279,7 +279,7 @@ def _hil_spec(args: argparse.Namespace, robots: int) -> Any:  # -> HilSpec
     if args.max_time_s is not None:
         world_args += ["--max-time-s", str(args.max_time_s)]
     if args.live is not None:  # the world process owns the physics: it serves the view
-        world_args += ["--live", args.live]
+        world_args += ["--live", args.live, "--live-wait", str(args.live_wait)]
     return HilSpec(
         team=args.team,
         robots=robots,

@@ -98,12 +98,22 @@ def run_loop(
     with _output_dir(out_dir) as out:
         wall0 = time.perf_counter()
         world = make_world(spec)
+        try:
+            # The record first: a live view's server is up, and a client it waits for has
+            # subscribed, before any robot is asked to start.
+            log = RunLog(spec, world, failed, max_time, out)
+        except BaseException:
+            try:
+                driver.close()
+            finally:
+                world.close()
+            raise
+        wall0 += log.waited_s  # waiting for a live client is not the run's time
         reached = False
         reason = "stopped"
         try:
-            driver.begin(world, failed)
-            log = RunLog(spec, world, failed, max_time, out)
             try:
+                driver.begin(world, failed)
                 steps_per_s = int(spec.physics.control_hz)
                 while world.t_s < max_time:
                     t0 = time.perf_counter()

@@ -88,6 +88,7 @@ class RunLog:
         self.rec = RunRecorder(self.path, keep=True)
         self.scene: RunScene | None = None
         self.live: LiveView | None = None
+        self.waited_s = 0.0  # spent waiting for a live client (spec.live_wait_s)
         self._n_closed = 0
         # Wall time of the control loop's parts besides the world's own (World.wall_s):
         # the robots' ticks (timed by the loop) and recording (timed here).
@@ -116,13 +117,31 @@ class RunLog:
                 "max_time_s": max_time_s,
             },
         )
-        if spec.scene or spec.live is not None:
-            self.scene = RunScene(self.rec.context, world, failed)
-        if spec.live is not None:
-            self.live = LiveView(
-                self.rec.context, spec.live, f"coopnav: {arena.name}", self._subscribed
-            )
-            print(self.live.announce(), file=sys.stderr, flush=True)
+        try:
+            if spec.scene or spec.live is not None:
+                self.scene = RunScene(self.rec.context, world, failed)
+            if spec.live is not None:
+                self._serve(spec)
+        except BaseException:
+            self.rec.close()  # the file is finished whatever went wrong
+            raise
+
+    def _serve(self, spec: RunSpec) -> None:
+        """The live view on the record's context, and waiting for a client if asked."""
+        assert spec.live is not None
+        self.live = LiveView(
+            self.rec.context, spec.live, f"coopnav: {spec.arena.name}", self._subscribed
+        )
+        print(self.live.announce(), file=sys.stderr, flush=True)
+        if spec.live_wait_s > 0:
+            t0 = time.perf_counter()
+            if not self.live.wait_for_client(spec.live_wait_s):
+                print(
+                    f"live view: no client within {spec.live_wait_s:g} s; running anyway",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            self.waited_s = time.perf_counter() - t0
 
     def _subscribed(self, topic: str) -> None:
         """A live client subscribed: the scene logged once goes again, for it."""

@@ -51,6 +51,7 @@ class RunSpec:
     scene: bool = True
     # Serve the run live over the Foxglove WebSocket protocol here (coopnav.live).
     live: LiveAddress | None = None
+    live_wait_s: float = 0.0  # wait up to this long for a live client before the first step
     # Each robot's own clock: robot k's reads sim time * (1 + drift_ppm[k] * 1e-6) +
     # offset_s[k] (cycled; empty: sim time). No robot compares another's clock with its own.
     clock_offsets_s: tuple[float, ...] = ()

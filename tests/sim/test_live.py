@@ -26,7 +26,7 @@ def free_tcp_port() -> int:
 
 def test_a_client_receives_the_scene_while_the_team_runs_and_the_result_is_unchanged(tmp_path):
     port = free_tcp_port()
-    live_run = ["run", *TEAM, "--json", "--out", str(tmp_path / "live")]
+    live_run = ["run", *TEAM, "--json", "--out", str(tmp_path / "live"), "--live-wait", "60"]
     p = subprocess.Popen(
         [sys.executable, "-m", "sim_harness.cli", *live_run, "--live", f"127.0.0.1:{port}"],
         stdout=subprocess.PIPE,
@@ -41,14 +41,18 @@ def test_a_client_receives_the_scene_while_the_team_runs_and_the_result_is_uncha
             p.kill()
     assert p.returncode == 1, err[-2000:]  # 1: not at the goal by --max-time-s
     assert f"live view: ws://127.0.0.1:{port}" in err
+    assert "no client within" not in err  # it waited for this client, then ran
     assert seen.closed_by_server  # the run's end stops the server
     assert seen.schemas["/scene/arena"] == "foxglove.SceneUpdate"
     assert seen.schemas["/tf"] == "foxglove.FrameTransforms"
     assert seen.schemas["/robots/2/scan"] == "foxglove.LaserScan"
     # A client that joined after the start still got the arena and the team.
     assert seen.counts["/scene/arena"] >= 1 and seen.counts["/scene/team"] >= 1
-    for topic in ("/tf", "/scene/headings", "/robots/0/scan", "/robots", "/team"):
+    for topic in ("/tf", "/scene/headings", "/robots/0/scan", "/team"):
         assert seen.counts[topic] > 50, (topic, seen.counts)
+    # Subscribed from the first step, it got the whole run's data, each step once (the
+    # server keeps a slow client's newest 1024 messages: here it kept up or lost some).
+    assert 0 < seen.counts["/robots"] <= 40 * 60 + 1
     tf = seen.last["/tf"]
     assert len(tf.transforms) == 1 + 3 * 3  # the payload, each robot and its two wheels
     arena = seen.last["/scene/arena"]
@@ -79,6 +83,11 @@ def test_without_the_sdk_live_names_the_extra_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "foxglove", None)  # import foxglove now fails
     with pytest.raises(LiveError, match=r"coopnav\[live\]"):
         require_sdk()
+
+
+def test_live_wait_without_live_is_refused(tmp_path):
+    p = sim_cli("run", *TEAM, "--out", str(tmp_path), "--live-wait", "5")
+    assert p.returncode == 2 and "give --live too" in p.stderr
 
 
 def test_a_taken_port_is_a_clear_error(tmp_path):
