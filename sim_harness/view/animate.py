@@ -136,6 +136,8 @@ class _Frames:
         )
         ax.plot(goal["x_m"], goal["y_m"], marker="*", color="gold", ms=14, mec="k")
         ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
         ax.set_xlim(0, w)
         ax.set_ylim(0, h)
         lay = run["layout"]
