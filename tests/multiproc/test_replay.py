@@ -98,8 +98,12 @@ def test_captured_messages_sent_again_have_no_effect(team: Team, keyed: bool) ->
         assert "ended the run (reached)" in s["stopped"], s
         assert s["heard_from"] == sorted({0, 1, 2} - {s["robot"]}), s
         link = s["link_dropped"]
-        # The first run's frames were for other agents; its end was another run's.
-        assert link.get("not_addressed", 0) > 100 and link.get("wrong_run", 0) > 0, link
+        # The first run's frames were for other agents of another run: dropped as not
+        # addressed to this one until it has its run, as another run's after (the run is
+        # checked first, coopnav.hal.sim.remote); which comes first is a matter of timing.
+        # Its end was another run's.
+        old_frames = link.get("not_addressed", 0) + link.get("wrong_run", 0)
+        assert old_frames > 100 and link.get("wrong_run", 0) > 0, link
         assert link.get("out_of_order", 0) > 100, link  # this run's frames again
         bus = s["bus"]["dropped"]
         # The first run's negotiation messages come from starts never announced live;
