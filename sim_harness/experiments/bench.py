@@ -13,7 +13,7 @@ from typing import Any
 
 from coopnav.config_files import PAPER_CONFIG, load_config
 from sim_harness.episode.metrics import mean_or_none
-from sim_harness.experiments.jobs import Job
+from sim_harness.experiments.jobs import SCALABILITY_TEAM, Job
 
 BENCHES = ("success", "scalability", "robustness", "convergence")
 SCHEMES = ("paper", "ferrante", "average", "none")
@@ -80,9 +80,8 @@ def _plan(
         ]
     elif bench == "scalability":
         team_sizes = sizes or ((3, 6) if quick else PAPER_SIZES)
-        where = "quick-wide" if quick else "scalability"
         jobs = [
-            Job(bench, scheme, where, 0, n, 0, seed * 1000 + r)
+            Job(bench, scheme, _scalability_course(quick, n), 0, n, 0, seed * 1000 + r)
             for n in team_sizes
             for r in runs_of(3)
         ]
@@ -100,6 +99,15 @@ def _plan(
     else:
         raise ValueError(f"unknown bench {bench!r}; choose from {', '.join(BENCHES)}")
     return jobs
+
+
+def _scalability_course(quick: bool, robots: int) -> str:
+    """The arena a team of ``robots`` runs the scalability bench on: the quick or the
+    full course, scaled to the team beyond the 15 robots the full one was made for
+    (sim_harness.experiments.jobs.scalability_arena)."""
+    if quick:
+        return "quick-wide"
+    return "scalability" if robots <= SCALABILITY_TEAM else f"scalability-{robots}"
 
 
 def _std(xs: Iterable[float | None]) -> float | None:

@@ -73,16 +73,58 @@ class Job:
         )
 
 
-def scalability_arena() -> Arena:
+# The scalability arena was made for this team: larger teams get it scaled to their size.
+SCALABILITY_TEAM = 15
+
+
+def scalability_arena(robots: int = SCALABILITY_TEAM) -> Arena:
     """The fixed arena of the scalability and robustness benches (the paper's Fig. 11b):
-    30 x 30 m, gaps of at least 3.5 m so a 15-robot team (2.8 m across) fits."""
+    30 x 30 m, gaps of at least 3.5 m so a 15-robot team (2.8 m across) fits with 25%
+    to spare. A larger team gets the same arena scaled by its extent over the 15-robot
+    team's (``scaled_arena``): every position, radius and gap, so the narrowest gap
+    keeps the same margin over the team's extent, and a size's course is as hard for it
+    as the 15-robot course is for 15 robots. Teams up to 15 run the arena as it is."""
     base = random_arena(1011, size_range_m=(30.0, 30.0), min_gap_m=3.5, density=0.045)
-    return base.model_copy(
+    base = base.model_copy(
         update={
             "name": "scalability",
             "start": Pose(x_m=3.0, y_m=3.0, yaw_deg=45.0),
             "goals": (Goal(x_m=26.0, y_m=25.0),),
         }
+    )
+    if robots <= SCALABILITY_TEAM:
+        return base
+    from sim_harness.world.team import team_layout
+
+    factor = team_layout(robots).extent_m() / team_layout(SCALABILITY_TEAM).extent_m()
+    return scaled_arena(base, factor, f"scalability-{robots}")
+
+
+def scaled_arena(arena: Arena, factor: float, name: str) -> Arena:
+    """``arena`` with every length multiplied by ``factor`` (the light's height too)."""
+
+    def xy(x: float, y: float) -> dict[str, float]:
+        return {"x_m": round(x * factor, 3), "y_m": round(y * factor, 3)}
+
+    return Arena(
+        name=name,
+        size_m=(round(arena.size_m[0] * factor, 3), round(arena.size_m[1] * factor, 3)),
+        obstacles=tuple(
+            Obstacle(**xy(o.x_m, o.y_m), radius_m=round(o.radius_m * factor, 3))
+            for o in arena.obstacles
+        ),
+        start=Pose(**xy(arena.start.x_m, arena.start.y_m), yaw_deg=arena.start.yaw_deg),
+        goals=tuple(
+            Goal(
+                **xy(g.x_m, g.y_m),
+                light=None
+                if g.light is None
+                else Light(**xy(g.light.x_m, g.light.y_m), z_m=g.light.z_m * factor),
+            )
+            for g in arena.goals
+        ),
+        goal_radius_m=arena.goal_radius_m,
+        light_height_m=arena.light_height_m * factor,
     )
 
 
@@ -129,6 +171,8 @@ def arena_for(name: str) -> Arena:
         return random_arena(int(name.split(":", 1)[1]))
     if name == "scalability":
         return scalability_arena()
+    if name.startswith("scalability-"):
+        return scalability_arena(int(name.removeprefix("scalability-")))
     if name == "convergence":
         return convergence_arena()
     if name.startswith("trap-"):

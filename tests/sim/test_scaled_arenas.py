@@ -1,0 +1,51 @@
+"""The scalability bench's courses for large teams: the 15-robot arena scaled to the team."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sim_harness.experiments.bench import plan
+from sim_harness.experiments.jobs import arena_for, scalability_arena
+from sim_harness.world.arena import min_gap_m
+from sim_harness.world.team import team_layout
+
+
+def test_teams_up_to_15_keep_the_arena_as_it_was():
+    base = scalability_arena()
+    for n in (3, 6, 15):
+        assert scalability_arena(n) == base
+    jobs = plan("scalability", "paper", 1, quick=False)
+    assert {j.arena for j in jobs} == {"scalability"}
+    assert sorted({j.robots for j in jobs}) == [3, 6, 9, 12, 15]
+
+
+@pytest.mark.parametrize("n", [20, 30, 48, 64])
+def test_a_larger_team_gets_the_arena_scaled_with_the_same_margin(n):
+    base, big = scalability_arena(), scalability_arena(n)
+    margin = min_gap_m(base) / team_layout(15).extent_m()
+    assert margin > 1.25  # the narrowest gap is a quarter wider than the team
+    assert min_gap_m(big) / team_layout(n).extent_m() == pytest.approx(margin, rel=2e-3)
+    f = team_layout(n).extent_m() / team_layout(15).extent_m()
+    assert big.size_m[0] == pytest.approx(base.size_m[0] * f, abs=1e-3)
+    assert big.distance_to_goal(0) == pytest.approx(base.distance_to_goal(0) * f, abs=5e-3)
+    assert len(big.obstacles) == len(base.obstacles)
+    assert big.start.yaw_deg == base.start.yaw_deg
+    assert math.isclose(big.light_height_m, base.light_height_m * f)
+    assert arena_for(f"scalability-{n}") == big
+    assert big.name == f"scalability-{n}"
+
+
+def test_sizes_up_to_64_plan_on_their_own_courses():
+    jobs = plan("scalability", "paper", 1, quick=False, repeats=1, sizes=(3, 15, 20, 30, 48, 64))
+    assert [(j.robots, j.arena) for j in jobs] == [
+        (3, "scalability"),
+        (15, "scalability"),
+        (20, "scalability-20"),
+        (30, "scalability-30"),
+        (48, "scalability-48"),
+        (64, "scalability-64"),
+    ]
+    with pytest.raises(ValueError, match="between 2 and 64"):
+        plan("scalability", "paper", 1, quick=False, sizes=(65,))
