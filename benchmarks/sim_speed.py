@@ -1,6 +1,7 @@
 """Real-time factor of full team runs against bare pybullet stepping of the same world.
 
-For teams of 3 and 15 robots in one arena, in the same run:
+For teams of 3, 15, 30 and 64 robots (``--sizes``) in one arena (scaled to the team
+beyond 15 robots, as the scalability bench's courses are), in the same run:
 
 - full: ``run_team`` — sensors, one agent per robot, negotiation over the
   in-memory bus, fuzzy control, collision classification, MCAP record and
@@ -24,7 +25,8 @@ collision shapes). The team's paths must stay within
 
 Last line: JSON with rtf_3, rtf_15, bare_rtf_3, bare_rtf_15, overhead_3 =
 bare_rtf_3 / rtf_3, overhead_15, replay_rtf_3, replay_rtf_15,
-replay_overhead_3 = replay_rtf_3 / rtf_3, replay_overhead_15,
+replay_overhead_3 = replay_rtf_3 / rtf_3, replay_overhead_15 (and the same keys for
+every size; target replay_overhead_N <= 1.5 at each),
 step_us_3 and step_us_15 (µs per control step of the best full run, by part
 of its result's ``wall_breakdown_s``, and of the replay's physics),
 fidelity_path_mean_dev_m, fidelity_time_rel_diff, fidelity_ok, and targets
@@ -49,21 +51,32 @@ from sim_harness.episode.record import load_record
 from sim_harness.episode.replay import replay
 from sim_harness.episode.run import run_team
 from sim_harness.episode.spec import RunSpec
+from sim_harness.experiments.jobs import SCALABILITY_TEAM, scaled_arena
 from sim_harness.world.arena import Arena, Goal, Obstacle, Pose, random_arena
 from sim_harness.world.physics import PhysicsConfig, World
+from sim_harness.world.team import team_layout
 
 PATH_TOLERANCE_M = 0.5
 # The real-time factor each team size must reach (on one core).
 RTF_TARGETS = {3: 20.0, 15: 4.0}
+SIZES = (3, 15, 30, 64)
+# A full run against the replay of its own physics, at every size.
+REPLAY_OVERHEAD_TARGET = 1.5
 TIME_TOLERANCE = 0.15
 
 
 def bench_arena(n: int) -> Arena:
-    """A 30 m arena with obstacles on the way; wide gaps so large teams fit."""
+    """A 30 m arena with obstacles on the way; wide gaps so a team of 15 fits. A larger
+    team gets it scaled by its extent over the 15-robot team's, as the scalability
+    bench's courses are (sim_harness.experiments.jobs.scaled_arena)."""
     base = random_arena(11, size_range_m=(30.0, 30.0), min_gap_m=3.5 if n > 3 else 2.5)
-    return base.model_copy(
+    base = base.model_copy(
         update={"start": Pose(x_m=3.0, y_m=3.0, yaw_deg=45.0), "goals": (Goal(x_m=25.0, y_m=25.0),)}
     )
+    if n <= SCALABILITY_TEAM:
+        return base
+    factor = team_layout(n).extent_m() / team_layout(SCALABILITY_TEAM).extent_m()
+    return scaled_arena(base, factor, f"sim-speed-{n}")
 
 
 def bare_rtf(arena: Arena, n: int, sim_s: float) -> float:
@@ -168,7 +181,13 @@ def main() -> None:
     ap.add_argument(
         "--repeat", type=int, default=3, help="measurements of each, interleaved; the best counts"
     )
+    ap.add_argument(
+        "--sizes",
+        default=",".join(map(str, SIZES)),
+        help="team sizes, comma-separated (default %(default)s)",
+    )
     args = ap.parse_args()
+    sizes = [int(x) for x in args.sizes.split(",")]
     out: dict[str, object] = {}
     steps: dict[int, dict[str, float]] = {}
     targets: list[Target] = []
@@ -176,7 +195,7 @@ def main() -> None:
         f"{'team':>5s}{'full RTF':>10s}{'bare RTF':>10s}{'overhead':>10s}"
         f"{'replay RTF':>12s}{'overhead':>10s}"
     )
-    for n in RTF_TARGETS:
+    for n in sizes:
         arena = bench_arena(n)
         # Interleaved repeats, best of each (as timeit does): this machine's speed drifts
         # by 10-20 % over seconds, and every side gets the same treatment.
@@ -188,10 +207,12 @@ def main() -> None:
                 steps[n] = parts
             full, physics = max(full, f), max(physics, p)
         # A full run is never faster than bare stepping of its world: that bounds the rtf.
-        targets += [
-            Target(f"rtf_{n}", ">=", RTF_TARGETS[n], full, bare, f"bare_rtf_{n}"),
-            Target(f"overhead_{n}", "<=", 1.5, bare / full),
-        ]
+        if n in RTF_TARGETS:
+            targets += [
+                Target(f"rtf_{n}", ">=", RTF_TARGETS[n], full, bare, f"bare_rtf_{n}"),
+                Target(f"overhead_{n}", "<=", 1.5, bare / full),
+            ]
+        targets.append(Target(f"replay_overhead_{n}", "<=", REPLAY_OVERHEAD_TARGET, physics / full))
         out[f"rtf_{n}"] = round(full, 2)
         out[f"bare_rtf_{n}"] = round(bare, 2)
         out[f"overhead_{n}"] = round(bare / full, 2)
