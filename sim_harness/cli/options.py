@@ -30,6 +30,12 @@ def team_options(
     g = p.add_argument_group("team run")
     g.add_argument("--arena", type=Path, help="arena JSON file")
     g.add_argument("--arena-seed", type=int, help="random arena from this seed (default 1)")
+    g.add_argument(
+        "--trap",
+        metavar="COURSE",
+        help="a trap course of bench traps (u-3, u-6, wall, lips, u-offset, two-cups), with "
+        "its time limit unless --max-time-s",
+    )
     g.add_argument("--goal", type=int, default=goal, help="goal number in the arena")
     if robots is None:
         g.add_argument("--robots", type=int, required=True, help="robots in the team")
@@ -125,8 +131,26 @@ def load_arena(args: argparse.Namespace) -> Any:  # -> Arena
     from sim_harness.world.arena import load_arena as load
     from sim_harness.world.arena import random_arena
 
-    if args.arena is not None and args.arena_seed is not None:
-        raise UserError("give --arena FILE or --arena-seed N, not both")
+    given = [
+        o
+        for o, v in (
+            ("--arena", args.arena),
+            ("--arena-seed", args.arena_seed),
+            ("--trap", getattr(args, "trap", None)),
+        )
+        if v is not None
+    ]
+    if len(given) > 1:
+        raise UserError(
+            f"give one of --arena FILE, --arena-seed N or --trap COURSE, not {' and '.join(given)}"
+        )
+    if getattr(args, "trap", None) is not None:
+        from sim_harness.world import traps
+
+        try:
+            return traps.trap_arena(args.trap)
+        except ValueError as e:
+            raise UserError(f"--trap: {e}") from None
     if args.arena is not None:
         return load(args.arena)
     return random_arena(args.arena_seed if args.arena_seed is not None else 1)
@@ -145,13 +169,18 @@ def team_spec(args: argparse.Namespace, **extra: Any) -> Any:  # -> RunSpec
         raise UserError(f"--robots must be between {MIN_TEAM} and {MAX_TEAM}, got {args.robots}")
     if args.max_time_s is not None and args.max_time_s <= 0:
         raise UserError(f"--max-time-s must be positive, got {args.max_time_s}")
+    max_time_s = args.max_time_s
+    if max_time_s is None and getattr(args, "trap", None) is not None:
+        from sim_harness.world import traps
+
+        max_time_s = traps.time_limit_s(args.trap)
     return RunSpec(
         arena=arena,
         goal_index=args.goal,
         robots=args.robots,
         fail=args.fail,
         seed=args.seed,
-        max_time_s=args.max_time_s,
+        max_time_s=max_time_s,
         live=live_address(args),
         live_wait_s=args.live_wait,
         **extra,

@@ -276,6 +276,8 @@ def _hil_spec(args: argparse.Namespace, robots: int) -> Any:  # -> HilSpec
         world_args += ["--arena", str(args.arena)]
     elif args.arena_seed is not None:
         world_args += ["--arena-seed", str(args.arena_seed)]
+    elif args.trap is not None:
+        world_args += ["--trap", args.trap]
     if args.max_time_s is not None:
         world_args += ["--max-time-s", str(args.max_time_s)]
     if args.live is not None:  # the world process owns the physics: it serves the view

@@ -77,10 +77,16 @@ def cmd_arena(args: argparse.Namespace) -> int:
     return 0
 
 
+def _arena_name(args: argparse.Namespace) -> str:
+    if args.trap is not None:
+        return f"trap course {args.trap}"
+    return str(args.arena or f"random arena {args.arena_seed or 1}")
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     print(
         f"coopnav demo: {args.robots} robots carry a payload through "
-        f"{args.arena or f'random arena {args.arena_seed or 1}'} to goal {args.goal} "
+        f"{_arena_name(args)} to goal {args.goal} "
         "(pybullet, one agent per robot)...",
         flush=True,
     )

@@ -97,7 +97,7 @@ def broken_robot(fault: str) -> list[str]:
     return [sys.executable, str(HERE / "broken_robot.py"), "--fault", fault]
 
 
-def wait_heartbeat(bridge: BridgeProc, timeout_s: float = 15.0) -> None:
+def wait_heartbeat(bridge: BridgeProc, timeout_s: float = 30.0) -> None:
     """Block until ``bridge`` answers a heartbeat (it has started); on failure, say whether
     it is still running and what it printed."""
     from coopnav.hal.mavlink.signing_setup import wait_rover

@@ -58,6 +58,23 @@ def test_an_unknown_course_is_named_with_the_known_ones() -> None:
         trap_arena("maze")
 
 
+def test_a_team_run_takes_a_trap_course_and_its_time_limit() -> None:
+    import argparse
+
+    from sim_harness.cli.options import team_options, team_spec
+    from sim_harness.errors import UserError
+
+    parser = argparse.ArgumentParser(parents=[team_options()])
+    spec = team_spec(parser.parse_args(["--trap", "wall"]))
+    assert spec.arena.name == "trap-wall" and spec.max_time_s == time_limit_s("wall")
+    spec = team_spec(parser.parse_args(["--trap", "wall", "--max-time-s", "30"]))
+    assert spec.max_time_s == 30.0
+    with pytest.raises(UserError, match="choose from u-3"):
+        team_spec(parser.parse_args(["--trap", "maze"]))
+    with pytest.raises(UserError, match="not --arena-seed and --trap"):
+        team_spec(parser.parse_args(["--trap", "wall", "--arena-seed", "2"]))
+
+
 def test_the_plan_runs_the_fault_cases_on_the_last_column_only() -> None:
     cols = columns(bench_traps.DEFAULT_CONFIGS, ["paper"])
     assert [c[0] for c in cols] == [
