@@ -140,8 +140,10 @@ def test_baselines_run_on_the_same_courses(tmp_path):
 
 def test_team_sizes_and_repeats_beyond_the_papers() -> None:
     jobs = plan("scalability", "paper", 1, quick=False, sizes=(20, 30), repeats=1)
-    assert [(j.robots, j.arena) for j in jobs] == [(20, "scalability"), (30, "scalability")]
-    assert len(plan("scalability", "paper", 1, quick=False)) == 15  # 3..15, three each
+    # Beyond 15 robots, the 15-robot arena scaled to the team (tests/sim/test_scaled_arenas.py).
+    assert [(j.robots, j.arena) for j in jobs] == [(20, "scalability-20"), (30, "scalability-30")]
+    fifteen = plan("scalability", "paper", 1, quick=False)
+    assert len(fifteen) == 15 and {j.arena for j in fifteen} == {"scalability"}  # 3..15, three each
     assert len(plan("success", "paper", 1, quick=False, repeats=1)) == 25
     with pytest.raises(ValueError, match="team sizes"):
         plan("scalability", "paper", 1, quick=False, sizes=(1,))
