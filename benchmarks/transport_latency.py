@@ -32,8 +32,9 @@ The ping-pong buses have beacons off (two robots, each the other's
 neighbour). Each measurement is taken in blocks, the transports or groups in
 turn, so that a machine whose speed drifts weighs on all alike.
 
-One-way latency is half the round trip. Zenoh processes use explicit
-loopback endpoints with multicast scouting off.
+One-way latency is half the round trip; round trips start at most 800 a second
+(the bus takes a sender's numbers only as fast as a robot could count them).
+Zenoh processes use explicit loopback endpoints with multicast scouting off.
 
 Last line: JSON with udp_p50_us, udp_p99_us, zenoh_p50_us, zenoh_p99_us,
 bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), zenoh_keys_p50_us,
@@ -84,6 +85,9 @@ PAYLOAD = envelope(0, 1).encode()
 # Two robots, each the other's neighbour: every message at full rate, no beacon copies
 # (which would wake the pinger twice per pong).
 PING_BUS = BusConfig(beacon_period_s=0.0)
+# 800 round trips a second at most: below the fastest a sender's numbers may grow
+# (MAX_SEQ_RATE_HZ, 1000) and the bus's rate limit per key (1000 a second).
+PING_GAP_NS = 1_250_000
 
 
 def free_port() -> int:
@@ -108,14 +112,28 @@ def stats_us(rtt_ns: list[int]) -> tuple[float, float]:
     return float(np.percentile(one_way, 50)), float(np.percentile(one_way, 99))
 
 
-def round_trips(n: int, ping: Callable[[], None], pong: threading.Event, what: str) -> list[int]:
-    """n round trips in ns: ``ping`` sends, the echo's answer sets ``pong``."""
+def round_trips(
+    n: int,
+    ping: Callable[[], None],
+    pong: threading.Event,
+    what: str,
+    wait: Callable[[float], bool] | None = None,
+) -> list[int]:
+    """n round trips in ns: ``ping`` sends, the echo's answer sets ``pong`` (``wait``:
+    how this side waits for it, when not on ``pong`` itself)."""
+    wait = wait or pong.wait
     out = []
+    t0 = 0
     for _ in range(n):
+        # At most one round trip per PING_GAP_NS, every transport alike: the bus takes a
+        # sender's numbers only as fast as a robot could count them (handshake.py).
+        gap = t0 + PING_GAP_NS - time.perf_counter_ns()
+        if gap > 0:
+            time.sleep(gap / 1e9)
         pong.clear()
         t0 = time.perf_counter_ns()
         ping()
-        if not pong.wait(2.0):
+        if not wait(2.0):
             raise RuntimeError(f"{what} pong lost")
         out.append(time.perf_counter_ns() - t0)
     return out
@@ -235,8 +253,10 @@ def bus_echo(conf: str) -> None:
 
     bus = ZenohBus(s, TEAM, 1, 1, PING_BUS, KEY, listener=on_msg)
     print("ready", flush=True)
-    while not done.wait(0.5):
-        bus.poll()
+    while not done.is_set():
+        bus.announce()  # paced by the bus: the handshake, as an agent's ticks keep it
+        if bus.wait(0.05):  # the agent's thread woken by what Zenoh queued
+            bus.poll()
     bus.close()
     s.close()
 
@@ -253,16 +273,36 @@ class BusPing:
             self.session, TEAM, 0, 1, PING_BUS, KEY, listener=lambda _e: self.got.set()
         )
         self.seq = 0
-        time.sleep(0.5)
+        self._settle()
+
+    def _settle(self, timeout_s: float = 20.0) -> None:
+        """Until the two buses have verified each other's start (the handshake) and a
+        ping comes back."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.got.clear()
+            self._ping()
+            if self._wait(0.2):
+                return
+        raise RuntimeError("the bus echo never answered (handshake not completed)")
 
     def _ping(self) -> None:
         self.seq += 1
         self.bus.publish(envelope(0, self.seq))
 
+    def _wait(self, timeout_s: float) -> bool:
+        """As an agent's thread waits for a neighbour: woken by the bus, then decoding."""
+        end = time.perf_counter() + timeout_s
+        while not self.got.is_set():
+            left = end - time.perf_counter()
+            if left <= 0.0:
+                return False
+            if self.bus.wait(left):
+                self.bus.poll()
+        return True
+
     def block(self, n: int) -> list[int]:
-        out = round_trips(n, self._ping, self.got, "bus")
-        self.bus.poll()
-        return out
+        return round_trips(n, self._ping, self.got, "bus", self._wait)
 
     def close(self) -> None:
         # seq 0 is never a real message here: it tells the echo to stop.
@@ -313,9 +353,13 @@ def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
             check()
 
     ticks: queue.SimpleQueue[int] = queue.SimpleQueue()
+    # The agent's thread sleeps until a "go" or a neighbour's message comes (the bus sets
+    # it when it queues one for decoding), as an agent that reacts to its neighbours does.
+    wake = threading.Event()
 
     def on_go(sample) -> None:  # type: ignore[no-untyped-def]
         ticks.put(int(sample.payload.to_bytes()))
+        wake.set()
 
     def tick(r: int) -> None:
         # As an agent's tick on its own thread (at 60 Hz of the sender's clock): publish
@@ -394,20 +438,30 @@ def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
         bus = _Raw()  # type: ignore[assignment]
     else:
         cfg = BusConfig(beacon_period_s=0.0) if group == "bus_all" else BusConfig()
-        bus = ZenohBus(s, team, k, 1, cfg, KEY, listener=on_msg)
+        bus = ZenohBus(s, team, k, 1, cfg, KEY, listener=on_msg, wake=wake)
     go = s.declare_subscriber(f"bench/{group}/go", on_go)
     print("ready", flush=True)
     last = 0
-    while True:
-        try:
-            r = ticks.get(timeout=0.05)
-        except queue.Empty:
+    running = True
+    while running:
+        # Whatever clears ``wake`` (poll) runs before the "go"s are taken: one that comes
+        # later sets it again for the next wait.
+        if not wake.wait(0.05):
             bus.heard((float(k), 0.0), last / 60.0)  # between rounds, as an idle tick
-            continue
-        if r == 0:
-            break
-        last = r
-        tick(r)
+        elif bare:
+            wake.clear()
+        else:
+            bus.poll()  # decode what came; the listener sees the neighbours' messages
+        while running:
+            try:
+                r = ticks.get_nowait()
+            except queue.Empty:
+                break
+            if r == 0:
+                running = False
+            else:
+                last = r
+                tick(r)
     go.undeclare()
     bus.close()
     s.close()

@@ -20,7 +20,10 @@ in-memory bus uses.
 Zenoh's callbacks run only the cheap checks (``coopnav.transport.gate``: size,
 version and team, MAC, the handshake's incarnation and number read in place, a
 rate limit per key) and queue what passes; ``poll()`` decodes at most
-``decode_budget`` of it per tick, the newest.
+``decode_budget`` of it per tick, the newest, and hands each new message to the
+bus's listener, if it has one, outside its lock (a listener may publish).
+``wait()`` blocks the agent's thread until something is queued, for a thread
+that reacts to messages as they come rather than on a timer.
 
 Drops, all counted in ``stats.dropped`` and never raised: ``oversized``,
 ``unauthenticated`` (team key set and the tag is missing or wrong),
@@ -78,6 +81,7 @@ class ZenohBus(NeighbourBus):
         cfg: BusConfig | None = None,
         key: TeamKey | None = None,
         listener: Callable[[Envelope], None] | None = None,
+        wake: threading.Event | None = None,
     ) -> None:
         self.session = session
         self.team = team
@@ -87,6 +91,9 @@ class ZenohBus(NeighbourBus):
         self.key = key
         self.stats = BusStats()
         self._listener = listener
+        # Set (on Zenoh's thread) whenever something is queued for poll(): a thread that
+        # reacts to messages as they come waits on it instead of polling on a timer.
+        self.wake = wake if wake is not None else threading.Event()
         self._selector = NeighbourSelector(robot_id, team, self.cfg, self.stats)
         # Which incarnation of each teammate is live: changed by the agent's thread only
         # (Zenoh's read it in the cheap checks).
@@ -187,6 +194,7 @@ class ZenohBus(NeighbourBus):
         if len(inbox) == inbox.maxlen:
             self._state_gate.drop("over_budget")  # the oldest goes
         inbox.append((kind, key_expr, data))
+        self.wake.set()
         return data
 
     def _on_sample(self, sample: zenoh.Sample, kind: str = "msg") -> None:
@@ -223,12 +231,14 @@ class ZenohBus(NeighbourBus):
             if now_s is None:
                 now_s = self._now_s
             inbox, sel, dropped = self._inbox, self._selector, self.stats.dropped
+            self.wake.clear()  # before taking: what comes after sets it again
             taken = [inbox.popleft() for _ in range(len(inbox))]
             over = len(taken) - self.cfg.decode_budget
             if over > 0:
                 dropped["over_budget"] += over
                 taken = taken[over:]
             admit = self._handshake.admit
+            fresh: list[Envelope] = []
             for kind, key_expr, data in taken:
                 try:
                     item = self._decode(kind, key_expr, data)
@@ -242,10 +252,18 @@ class ZenohBus(NeighbourBus):
                 if why is not None:
                     dropped[why] += 1
                 elif sel.offer(item, now_s, copy=kind == "copy") and self._listener is not None:
-                    self._listener(item)
+                    fresh.append(item)
             for gate in (self._state_gate, self._hello_gate):
                 for reason, n in gate.take().items():
                     dropped[reason] += n
+        # Outside the lock: a listener may publish (an echo, a relay).
+        for item in fresh:
+            self._listener(item)  # type: ignore[misc]
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until something has been queued for ``poll`` (or ``timeout_s`` passed);
+        whether it has."""
+        return self.wake.wait(timeout_s)
 
     def _take_hello(self, hello: HelloMessage) -> None:
         rid, inc = hello.robot_id, hello.incarnation

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -312,3 +313,36 @@ def test_full_rate_messages_come_only_from_the_robots_a_bus_may_use(tmp_path: Pa
 def test_beacons_must_come_more_often_than_neighbours_go_stale() -> None:
     with pytest.raises(ValueError, match="beacon_period_s"):
         BusConfig(beacon_period_s=0.5, stale_after_s=0.5)
+
+
+def test_a_listener_may_answer_from_its_callback_and_the_bus_wakes_its_thread(sessions) -> None:
+    """An echo: b's listener publishes (poll calls listeners outside the bus's lock), and
+    ``wait`` returns as soon as something is queued, without polling on a timer."""
+    sa, sb = sessions
+    got: list[Envelope] = []
+    a = ZenohBus(sa, "t", 0, 11, BusConfig(beacon_period_s=0.0), KEY, listener=got.append)
+    b: ZenohBus
+
+    def echo(m: Envelope) -> None:
+        b.publish(env(1, m.seq, inc=22))
+
+    b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=0.0), KEY, listener=echo)
+    meet(a, b)
+
+    def pong(seq: int) -> bool:
+        if a.wait(0.1):
+            a.poll()
+        return bool(got) and got[-1].seq == seq
+
+    assert not b.wait(0.05)  # nothing queued: it times out
+    for seq in range(1, 6):
+        a.publish(env(0, seq, inc=11))
+        assert b.wait(2.0), f"ping {seq} never woke b"
+        poller = threading.Thread(target=b.poll, daemon=True)  # echo() publishes from it
+        poller.start()
+        poller.join(5.0)
+        assert not poller.is_alive(), "a listener that publishes deadlocked poll()"
+        assert wait_until(lambda s=seq: pong(s), 2.0), f"pong {seq} lost"
+    assert [m.seq for m in got] == [1, 2, 3, 4, 5]
+    a.close()
+    b.close()
