@@ -52,6 +52,7 @@ import argparse
 import json
 import math
 import queue
+import signal
 import socket
 import subprocess
 import sys
@@ -246,10 +247,9 @@ def bus_echo(conf: str) -> None:
     bus: ZenohBus
 
     def on_msg(env: Envelope) -> None:
-        if env.seq == 0:
-            done.set()
-            return
         bus.publish(envelope(1, env.seq))
+
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
 
     bus = ZenohBus(s, TEAM, 1, 1, PING_BUS, KEY, listener=on_msg)
     print("ready", flush=True)
@@ -305,8 +305,8 @@ class BusPing:
         return round_trips(n, self._ping, self.got, "bus", self._wait)
 
     def close(self) -> None:
-        # seq 0 is never a real message here: it tells the echo to stop.
-        self.bus.publish(Envelope(TEAM, 2, 0, 0.0, NeighbourState(0, 0.0, None), (0.0, 0.0)))
+        # The echo stops on SIGTERM (a message numbered 0 would be dropped as replayed).
+        self.proc.terminate()
         self.proc.wait(timeout=10)
         self.bus.close()
         self.session.close()
