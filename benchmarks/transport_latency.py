@@ -89,6 +89,7 @@ PING_BUS = BusConfig(beacon_period_s=0.0)
 # 800 round trips a second at most: below the fastest a sender's numbers may grow
 # (MAX_SEQ_RATE_HZ, 1000) and the bus's rate limit per key (1000 a second).
 PING_GAP_NS = 1_250_000
+TICK_S = 0.05  # an agent's control period (20 Hz): each tick polls its bus
 
 
 def free_port() -> int:
@@ -254,9 +255,12 @@ def bus_echo(conf: str) -> None:
     bus = ZenohBus(s, TEAM, 1, 1, PING_BUS, KEY, listener=on_msg)
     print("ready", flush=True)
     while not done.is_set():
-        bus.announce()  # paced by the bus: the handshake, as an agent's ticks keep it
-        if bus.wait(0.05):  # the agent's thread woken by what Zenoh queued
-            bus.poll()
+        # The agent's thread ticks at 1 / TICK_S (woken sooner by what goes beyond the
+        # budget): the handshake's announcements, and a poll that renews the budget of
+        # what the bus decodes on arrival and hands to on_msg from Zenoh's thread.
+        bus.announce()
+        bus.wait(TICK_S)
+        bus.poll()
     bus.close()
     s.close()
 
@@ -273,6 +277,7 @@ class BusPing:
             self.session, TEAM, 0, 1, PING_BUS, KEY, listener=lambda _e: self.got.set()
         )
         self.seq = 0
+        self._polled = 0.0
         self._settle()
 
     def _settle(self, timeout_s: float = 20.0) -> None:
@@ -288,17 +293,20 @@ class BusPing:
 
     def _ping(self) -> None:
         self.seq += 1
+        now = time.monotonic()
+        if now - self._polled >= TICK_S:  # the agent's tick: renews the decode budget
+            self._polled = now
+            self.bus.poll()
         self.bus.publish(envelope(0, self.seq))
 
     def _wait(self, timeout_s: float) -> bool:
-        """As an agent's thread waits for a neighbour: woken by the bus, then decoding."""
-        end = time.perf_counter() + timeout_s
-        while not self.got.is_set():
-            left = end - time.perf_counter()
-            if left <= 0.0:
+        """As the bare ping waits: on what its receive callback (the bus's listener) sets;
+        a tick's poll meanwhile takes what went beyond the budget."""
+        end = time.monotonic() + timeout_s
+        while not self.got.wait(max(0.0, min(TICK_S, end - time.monotonic()))):
+            if time.monotonic() >= end:
                 return False
-            if self.bus.wait(left):
-                self.bus.poll()
+            self.bus.poll()
         return True
 
     def block(self, n: int) -> list[int]:

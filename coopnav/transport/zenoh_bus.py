@@ -20,10 +20,13 @@ in-memory bus uses.
 Zenoh's callbacks run only the cheap checks (``coopnav.transport.gate``: size,
 version and team, MAC, the handshake's incarnation and number read in place, a
 rate limit per key) and queue what passes; ``poll()`` decodes at most
-``decode_budget`` of it per tick, the newest, and hands each new message to the
-bus's listener, if it has one, outside its lock (a listener may publish).
-``wait()`` blocks the agent's thread until something is queued, for a thread
-that reacts to messages as they come rather than on a timer.
+``decode_budget`` of it per tick, the newest. A bus given a listener (a thread
+that reacts to messages as they come: an echo, a relay) decodes on arrival
+instead, on Zenoh's thread, while the tick's budget lasts, and hands each new
+message to the listener at once, outside the bus's lock (a listener may publish;
+it may be called from several of Zenoh's threads); beyond the budget messages
+are queued as without one. ``wait()`` blocks the agent's thread until something
+is queued.
 
 Drops, all counted in ``stats.dropped`` and never raised: ``oversized``,
 ``unauthenticated`` (team key set and the tag is missing or wrong),
@@ -95,11 +98,9 @@ class ZenohBus(NeighbourBus):
         # reacts to messages as they come waits on it instead of polling on a timer.
         self.wake = wake if wake is not None else threading.Event()
         self._selector = NeighbourSelector(robot_id, team, self.cfg, self.stats)
-        # Which incarnation of each teammate is live: changed by the agent's thread only
-        # (Zenoh's read it in the cheap checks).
+        # Which incarnation of each teammate is live (read in place by the cheap checks).
         self._handshake = Handshake(team, robot_id, incarnation)
-        # The cheap checks on Zenoh's threads (coopnav.transport.gate), then a bounded
-        # queue emptied by the agent's thread: deque append/popleft are atomic.
+        # The cheap checks on Zenoh's threads (coopnav.transport.gate), then a bounded queue.
         self._state_gate = Gate(
             key,
             MAX_MESSAGE_BYTES,
@@ -113,6 +114,7 @@ class ZenohBus(NeighbourBus):
         )  # fmt: skip
         self._inbox: deque[tuple[str, str, bytes]] = deque(maxlen=4 * self.cfg.decode_budget)
         self._lock = threading.Lock()
+        self._inline = 0  # messages decoded on arrival since the last poll()
         self._closed = False
         self._now_s = -math.inf  # this robot's clock at the last heard()
         self._key_expr = keys.state_key(team, robot_id)
@@ -190,6 +192,8 @@ class ZenohBus(NeighbourBus):
         data = gate.admit(key_expr, payload)
         if data is None:
             return None
+        if self._listener is not None and self._take_now(kind, key_expr, data):
+            return data
         inbox = self._inbox
         if len(inbox) == inbox.maxlen:
             self._state_gate.drop("over_budget")  # the oldest goes
@@ -222,37 +226,55 @@ class ZenohBus(NeighbourBus):
         check_origin(env.team, env.robot_id, self.team, sender)
         return env
 
+    def _take_now(self, kind: str, key_expr: str, data: bytes) -> bool:
+        """With a listener, on Zenoh's thread: decode on arrival while this tick's decode
+        budget lasts, and hand a new message to the listener at once (no wait for the
+        agent's thread); False once the budget is spent (the message is queued)."""
+        with self._lock:
+            if self._closed or self._inline >= self.cfg.decode_budget:
+                return False
+            self._inline += 1
+            item = self._take(kind, key_expr, data, self._now_s)
+        if item is not None:
+            self._listener(item)  # type: ignore[misc]
+        return True
+
+    def _take(self, kind: str, key_expr: str, data: bytes, now_s: float) -> Envelope | None:
+        """One message that passed the cheap checks, decoded, admitted and offered to the
+        selector (under the lock); the envelope when the listener should see it."""
+        try:
+            item = self._decode(kind, key_expr, data)
+        except MessageError as exc:
+            self.stats.dropped[exc.reason] += 1
+            return None
+        if isinstance(item, HelloMessage):
+            self._take_hello(item)
+            return None
+        why = self._handshake.admit(item.state.robot_id, item.incarnation, item.seq)
+        if why is not None:
+            self.stats.dropped[why] += 1
+            return None
+        fresh = self._selector.offer(item, now_s, copy=kind == "copy")
+        return item if fresh and self._listener is not None else None
+
     def poll(self, now_s: float | None = None) -> None:
-        """Decode what Zenoh has delivered and passed the cheap checks, the newest
-        ``decode_budget`` of it (older ones are dropped as ``over_budget``), into the
-        selector and the counters, as received at ``now_s`` (this robot's clock;
-        default: the last ``heard()``'s)."""
+        """Decode what Zenoh has delivered and passed the cheap checks into the selector
+        and the counters, as received at ``now_s`` (this robot's clock; default: the last
+        ``heard()``'s): the newest of it, up to ``decode_budget`` a tick less what was
+        decoded on arrival since the last poll (older ones are dropped as
+        ``over_budget``)."""
         with self._lock:
             if now_s is None:
                 now_s = self._now_s
-            inbox, sel, dropped = self._inbox, self._selector, self.stats.dropped
+            inbox, dropped = self._inbox, self.stats.dropped
             self.wake.clear()  # before taking: what comes after sets it again
             taken = [inbox.popleft() for _ in range(len(inbox))]
-            over = len(taken) - self.cfg.decode_budget
+            over = len(taken) - max(0, self.cfg.decode_budget - self._inline)
+            self._inline = 0
             if over > 0:
                 dropped["over_budget"] += over
                 taken = taken[over:]
-            admit = self._handshake.admit
-            fresh: list[Envelope] = []
-            for kind, key_expr, data in taken:
-                try:
-                    item = self._decode(kind, key_expr, data)
-                except MessageError as exc:
-                    dropped[exc.reason] += 1
-                    continue
-                if isinstance(item, HelloMessage):
-                    self._take_hello(item)
-                    continue
-                why = admit(item.state.robot_id, item.incarnation, item.seq)
-                if why is not None:
-                    dropped[why] += 1
-                elif sel.offer(item, now_s, copy=kind == "copy") and self._listener is not None:
-                    fresh.append(item)
+            fresh = [m for m in (self._take(*t, now_s) for t in taken) if m is not None]
             for gate in (self._state_gate, self._hello_gate):
                 for reason, n in gate.take().items():
                     dropped[reason] += n

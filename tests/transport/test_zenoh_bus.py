@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -315,9 +314,10 @@ def test_beacons_must_come_more_often_than_neighbours_go_stale() -> None:
         BusConfig(beacon_period_s=0.5, stale_after_s=0.5)
 
 
-def test_a_listener_may_answer_from_its_callback_and_the_bus_wakes_its_thread(sessions) -> None:
-    """An echo: b's listener publishes (poll calls listeners outside the bus's lock), and
-    ``wait`` returns as soon as something is queued, without polling on a timer."""
+def test_a_listener_answers_on_arrival_without_the_agents_thread(sessions) -> None:
+    """An echo: b's listener publishes from Zenoh's thread as each ping arrives (the bus
+    calls it outside its lock), and a's listener sees each pong; neither bus's own thread
+    polls, and nothing is queued for one."""
     sa, sb = sessions
     got: list[Envelope] = []
     a = ZenohBus(sa, "t", 0, 11, BusConfig(beacon_period_s=0.0), KEY, listener=got.append)
@@ -328,21 +328,36 @@ def test_a_listener_may_answer_from_its_callback_and_the_bus_wakes_its_thread(se
 
     b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=0.0), KEY, listener=echo)
     meet(a, b)
-
-    def pong(seq: int) -> bool:
-        if a.wait(0.1):
-            a.poll()
-        return bool(got) and got[-1].seq == seq
-
-    assert not b.wait(0.05)  # nothing queued: it times out
     for seq in range(1, 6):
         a.publish(env(0, seq, inc=11))
-        assert b.wait(2.0), f"ping {seq} never woke b"
-        poller = threading.Thread(target=b.poll, daemon=True)  # echo() publishes from it
-        poller.start()
-        poller.join(5.0)
-        assert not poller.is_alive(), "a listener that publishes deadlocked poll()"
-        assert wait_until(lambda s=seq: pong(s), 2.0), f"pong {seq} lost"
+        assert wait_until(lambda s=seq: bool(got) and got[-1].seq == s, 2.0), f"pong {seq} lost"
     assert [m.seq for m in got] == [1, 2, 3, 4, 5]
+    assert not a.wait(0.05) and not b.wait(0.0)  # decoded on arrival, not queued
+    assert b.stats.received == 5 and not b.stats.dropped
+    a.close()
+    b.close()
+
+
+def test_beyond_its_decode_budget_a_listeners_bus_queues_and_wakes_its_thread(sessions) -> None:
+    """On arrival a bus decodes at most ``decode_budget`` messages between two polls; the
+    rest wait in its queue (``wait`` returns), and the poll decodes only what is left of
+    the tick's budget: a flood costs the listener's bus no more than a poll would."""
+    sa, sb = sessions
+    seen: list[int] = []
+    a = ZenohBus(sa, "t", 0, 11, BusConfig(beacon_period_s=0.0), KEY)
+    cfg = BusConfig(beacon_period_s=0.0, decode_budget=3)
+    b = ZenohBus(sb, "t", 1, 22, cfg, KEY, listener=lambda m: seen.append(m.seq))
+    meet(a, b)
+    b.poll(0.0)  # a new tick: the whole budget
+    for seq in range(1, 9):
+        a.publish(env(0, seq, inc=11))
+    assert b.wait(2.0), "what came beyond the budget was not queued"
+    assert wait_until(lambda: len(seen) == 3, 2.0)
+    time.sleep(0.3)  # the rest arrives, queued
+    assert seen == [1, 2, 3]
+    b.poll(0.0)  # the tick's budget is spent: the queued five are dropped, counted
+    assert seen == [1, 2, 3] and b.stats.dropped["over_budget"] == 5
+    a.publish(env(0, 9, inc=11))  # the next tick decodes on arrival again
+    assert wait_until(lambda: seen[-1] == 9, 2.0)
     a.close()
     b.close()
