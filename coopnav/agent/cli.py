@@ -48,6 +48,7 @@ from pydantic import TypeAdapter, ValidationError
 from coopnav.agent.runtime import Agent, AgentFault
 from coopnav.config_files import load_config
 from coopnav.core import RobotController
+from coopnav.core.config import NegotiationConfig
 from coopnav.core.controller import SensorReachError
 from coopnav.core.model import ConfigError, validate_model
 from coopnav.core.types import MAX_ROBOT_ID
@@ -94,7 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bus = ap.add_argument_group("neighbour bus")
     bus.add_argument("--comm-range-m", type=float, default=BusConfig().comm_range_m)
-    bus.add_argument("--max-neighbours", type=int, default=BusConfig().max_neighbours)
+    bus.add_argument(
+        "--max-neighbours",
+        type=int,
+        default=None,
+        help="override the controller configuration's negotiation.max_neighbours (2): how "
+        "many neighbours the robot negotiates with, which its bus picks",
+    )
     bus.add_argument("--stale-after-s", type=float, default=BusConfig().stale_after_s)
     bus.add_argument(
         "--beacon-period-s",
@@ -183,12 +190,14 @@ def _team_key(args: argparse.Namespace) -> TeamKey | None:
         raise ConfigError(f"--team-key {exc}") from None
 
 
-def _bus_config(args: argparse.Namespace, selection: str) -> BusConfig:
-    """The bus options; who the robot negotiates with is the controller's choice."""
-    fields = ("comm_range_m", "max_neighbours", "stale_after_s", "beacon_period_s")
+def _bus_config(args: argparse.Namespace, negotiation: NegotiationConfig) -> BusConfig:
+    """The bus options; who the robot negotiates with, and how many, is the
+    controller's choice (``negotiation``)."""
+    fields = ("comm_range_m", "stale_after_s", "beacon_period_s")
     data: dict[str, Any] = {f: getattr(args, f) for f in fields}
-    data["selection"] = selection
-    flags = {f: "--" + f.replace("_", "-") for f in fields}
+    data["selection"] = negotiation.neighbour_selection
+    data["max_neighbours"] = negotiation.max_neighbours
+    flags = {f: "--" + f.replace("_", "-") for f in (*fields, "max_neighbours")}
     return validate_model(BusConfig, data, "the bus options", flags)
 
 
@@ -204,7 +213,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if args.neighbour_selection is not None:
         cfg = cfg.with_negotiation(neighbour_selection=args.neighbour_selection)
-    bus_cfg = _bus_config(args, cfg.negotiation.neighbour_selection)
+    if args.max_neighbours is not None:
+        cfg = cfg.with_negotiation(max_neighbours=args.max_neighbours)
+    bus_cfg = _bus_config(args, cfg.negotiation)
     key = _team_key(args)
     hal_cfg = _backend_config(args)
     live = _live(args)

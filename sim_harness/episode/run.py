@@ -158,8 +158,12 @@ class InProcessAgents:
 
     def __init__(self, spec: RunSpec) -> None:
         self.spec = spec
-        # Who a robot negotiates with is its controller's choice; the bus picks them.
-        bus = spec.bus.model_copy(update={"selection": spec.config.negotiation.neighbour_selection})
+        # Who a robot negotiates with, and how many, is its controller's choice; the bus
+        # picks them.
+        neg = spec.config.negotiation
+        bus = spec.bus.model_copy(
+            update={"selection": neg.neighbour_selection, "max_neighbours": neg.max_neighbours}
+        )
         self.network = InMemoryNetwork(
             TEAM,
             spec.robots,

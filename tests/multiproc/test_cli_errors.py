@@ -19,6 +19,10 @@ from sim_harness.cli import main as sim_main
         (["--hal", "fake", "--team", "t", "--robot", "0", "--comm-range-m", "0"], "--comm-range-m"),
         (["--hal", "fake", "--team", "t", "--robot", "0", "--mounting", "1,2"], "--mounting"),
         (
+            ["--hal", "fake", "--team", "t", "--robot", "0", "--max-neighbours", "17"],
+            "--max-neighbours",
+        ),
+        (
             ["--hal", "fake", "--team", "t", "--robot", "0", "--beacon-period-s", "1"],
             "beacon_period_s (1) must be shorter than stale_after_s (0.5)",
         ),

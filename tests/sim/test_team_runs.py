@@ -122,6 +122,24 @@ def test_ring_selection_connects_a_large_team_in_a_real_run(
     assert nx.is_strongly_connected(g) is connected
 
 
+def test_the_controllers_max_neighbours_is_how_many_its_bus_picks(tmp_path, make_arena):
+    """negotiation.max_neighbours reaches the bus: with 4, robots of a 9-robot team use
+    up to 4 neighbours each (the bus's own default is 2), read back from the record."""
+    from coopnav.core import ControllerConfig
+
+    cfg = ControllerConfig.model_validate({"negotiation": {"max_neighbours": 4}})
+    _, rec = run(tmp_path, make_arena(goal=(12.0, 5.0)), robots=9, max_time_s=2.0, config=cfg)
+    used: dict[int, int] = {}
+    for m in rec["/neighbours"][-10:]:
+        per: dict[int, int] = {}
+        for h in m["heard"]:
+            per[h["receiver"]] = per.get(h["receiver"], 0) + 1
+        for k, n in per.items():
+            used[k] = max(used.get(k, 0), n)
+    assert max(used.values()) == 4, used
+    assert all(n <= 4 for n in used.values())
+
+
 def test_recorded_rows_follow_the_schema_generated_from_the_tick_report(tmp_path, make_arena):
     """/robots and /neighbours rows have exactly the schema's fields, of its types; the
     controller's fields are TickReport's (the schema is generated, not listed by hand)."""
