@@ -81,3 +81,16 @@ def test_rule_tables_merge_with_the_defaults(tmp_path):
     assert fz.steering_rules["LEAD"] == default.steering_rules["LEAD"]
     assert fz.force_rules["PL"] == "M" and fz.force_rules["Z"] == default.force_rules["Z"]
     assert fz.force["S"].points == (0.1, 0.3, 0.5) and fz.force["F"] == default.force["F"]
+
+
+def test_every_configuration_shipped_loads() -> None:
+    """Each TOML under configs/ is a valid controller configuration (a misspelt field is
+    an error, not a silent default)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "configs"
+    files = sorted(root.rglob("*.toml"))
+    assert root / "paper.toml" in files and root / "large_team.toml" in files
+    loaded = {f.name: load_config(f) for f in files}
+    assert loaded["large_team.toml"].negotiation.max_neighbours == 8
+    assert loaded["paper.toml"].negotiation.max_neighbours == 2  # the paper's two
