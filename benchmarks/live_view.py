@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,17 +31,12 @@ from targets import Target, report
 from coopnav.live import LiveAddress
 from sim_harness.episode.run import run_team
 from sim_harness.episode.spec import RunSpec
+from sim_harness.serve.processes import free_tcp_port as free_port
 from sim_harness.world.arena import random_arena
 
 SIZES = (3, 15)
 MODES = ("data", "scene", "live")
 BIN = Path(sys.executable).parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def one_run(n: int, mode: str, sim_s: float) -> dict[str, Any]:

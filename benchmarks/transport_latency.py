@@ -73,6 +73,7 @@ from coopnav.transport.auth import TeamKey
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import Envelope
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
+from sim_harness.serve.processes import free_tcp_port as free_port
 
 KEY = TeamKey(b"benchmark team key, 32 bytes ok!")
 TEAM = "bench"
@@ -90,12 +91,6 @@ PING_BUS = BusConfig(beacon_period_s=0.0)
 # (MAX_SEQ_RATE_HZ, 1000) and the bus's rate limit per key (1000 a second).
 PING_GAP_NS = 1_250_000
 TICK_S = 0.05  # an agent's control period (20 Hz): each tick polls its bus
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def spawn(*args: str) -> subprocess.Popen[str]:

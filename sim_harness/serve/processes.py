@@ -4,6 +4,7 @@ process team, the benchmarks and the tests)."""
 
 from __future__ import annotations
 
+import random
 import shutil
 import socket
 import sys
@@ -18,18 +19,52 @@ def tool(name: str) -> str:
     return str(here) if here.exists() else (shutil.which(name) or name)
 
 
-def free_tcp_port() -> int:
-    """A TCP port on loopback that nothing listens on now."""
-    with socket.socket() as s:
+# Where the kernel draws ports for a bind to port 0 and for outgoing connections (Linux).
+_EPHEMERAL = Path("/proc/sys/net/ipv4/ip_local_port_range")
+_handed: set[int] = set()  # ports this process has handed out (not handed twice)
+
+
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        lo, hi = (int(v) for v in _EPHEMERAL.read_text().split())
+    except (OSError, ValueError):
+        lo, hi = 32768, 60999  # Linux's default
+    return lo, hi
+
+
+def _free_port(kind: socket.SocketKind) -> int:
+    """A loopback port nothing is bound to now, outside the kernel's ephemeral range: a
+    port the kernel gave to a bind to port 0 goes back to its pool when the check
+    closes, and any process's next outgoing connection or port-0 listener may take it
+    before the process the port is for binds it (seen as a world's or a bridge's
+    "address already in use"). Ports outside the range are only ever taken on request."""
+    lo, hi = _ephemeral_range()
+    pool = range(10000, lo) if lo > 11000 else range(hi + 1, 65536)
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.choice(pool)
+        if port in _handed:
+            continue
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        _handed.add(port)
+        return port
+    with socket.socket(socket.AF_INET, kind) as s:  # a crowded machine: the kernel's choice
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def free_tcp_port() -> int:
+    """A TCP port on loopback that nothing listens on now (outside the ephemeral range)."""
+    return _free_port(socket.SOCK_STREAM)
 
 
 def free_udp_port() -> int:
-    """A UDP port on loopback that nothing is bound to now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A UDP port on loopback that nothing is bound to now (outside the ephemeral range)."""
+    return _free_port(socket.SOCK_DGRAM)
 
 
 def rss_mb(pid: int) -> float:

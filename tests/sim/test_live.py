@@ -11,17 +11,12 @@ import sys
 import pytest
 
 from coopnav.live import LiveError, parse_address, require_sdk
+from sim_harness.serve.processes import free_tcp_port
 from sim_harness.view.watch import watch
 from tests.sim.sim_cli import sim_cli
 
 TEAM = ["--arena-seed", "1", "--goal", "1", "--robots", "3", "--max-time-s", "40"]
 WALL = {"wall_time_s", "wall_breakdown_s", "rtf"}
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_a_client_receives_the_scene_while_the_team_runs_and_the_result_is_unchanged(tmp_path):
