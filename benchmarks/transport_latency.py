@@ -356,8 +356,9 @@ def round_agent(conf: str, k: int, n_agents: int, group: str) -> None:
             check()
 
     ticks: queue.SimpleQueue[int] = queue.SimpleQueue()
-    # The agent's thread sleeps until a "go" or a neighbour's message comes (the bus sets
-    # it when it queues one for decoding), as an agent that reacts to its neighbours does.
+    # The agent's thread sleeps until a "go" comes, or a neighbour's message beyond what
+    # the bus decodes on arrival (it sets this when it queues one), as an agent that
+    # reacts to its neighbours does; the listener sees the rest on Zenoh's thread.
     wake = threading.Event()
 
     def on_go(sample) -> None:  # type: ignore[no-untyped-def]
