@@ -102,6 +102,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="override the controller configuration's negotiation.max_neighbours (2): how "
         "many neighbours the robot negotiates with, which its bus picks",
     )
+    bus.add_argument(
+        "--round-wait-ms",
+        type=float,
+        default=5.0,
+        help="with negotiation.rounds > 1: how long each relay round waits at most for the "
+        "neighbours' next messages (a silent neighbour costs a round this, never more)",
+    )
     bus.add_argument("--stale-after-s", type=float, default=BusConfig().stale_after_s)
     bus.add_argument(
         "--beacon-period-s",
@@ -210,6 +217,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--team {args.team!r}: use 1-64 letters, digits, '_' or '-'") from None
     if not 0 <= args.robot <= MAX_ROBOT_ID:
         raise ConfigError(f"--robot must be >= 0 and <= {MAX_ROBOT_ID}, got {args.robot}")
+    if not 0.0 <= args.round_wait_ms <= 1000.0:
+        raise ConfigError(f"--round-wait-ms must be 0-1000, got {args.round_wait_ms:g}")
     cfg = load_config(args.config)
     if args.neighbour_selection is not None:
         cfg = cfg.with_negotiation(neighbour_selection=args.neighbour_selection)
@@ -271,6 +280,8 @@ def _serve(
         if bus is not None:
             shell.status["bus"] = bus.stats.as_dict()
         shell.status["loop"] = loop.as_dict()
+        if agent is not None and agent.rounds:
+            shell.status["relay_rounds"] = dict(agent.rounds)
         shell.status["heard_from"] = sorted(seen.heard_from)
         shell.status["teammates_heard"] = seen.teammates
         shell.status["subscribed"] = None if seen.subscribed is None else sorted(seen.subscribed)
@@ -290,7 +301,13 @@ def _serve(
     except ValueError as exc:  # the configuration does not fit this robot
         raise ConfigError(f"--config: {exc}") from None
     agent = opened["agent"] = Agent(
-        args.robot, args.team, robot.hal, bus, ctrl, incarnation=incarnation
+        args.robot,
+        args.team,
+        robot.hal,
+        bus,
+        ctrl,
+        incarnation=incarnation,
+        round_wait_s=args.round_wait_ms / 1000.0,
     )
     try:
         agent.start()

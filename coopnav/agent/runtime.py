@@ -15,11 +15,12 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 from coopnav.agent.plausible import Plausibility
 from coopnav.core import ControlOutput, Perception, RobotController
-from coopnav.core.types import RangeScan
+from coopnav.core.types import NeighbourState, RangeScan
 from coopnav.hal.base import (
     ActuatorCommand,
     EndOfRun,
@@ -77,6 +78,7 @@ class Agent:
         bus: NeighbourBus,
         controller: RobotController,
         incarnation: int | None = None,
+        round_wait_s: float = 0.005,
     ) -> None:
         if controller.robot_id != robot_id or bus.robot_id != robot_id:
             raise ValueError(
@@ -92,6 +94,10 @@ class Agent:
         # proved this incarnation live (coopnav.transport.handshake).
         self.incarnation = incarnation if incarnation is not None else new_incarnation()
         self.seq = 0
+        # How long a relay round waits for the neighbours' next messages (wall clock):
+        # a silent neighbour costs the round this, never the period.
+        self.round_wait_s = round_wait_s
+        self.rounds: Counter[str] = Counter()  # relay rounds, and those whose wait timed out
         self.fault: AgentFault | None = None
         self._checked_scan: RangeScan | None = None
         self.plausibility = (
@@ -128,7 +134,8 @@ class Agent:
             frame.position_m[1] - (s * m.x_m + c * m.y_m),
         )
 
-    def tick(self) -> TickRecord:
+    def sense(self) -> SensorFrame:
+        """Read and check this period's sensor frame (the start of ``tick``)."""
         if self.fault is not None:
             raise self.fault
         if self.hal.state is not Lifecycle.ACTIVE:
@@ -138,7 +145,9 @@ class Agent:
         except HalError as exc:
             raise self._stop_safely("sensor read failed", exc) from exc
         self._checked_scan = frame.scan
-        centre = self._team_centre(frame)
+        return frame
+
+    def _hear(self, frame: SensorFrame, centre: tuple[float, float] | None) -> tuple[Envelope, ...]:
         try:
             heard = tuple(self.bus.heard(frame.position_m, frame.stamp_s, centre))
         except Exception as exc:  # a broken link must not leave the robot driving
@@ -148,6 +157,35 @@ class Agent:
             if refused:
                 self.bus.stats.dropped["implausible"] += refused
             heard = tuple(kept)
+        return heard
+
+    def _publish(self, frame: SensorFrame, state: NeighbourState) -> Envelope:
+        self.seq += 1
+        msg = Envelope(
+            self.team, self.incarnation, self.seq, frame.stamp_s, state, frame.position_m
+        )
+        try:
+            self.bus.publish(msg)
+        except Exception as exc:
+            raise self._stop_safely("neighbour bus failed", exc) from exc
+        return msg
+
+    def relay(self, frame: SensorFrame) -> tuple[tuple[Envelope, ...], Envelope | None]:
+        """One negotiation round before this period's last (``negotiation.rounds``): what
+        the neighbours said since the last round, relayed in a new message. Returns what
+        was heard and the message published (None before the first step)."""
+        heard = self._hear(frame, self._team_centre(frame))
+        try:
+            state = self.controller.relay(
+                [m.state for m in heard], frame.stamp_s, _nearest(frame.position_m, heard)
+            )
+        except Exception as exc:  # a controller bug must not leave the robot driving
+            raise self._stop_safely("controller failed", exc) from exc
+        return heard, None if state is None else self._publish(frame, state)
+
+    def act(self, frame: SensorFrame) -> TickRecord:
+        """The period's last round: hear, run the controller, drive, publish."""
+        heard = self._hear(frame, self._team_centre(frame))
         try:
             out = self.controller.step(
                 Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),
@@ -164,15 +202,19 @@ class Agent:
             )
         except HalError as exc:
             raise self._stop_safely("actuator write failed", exc) from exc
-        self.seq += 1
-        msg = Envelope(
-            self.team, self.incarnation, self.seq, frame.stamp_s, out.message, frame.position_m
-        )
-        try:
-            self.bus.publish(msg)
-        except Exception as exc:
-            raise self._stop_safely("neighbour bus failed", exc) from exc
-        return TickRecord(frame, out, sent, heard, msg)
+        return TickRecord(frame, out, sent, heard, self._publish(frame, out.message))
+
+    def tick(self) -> TickRecord:
+        """One control period: sense, the relay rounds (``negotiation.rounds`` - 1, each
+        waiting up to ``round_wait_s`` for the neighbours' next messages), then act."""
+        frame = self.sense()
+        for _ in range(self.controller.cfg.negotiation.rounds - 1):
+            heard, sent = self.relay(frame)
+            if sent is not None:
+                self.rounds["relayed"] += 1
+                if not self.bus.await_round(heard, self.round_wait_s):
+                    self.rounds["timed_out"] += 1
+        return self.act(frame)
 
     def close(self) -> None:
         """Safe stop, release the HAL and the bus."""

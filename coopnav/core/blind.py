@@ -7,13 +7,16 @@ team stops (``sensing.blind_speed_factor``; docs/reliability.md)."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from coopnav.core.config import SensingConfig
 from coopnav.core.geometry import wrap
-from coopnav.core.types import DriveCommand, NeighbourState, Perception
+from coopnav.core.types import DriveCommand, NeighbourState, Perception, RangeScan
 
 
 def blind_news(
@@ -42,6 +45,8 @@ def blind_news(
     return blind, halt
 
 
+log = logging.getLogger(__name__)
+
 # How far a robot must turn or move with unchanged range readings for them to be stuck.
 STUCK_TURN_RAD = math.radians(3.0)
 STUCK_MOVE_M = 0.1
@@ -68,6 +73,50 @@ def range_stuck(
         )
 
     return unchanged_while_moving(changed) or unchanged_while_moving(fresh)
+
+
+class RangeWatch:
+    """Watches one robot's range scans for a stuck sensor (``range_stuck``,
+    ``sensing.range_stuck_after_s``); ``stuck`` says whether it is now."""
+
+    def __init__(self, robot_id: int, after_s: float) -> None:
+        self.robot_id = robot_id
+        self.after_s = after_s
+        self.stuck = False
+        self._changed: Since = None  # when the readings last changed, and the pose then
+        self._fresh: Since = None  # when the last new scan came
+        self._blank = True
+
+    def scan(
+        self, prev: RangeScan | None, scan: RangeScan, perception: Perception, now_s: float
+    ) -> None:
+        """A new scan (``prev`` the one before)."""
+        pose = (now_s, perception.yaw_rad, perception.position_m)
+        self._fresh = pose if scan.ranges_m.size else None
+        self._blank = not np.isfinite(scan.ranges_m).any()
+        if prev is None or not np.array_equal(prev.ranges_m, scan.ranges_m, equal_nan=True):
+            self._changed = pose
+
+    def check(self, perception: Perception, now_s: float) -> bool:
+        """Whether the sensor is stuck now; its change either way is logged."""
+        if self._blank:  # no return anywhere (open space) says nothing of the sensor
+            self._changed = (now_s, perception.yaw_rad, perception.position_m)
+        if not self.after_s:
+            return False
+        stuck = range_stuck(perception, now_s, self.after_s, self._changed, self._fresh)
+        if stuck != self.stuck:
+            self.stuck = stuck
+            if stuck:
+                log.warning(
+                    "robot %d: range readings unchanged for over %.1f s while moving: the "
+                    "sensor is stuck; ignoring it, following the neighbours and telling the team "
+                    "(which stops unless a teammate covers this robot)",
+                    self.robot_id,
+                    self.after_s,
+                )
+            else:
+                log.warning("robot %d: range readings change again: sensor trusted", self.robot_id)
+        return stuck
 
 
 def restrained(

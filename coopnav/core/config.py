@@ -12,13 +12,12 @@ Nothing here reads a file.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import Field, model_validator
 
 from coopnav.core.fuzzy_rules import FuzzyConfig
-from coopnav.core.model import ConfigError, ConfigModel, validate_model
+from coopnav.core.model import ConfigModel
 from coopnav.core.types import MAX_ROBOT_ID
 
 
@@ -130,6 +129,16 @@ class NegotiationConfig(ConfigModel):
         le=64,
         description="how far (in hops) the news that a robot is avoiding an obstacle spreads; "
         "within it, robots suspend misalignment correction",
+    )
+    rounds: int = Field(
+        1,
+        ge=1,
+        le=16,
+        description="negotiation rounds per control period: each robot publishes and "
+        "mediates this many times a period, the rounds before the last relaying what its "
+        "neighbours said in the previous one (headings, episodes, obstacle news), so news "
+        "crosses this many hops a period instead of one (docs/algorithm.md, 'Rounds within "
+        "a period'); 1: the paper's one round",
     )
     reject_implausible: bool = Field(
         True,
@@ -401,50 +410,3 @@ class ControllerConfig(ConfigModel):
 # The cooperative-transport section's former name (``coopnav.transport`` is the network).
 DEPRECATED_SECTION = "transport"
 _HAL_OWNED_MOTION_FIELDS = ("steering_limit_deg", "max_drive_force_n")
-
-
-def field_value(config: BaseModel, path: str) -> Any:
-    """The value of a dotted field (``negotiation.beta``) of a configuration; a
-    ConfigError names an unknown field (with the section's fields, and the nearest
-    name) or a section given where a value belongs."""
-    import difflib
-
-    node: Any = config.model_dump()
-    parts = path.split(".")
-    if not path or any(not p for p in parts):
-        raise ConfigError(f"{path!r}: not a field name (sections and fields joined by dots)")
-    for k, part in enumerate(parts):
-        where = ".".join(parts[:k]) or "the configuration"
-        if not isinstance(node, dict):
-            raise ConfigError(f"{path}: {where} is a value, it has no field {part!r}")
-        if part not in node:
-            near = difflib.get_close_matches(part, [str(n) for n in node], n=1)
-            hint = f"; did you mean {'.'.join([*parts[:k], near[0]])}?" if near else ""
-            raise ConfigError(
-                f"{path}: unknown field {part!r} in {where} (it has: "
-                f"{', '.join(str(n) for n in node)}){hint}"
-            )
-        node = node[part]
-    if isinstance(node, dict):
-        raise ConfigError(
-            f"{path} is a section, not a value; give one of its fields: {', '.join(node)}"
-        )
-    return node
-
-
-def with_overrides(
-    config: ControllerConfig, overrides: Mapping[str, Any], source: str = "overrides"
-) -> ControllerConfig:
-    """``config`` with dotted fields replaced (``{"negotiation.beta": 0.1}``), validated
-    as a whole; a ConfigError names ``source``, the field and the problem."""
-    if not overrides:
-        return config
-    data = config.model_dump()
-    for path, value in overrides.items():
-        field_value(config, path)  # an unknown field is named before the values are checked
-        node = data
-        *sections, leaf = path.split(".")
-        for part in sections:
-            node = node[part]
-        node[leaf] = value
-    return validate_model(ControllerConfig, data, source)

@@ -12,10 +12,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections import deque
 from collections.abc import Sequence
-
-import numpy as np
+from typing import Any
 
 from coopnav.core.backtrack import Backtracking
 from coopnav.core.behaviours import (
@@ -24,11 +22,11 @@ from coopnav.core.behaviours import (
     obstacle_estimate,
     proximity_weight,
 )
-from coopnav.core.blind import blind_news, range_stuck, restrained
+from coopnav.core.blind import RangeWatch, blind_news, restrained
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
 from coopnav.core.escape import Escape, EscapeState, payload_centre, side_toward, way_to_goal
-from coopnav.core.estimators import GoalEstimator, StallDetector
+from coopnav.core.estimators import GiveUp, GoalEstimator, StallDetector
 from coopnav.core.geometry import blend, wrap
 from coopnav.core.mediation import mediate, select_neighbours
 from coopnav.core.motion import MotionController
@@ -104,13 +102,9 @@ class RobotController:
         # The last scan seen and its nearest return (sensor frame).
         self._scan_seen: RangeScan | None = None
         self._nearest: tuple[float, float] | None = None
-        # When the scan's readings last changed, and the pose then (stuck-sensor watch).
-        self._scan_changed: tuple[float, float, tuple[float, float] | None] | None = None
-        self.range_stuck = False
-        self.gave_up = False  # stopped for good: the team cannot get past (stalls)
-        self._stalls: deque[float] = deque()
-        self._scan_blank = True
-        self._scan_fresh: tuple[float, float, tuple[float, float] | None] | None = None
+        self.range_watch = RangeWatch(robot_id, cfg.sensing.range_stuck_after_s)
+        self.giving_up = GiveUp(robot_id, cfg.backtrack)
+        self._sees_obstacle = False  # at the last step (the avoidance news it relays)
 
     def configure(self, limits: ActuatorLimits, range_reach_m: float | None = None) -> None:
         """Take the platform's limits (steering angle, drive force) and its range sensor's
@@ -155,6 +149,16 @@ class RobotController:
         self.stall.reset()
 
     @property
+    def range_stuck(self) -> bool:
+        """Its range sensor is stuck (``sensing.range_stuck_after_s``): it is ignored."""
+        return self.range_watch.stuck
+
+    @property
+    def gave_up(self) -> bool:
+        """Stopped for good: the team cannot get past (``backtrack.give_up_after_stalls``)."""
+        return self.giving_up.gave_up
+
+    @property
     def message(self) -> NeighbourState | None:
         """The state last published to neighbours (None before the first step)."""
         return self._last_message
@@ -179,18 +183,10 @@ class RobotController:
         sensing = self.cfg.sensing
         scan = perception.scan
         if scan is not self._scan_seen:  # a slower range sensor repeats its last scan
-            prev = self._scan_seen
+            self.range_watch.scan(self._scan_seen, scan, perception, now_s)
             self._scan_seen = scan
             self._nearest = nearest_return(scan, sensing.d_max_m)
-            pose = (now_s, perception.yaw_rad, perception.position_m)
-            self._scan_fresh = pose if scan.ranges_m.size else None
-            self._scan_blank = not np.isfinite(scan.ranges_m).any()
-            if prev is None or not np.array_equal(prev.ranges_m, scan.ranges_m, equal_nan=True):
-                self._scan_changed = pose
-        if self._scan_blank:  # no return anywhere (open space) says nothing of the sensor
-            self._scan_changed = (now_s, perception.yaw_rad, perception.position_m)
-        self._watch_range(perception, now_s)
-        if self.range_stuck:
+        if self.range_watch.check(perception, now_s):
             return None, None
         seen = obstacle_estimate(
             self._nearest, perception.yaw_rad, sensing.d_max_m, sensing.d_safe_m
@@ -212,27 +208,6 @@ class RobotController:
         )
         return seen, judged
 
-    def _count_stall(self, now_s: float) -> None:
-        """Stuck again: after ``give_up_after_stalls`` within ``give_up_window_s`` the team
-        cannot get past what holds it, and pushing on only presses it into an obstacle
-        again: this robot stops driving for good."""
-        cfg = self.cfg.backtrack
-        if not cfg.give_up_after_stalls or self.gave_up:
-            return
-        stalls = self._stalls
-        stalls.append(now_s)
-        while stalls and now_s - stalls[0] > cfg.give_up_window_s:
-            stalls.popleft()
-        if len(stalls) >= cfg.give_up_after_stalls:
-            self.gave_up = True
-            log.warning(
-                "robot %d: stuck %d times in %.0f s: the team cannot get past here; "
-                "stopping (drive 0) rather than pushing on",
-                self.robot_id,
-                len(stalls),
-                now_s - stalls[0],
-            )
-
     def _sense(
         self, perception: Perception, team_yaw: float, tolerant: bool, now_s: float
     ) -> tuple[float | None, ObstacleEstimate | None, ObstacleEstimate | None]:
@@ -245,25 +220,6 @@ class RobotController:
         )
         seen, obstacle = self._obstacle(perception, team_yaw, tolerant, now_s)
         return (None if self.range_stuck else goal), seen, obstacle
-
-    def _watch_range(self, perception: Perception, now_s: float) -> None:
-        """Notice a stuck range sensor, or one seeing again (``blind.range_stuck``)."""
-        after = self.cfg.sensing.range_stuck_after_s
-        if not after:
-            return
-        stuck = range_stuck(perception, now_s, after, self._scan_changed, self._scan_fresh)
-        if stuck != self.range_stuck:
-            self.range_stuck = stuck
-            if stuck:
-                log.warning(
-                    "robot %d: range readings unchanged for over %.1f s while moving: the "
-                    "sensor is stuck; ignoring it, following the neighbours and telling the team "
-                    "(which stops unless a teammate covers this robot)",
-                    self.robot_id,
-                    after,
-                )
-            else:
-                log.warning("robot %d: range readings change again: sensor trusted", self.robot_id)
 
     def _own_backtrack(
         self,
@@ -303,7 +259,7 @@ class RobotController:
             # Driving but not moving: pressed against something no working
             # sensor sees (a failed robot's side is blind). Back off.
             self._start_backtrack(now_s, -1)
-            self._count_stall(now_s)
+            self.giving_up.stalled(now_s)
         elif tolerant:
             assert self.theta_social_rad is not None
             if self.stall.turn_stalled(wrap(self.theta_social_rad - team_yaw), now_s):
@@ -329,10 +285,8 @@ class RobotController:
         side = side_toward(goal, self.theta_social_rad or 0.0)
         way = way_to_goal(self._scan_seen, perception.yaw_rad, goal, self.cfg.sensing.d_max_m)
         started = escape.watch(measured, avoiding, now_s, side, way is True, way is False)
-        if (started or joined) and self.gave_up:
-            self.gave_up = False
-            self._stalls.clear()
-            log.warning("robot %d: following the boundary out of the trap", self.robot_id)
+        if started or joined:
+            self.giving_up.revive()
         return escape
 
     def _configured(self) -> MotionController:
@@ -412,19 +366,12 @@ class RobotController:
             robot_id=self.robot_id,
             theta_social_rad=theta,
             d_obs_m=obstacle.d_obs_m if obstacle is not None else None,
-            state=state,
-            backtrack_remaining_s=episodes.remaining_s(now_s),
-            backtrack_dir=episodes.direction,  # type: ignore[arg-type]
-            episode_gen=episodes.gen,
-            episode_origin=episodes.origin,
             informed=obstacle is not None or goal is not None,
-            avoid_hops=hops,
-            blind_hops=blind_now,
-            halt_hops=halt_now,
-            **(escape.fields(now_s) if escape is not None else {}),
+            **self._news(now_s, hops, blind_now, halt_now),
         )
         result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
         self.theta_social_rad = result.theta_social_rad
+        self._sees_obstacle = obstacle is not None
 
         # The motion controller drives the negotiated heading.
         command, error = motion.command(
@@ -446,3 +393,55 @@ class RobotController:
             escape_side=following.side,
             escape_for_s=following.for_s,
         )
+
+    def _news(
+        self, now_s: float, hops: int | None, blind: int | None, halt: int | None
+    ) -> dict[str, Any]:
+        """What a message relays: the episodes (backtrack, escape) and the hop counts."""
+        episodes = self.episodes
+        return {
+            "state": MotionState.BACKTRACK if episodes.active(now_s) else MotionState.FORWARD,
+            "backtrack_remaining_s": episodes.remaining_s(now_s),
+            "backtrack_dir": episodes.direction,
+            "episode_gen": episodes.gen,
+            "episode_origin": episodes.origin,
+            "avoid_hops": hops,
+            "blind_hops": blind,
+            "halt_hops": halt,
+            **(self.escape.fields(now_s) if self.escape is not None else {}),
+        }
+
+    def relay(
+        self,
+        neighbours: Sequence[NeighbourState],
+        now_s: float,
+        nearest_teammate_m: float | None = None,
+    ) -> NeighbourState | None:
+        """One more negotiation round within the control period (``negotiation.rounds``):
+        what the neighbours said in the last round, mediated into this robot's message as
+        ``step`` mediates it — their heading, their backtrack and escape episodes, their
+        avoidance and blind news — without sensing, proposing or driving again. Returns the
+        message to publish (None before the first ``step``: nothing to relay yet). The
+        next ``step`` starts from the heading and episodes it leaves."""
+        me = self._last_message
+        if me is None:
+            return None
+        cfg = self.cfg
+        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
+        if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s):
+            self.stall.reset()
+        escape = self.escape
+        if escape is not None and cfg.negotiation.scheme != "none" and escape.hear(heard, now_s):
+            self.giving_up.revive()
+        hops = (
+            0
+            if self._sees_obstacle
+            else avoid_hops(None, heard, cfg.negotiation.avoid_horizon_hops)
+        )
+        blind, halt = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
+        me = dataclasses.replace(me, **self._news(now_s, hops, blind, halt))
+        result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
+        self.theta_social_rad = result.theta_social_rad
+        message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
+        self._last_message = message
+        return message

@@ -7,13 +7,16 @@
 - ``StallDetector``: a robot that drives but does not move
   (``backtrack.stall_window_s``), or turns forward without the heading error
   shrinking (``backtrack.turn_stall_window_s``). The paper has neither.
+- ``GiveUp``: stuck again and again, the team cannot get past: stop driving
+  (``backtrack.give_up_after_stalls``).
 
-Both are the project's additions (docs/algorithm.md); with their switches off
+All are the project's additions (docs/algorithm.md); with their switches off
 they hold no state and change nothing.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
 
@@ -22,6 +25,8 @@ import numpy as np
 from coopnav.core.config import BacktrackConfig, CooperativeConfig
 
 GOAL_BEARING_SIGMA_DEG = 3.0  # light bearing noise allowed for in the goal fix
+
+log = logging.getLogger(__name__)
 
 
 class GoalEstimator:
@@ -164,3 +169,42 @@ class StallDetector:
             track.popleft()
         t0, e0 = track[0]
         return now_s - t0 >= 0.9 * window and e0 - err < cfg.turn_stall_progress_deg
+
+
+class GiveUp:
+    """Stuck again and again: after ``give_up_after_stalls`` stalls within
+    ``give_up_window_s`` the team cannot get past what holds it, and pushing on only
+    presses it into an obstacle again: the robot stops driving for good (until a way
+    past is found, ``revive``)."""
+
+    def __init__(self, robot_id: int, cfg: BacktrackConfig) -> None:
+        self.robot_id = robot_id
+        self.cfg = cfg
+        self.gave_up = False
+        self._stalls: deque[float] = deque()
+
+    def stalled(self, now_s: float) -> None:
+        """Count one more stall, at ``now_s``."""
+        cfg = self.cfg
+        if not cfg.give_up_after_stalls or self.gave_up:
+            return
+        stalls = self._stalls
+        stalls.append(now_s)
+        while stalls and now_s - stalls[0] > cfg.give_up_window_s:
+            stalls.popleft()
+        if len(stalls) >= cfg.give_up_after_stalls:
+            self.gave_up = True
+            log.warning(
+                "robot %d: stuck %d times in %.0f s: the team cannot get past here; "
+                "stopping (drive 0) rather than pushing on",
+                self.robot_id,
+                len(stalls),
+                now_s - stalls[0],
+            )
+
+    def revive(self) -> None:
+        """The team follows a boundary out of the trap (coopnav.core.escape): drive again."""
+        if self.gave_up:
+            self.gave_up = False
+            self._stalls.clear()
+            log.warning("robot %d: following the boundary out of the trap", self.robot_id)

@@ -19,6 +19,7 @@ import dataclasses
 import logging
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -255,6 +256,13 @@ class NeighbourBus(abc.ABC):
 
         ``centre_m`` is the team's centre as this robot estimates it (used by
         ring selection)."""
+
+    def await_round(self, heard: Sequence[Envelope], timeout_s: float) -> bool:
+        """Wait until every robot in ``heard`` has sent its next message, or ``timeout_s``
+        passed (a relay round, ``negotiation.rounds``); whether all did. This default
+        waits for nothing: a bus whose caller steps the network between rounds (the
+        in-memory one) has delivered them by the next ``heard``."""
+        return True
 
     def teammates_heard(self) -> int | None:
         """How many other robots of the team this robot has a current message from

@@ -9,6 +9,11 @@ delivered, as a receiver that takes only newer messages would drop it); each
 (message, receiver) pair is lost with probability ``loss``. Draws come from
 a seeded generator in publish order, so a run is reproducible. A receiver
 keeps the last message it did get.
+
+With ``rounds`` > 1 (``negotiation.rounds``) the harness steps the network once
+per negotiation round, ``rounds`` times a control tick, and a latency of one tick
+is the next round: a delay of d ticks is deliverable 1 + (d - 1) x rounds rounds
+later (the next round, then d - 1 whole ticks).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ class InMemoryNetwork:
         loss: float = 0.0,
         seed: int = 0,
         jitter_ticks: int = 0,
+        rounds: int = 1,
     ) -> None:
         if latency_ticks < 0:
             raise ValueError(f"latency_ticks must be >= 0, got {latency_ticks}")
@@ -38,6 +44,10 @@ class InMemoryNetwork:
             raise ValueError(f"jitter_ticks must be >= 0, got {jitter_ticks}")
         if not 0.0 <= loss < 1.0:
             raise ValueError(f"loss must be in [0, 1), got {loss}")
+        if rounds < 1:
+            raise ValueError(f"rounds must be >= 1, got {rounds}")
+        # The network's clock counts exchanges: ``rounds`` a control tick.
+        self.rounds = rounds
         self.team = team
         self.n_robots = n_robots
         self.cfg = cfg or BusConfig()
@@ -65,8 +75,11 @@ class InMemoryNetwork:
         delay = self.latency_ticks
         if self.jitter_ticks:
             delay += int(self._rng.integers(0, self.jitter_ticks + 1))
+        if self.rounds > 1 and delay:
+            delay = 1 + (delay - 1) * self.rounds  # the next exchange, then whole ticks
         q = self._queues.setdefault(
-            msg.robot_id, deque(maxlen=self.latency_ticks + self.jitter_ticks + 2)
+            msg.robot_id,
+            deque(maxlen=(self.latency_ticks + self.jitter_ticks) * self.rounds + 2),
         )
         q.append((self.tick + delay, msg, lost))
         if delay == 0:

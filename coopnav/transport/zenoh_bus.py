@@ -45,7 +45,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -237,6 +237,7 @@ class ZenohBus(NeighbourBus):
             item = self._take(kind, key_expr, data, self._now_s)
         if item is not None:
             self._listener(item)  # type: ignore[misc]
+        self.wake.set()  # a relay round may be waiting for it (await_round)
         return True
 
     def _take(self, kind: str, key_expr: str, data: bytes, now_s: float) -> Envelope | None:
@@ -286,6 +287,30 @@ class ZenohBus(NeighbourBus):
         """Block until something has been queued for ``poll`` (or ``timeout_s`` passed);
         whether it has."""
         return self.wake.wait(timeout_s)
+
+    def await_round(self, heard: Sequence[Envelope], timeout_s: float) -> bool:
+        """Wait until every robot in ``heard`` has sent a message newer than the one heard
+        (its next negotiation round), or ``timeout_s`` (wall clock) passed; whether all
+        did. A robot that fell silent or left costs the wait, nothing more."""
+        if not heard or timeout_s <= 0.0:
+            return not heard
+        was = {m.state.robot_id: (m.incarnation, m.seq) for m in heard}
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.poll()
+            with self._lock:
+                latest = self._selector.latest
+                waiting = [
+                    r
+                    for r, key in was.items()
+                    if (m := latest.get(r)) is not None and (m.incarnation, m.seq) == key
+                ]
+            if not waiting:
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                return False
+            self.wake.wait(left)
 
     def _take_hello(self, hello: HelloMessage) -> None:
         rid, inc = hello.robot_id, hello.incarnation

@@ -30,7 +30,8 @@ from coopnav.hal.base import REFERENCE_LIMITS as LIMITS
 
 class Chain:
     """Robots in a row; robot i hears robots i-1 and i+1 (at most two neighbours),
-    each round using the messages its neighbours published in the round before."""
+    each round using the messages its neighbours published in the round before (with
+    ``negotiation.rounds`` > 1, several rounds a control period)."""
 
     def __init__(
         self,
@@ -61,6 +62,11 @@ class Chain:
         ]
 
     def round(self, perceptions: list[Perception]) -> list[ControlOutput]:
+        """One control period: ``negotiation.rounds`` - 1 relay rounds, then the step."""
+        for _ in range(self.cfg.negotiation.rounds - 1):
+            inbox = [self.neighbours_of(i) for i in range(len(self.robots))]
+            for r, nb in zip(self.robots, inbox, strict=True):
+                r.relay(nb, self.t)
         inbox = [self.neighbours_of(i) for i in range(len(self.robots))]
         self.outputs = [
             r.step(p, nb, self.t) for r, p, nb in zip(self.robots, perceptions, inbox, strict=True)

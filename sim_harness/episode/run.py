@@ -172,6 +172,7 @@ class InProcessAgents:
             spec.loss,
             seed=spec.seed,
             jitter_ticks=spec.jitter_ticks,
+            rounds=neg.rounds,
         )
         self.agents: dict[int, Agent] = {}
         self.dead: set[int] = set()
@@ -192,19 +193,47 @@ class InProcessAgents:
             self.agents[k] = agent
             agent.start()
 
+    def _fail(self, world: World, k: int, exc: AgentFault) -> None:
+        self.faults.append(str(exc))
+        world.io.fail(k)
+        self.dead.add(k)
+        self.agents.pop(k).close()
+
     def commands(self, world: World) -> Reports:
         reports: Reports = {}
         agents = self.agents
-        for k in list(agents):
-            try:
-                rec = agents[k].tick()
-            except AgentFault as exc:
-                self.faults.append(str(exc))
-                world.io.fail(k)
-                self.dead.add(k)
-                agents.pop(k).close()
-                continue
-            reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+        rounds = self.spec.config.negotiation.rounds
+        if rounds == 1:
+            for k in list(agents):
+                try:
+                    rec = agents[k].tick()
+                except AgentFault as exc:
+                    self._fail(world, k, exc)
+                    continue
+                reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+        else:
+            # Every robot's relay rounds in step (the network delivers each round's
+            # messages in the next), then every robot's last round.
+            frames = {}
+            for k in list(agents):
+                try:
+                    frames[k] = agents[k].sense()
+                except AgentFault as exc:
+                    self._fail(world, k, exc)
+            for _ in range(rounds - 1):
+                for k in list(agents):
+                    try:
+                        agents[k].relay(frames[k])
+                    except AgentFault as exc:
+                        self._fail(world, k, exc)
+                self.network.step()
+            for k in list(agents):
+                try:
+                    rec = agents[k].act(frames[k])
+                except AgentFault as exc:
+                    self._fail(world, k, exc)
+                    continue
+                reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
         if not agents and not reports:
             world.io.sense(0)  # keep poses fresh for the record
         self.network.step()

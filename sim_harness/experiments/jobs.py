@@ -189,7 +189,7 @@ def run_job(job: Job, config: ControllerConfig | None = None) -> dict[str, Any]:
     import tempfile
 
     from coopnav.config_files import load_config
-    from coopnav.core.config import with_overrides
+    from coopnav.core.overrides import with_overrides
     from sim_harness.episode.metrics import avoidance_series, payload_path
     from sim_harness.episode.record import load_record
     from sim_harness.episode.run import run_team

@@ -11,8 +11,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from coopnav.core.config import ControllerConfig, field_value, with_overrides
+from coopnav.core.config import ControllerConfig
 from coopnav.core.model import ConfigError
+from coopnav.core.overrides import field_value, with_overrides
 
 MAX_POINTS = 10_000  # a grid larger than this is a typo, not a plan
 

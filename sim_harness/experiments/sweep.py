@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from coopnav.config_files import load_config
-from coopnav.core.config import ControllerConfig, with_overrides
+from coopnav.core.config import ControllerConfig
+from coopnav.core.overrides import with_overrides
 from sim_harness.episode.metrics import mean_or_none
 from sim_harness.experiments.bench import BENCHES, plan, summarise
 from sim_harness.experiments.formatting import fmt, rerun_note

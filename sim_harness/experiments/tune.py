@@ -30,8 +30,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from coopnav.core.config import ControllerConfig, with_overrides
+from coopnav.core.config import ControllerConfig
 from coopnav.core.model import ConfigError
+from coopnav.core.overrides import with_overrides
 from sim_harness.experiments.params import (
     ParamError,
     check_value,

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from coopnav.core.config import ControllerConfig, with_overrides
+from coopnav.core.config import ControllerConfig
+from coopnav.core.overrides import with_overrides
 from sim_harness.experiments.formatting import fmt
 from sim_harness.experiments.params import cell, label
 from sim_harness.experiments.sweep import Experiment, Objective, describe, write_config

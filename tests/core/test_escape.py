@@ -340,7 +340,7 @@ def test_the_paper_scheme_has_no_escape_and_a_follow_distance_out_of_view_is_ref
     with pytest.raises(ValueError, match=r"escape\.follow_m"):
         ControllerConfig(escape=EscapeConfig(follow_m=2.0))
     try:
-        from coopnav.core.config import with_overrides
+        from coopnav.core.overrides import with_overrides
 
         with_overrides(ControllerConfig(), {"escape.follow_m": 5.0})
     except ConfigError as exc:

@@ -23,6 +23,10 @@ from sim_harness.cli import main as sim_main
             "--max-neighbours",
         ),
         (
+            ["--hal", "fake", "--team", "t", "--robot", "0", "--round-wait-ms", "-1"],
+            "--round-wait-ms must be 0-1000",
+        ),
+        (
             ["--hal", "fake", "--team", "t", "--robot", "0", "--beacon-period-s", "1"],
             "beacon_period_s (1) must be shorter than stale_after_s (0.5)",
         ),

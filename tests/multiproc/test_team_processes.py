@@ -97,6 +97,32 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
     assert (team.dir / "out" / "trajectory.png").stat().st_size > 10_000
 
 
+def test_agents_negotiate_several_rounds_a_period_over_zenoh(team: Team) -> None:
+    """negotiation.rounds = 3: each agent publishes three messages a period (two relays,
+    then its step's), each relay waiting for its neighbours' next message."""
+    conf = team.dir / "rounds.toml"
+    conf.write_text("[negotiation]\nrounds = 3\n")
+    arena = short_arena(team.dir / "arena.json")
+    world = team.world("--arena", str(arena), "--lockstep", own_key=True)
+    key = str(team.world_key())
+    agents = [
+        team.agent(k, "--team-key", key, "--config", str(conf), "--round-wait-ms", "50")
+        for k in range(3)
+    ]
+    code, result = last_json(world, RUN_TIMEOUT_S)
+    assert code == 0 and result["reached"], result
+    assert result["collisions"]["major"] == 0 and result["failed"] == 0
+    for s in _check_agents_ended(agents):
+        ticks, relayed = s["loop"]["ticks"], s["relay_rounds"]["relayed"]
+        steps = s["bus"]["sent"] - relayed  # one message a period from the step
+        assert ticks - 1 <= steps <= ticks, s  # (the last tick may end at its read)
+        # Two relays a period but the first (nothing to relay before the first step).
+        assert relayed == 2 * steps - 2, s
+        # Their waits ended on the neighbours' messages, almost never on the deadline.
+        assert s["relay_rounds"].get("timed_out", 0) <= 0.05 * ticks, s
+        assert s["bus"]["received"] > 2 * 2 * ticks * 0.9 and unexpected_drops(s) == {}, s
+
+
 def test_agents_whose_clocks_differ_backtrack_together(team: Team) -> None:
     """Each agent's HAL clock is its own: offset by 0, +1000 and -37 s and drifting by 0,
     +100 and -100 ppm. Nothing a robot sends is compared with another's clock, so the

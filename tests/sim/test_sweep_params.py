@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 
 from coopnav.config_files import load_config
-from coopnav.core.config import ControllerConfig, field_value
+from coopnav.core.config import ControllerConfig
 from coopnav.core.model import ConfigError
+from coopnav.core.overrides import field_value
 from sim_harness.cli import main
 from sim_harness.experiments import params as pm
 from sim_harness.experiments import sweep as sw

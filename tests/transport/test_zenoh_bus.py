@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -359,5 +360,27 @@ def test_beyond_its_decode_budget_a_listeners_bus_queues_and_wakes_its_thread(se
     assert seen == [1, 2, 3] and b.stats.dropped["over_budget"] == 5
     a.publish(env(0, 9, inc=11))  # the next tick decodes on arrival again
     assert wait_until(lambda: seen[-1] == 9, 2.0)
+    a.close()
+    b.close()
+
+
+def test_a_relay_round_waits_for_the_neighbours_next_message_and_no_longer(sessions) -> None:
+    # negotiation.rounds: between two rounds an agent waits until each neighbour it heard
+    # has sent its next message; a silent one costs the wait, not the period.
+    sa, sb = sessions
+    a = ZenohBus(sa, "t", 0, 11, BusConfig(beacon_period_s=0.0), key=KEY)
+    b = ZenohBus(sb, "t", 1, 22, BusConfig(beacon_period_s=0.0), key=KEY)
+    meet(a, b)
+    heard = wait_heard(b, 1, resend=lambda: a.publish(env(0, 1, inc=11)))
+    assert [m.seq for m in heard] == [1]
+    t0 = time.monotonic()
+    assert not b.await_round(heard, 0.2)  # robot 0 says nothing more
+    assert time.monotonic() - t0 >= 0.2
+    threading.Timer(0.05, lambda: a.publish(env(0, 2, inc=11))).start()
+    t0 = time.monotonic()
+    assert b.await_round(heard, 5.0)  # returns once seq 2 is in, well before 5 s
+    assert time.monotonic() - t0 < 2.0
+    assert [m.seq for m in b.heard((0.0, 0.0), 0.0)] == [2]
+    assert b.await_round([], 1.0)  # nobody to wait for
     a.close()
     b.close()

@@ -1,0 +1,105 @@
+"""Rounds within a control period (``negotiation.rounds``): news crosses that many hops a
+period, the paper's single round stays the default of configs/paper.toml."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from coopnav.config_files import load_config
+from coopnav.core import ControllerConfig, MotionState, NeighbourState
+from coopnav.core.config import NegotiationConfig
+from coopnav.core.geometry import circular_std
+from coopnav.transport.memory import InMemoryNetwork
+from coopnav.transport.messages import Envelope
+
+from .chain import Chain, perception
+
+
+def _chain(n: int, rounds: int, **negotiation) -> Chain:
+    return Chain(n, ControllerConfig(negotiation=NegotiationConfig(rounds=rounds, **negotiation)))
+
+
+@pytest.mark.parametrize("rounds", [1, 4, 8])
+def test_a_backtrack_crosses_as_many_hops_a_period_as_there_are_rounds(rounds):
+    chain = _chain(30, rounds)
+    free = perception(goal_rel=0.0)
+    chain.round([free] * 30)
+    too_close = perception(goal_rel=0.0, obstacle_rel=0.0, d_obs=0.1)
+    first: dict[int, int] = {}
+    for k in range(40):
+        outs = chain.round([too_close if k == 0 else free] + [free] * 29)
+        for i, o in enumerate(outs):
+            if o.state is MotionState.BACKTRACK:
+                first.setdefault(i, k)
+    # Robot 0 starts it in period 0; each later period carries it `rounds` hops further.
+    assert [first[i] for i in range(30)] == [math.ceil(i / rounds) for i in range(30)]
+    for _ in range(int(chain.cfg.backtrack.duration_s * 20) + 40):
+        outs = chain.round([free] * 30)
+    assert all(o.state is MotionState.FORWARD for o in outs)  # and it still ends
+
+
+def test_heading_news_reaches_the_far_end_of_a_chain_sooner_and_the_chain_agrees_better():
+    # Robot 0 sees an obstacle ahead-right; the others see only the goal straight ahead.
+    avoider = perception(goal_rel=0.0, obstacle_rel=-0.4, d_obs=0.8)
+    free = perception(goal_rel=0.0)
+    spread = {}
+    for rounds in (1, 8):
+        chain = _chain(12, rounds)
+        for _ in range(5):
+            chain.round([avoider] + [free] * 11)
+        far = chain.headings[-1]
+        if rounds == 1:
+            assert far == 0.0  # 5 periods: 5 hops of 11, robot 11 has heard nothing
+        else:
+            assert far > math.radians(0.3)  # 40 hops: turned toward the avoider's side
+        for _ in range(60):
+            chain.round([avoider] + [free] * 11)
+        spread[rounds] = circular_std(chain.headings)
+    assert spread[8] < 0.6 * spread[1]
+
+
+def test_relay_before_the_first_step_sends_nothing_and_keeps_what_a_step_sent():
+    chain = _chain(2, 2)
+    robot = chain.robots[0]
+    assert robot.relay([], 0.0) is None
+    out = robot.step(perception(goal_rel=0.0, obstacle_rel=0.0, d_obs=0.5), [], 0.0)
+    relayed = robot.relay([], 0.0)
+    assert relayed is not None and relayed.avoid_hops == 0  # it still sees its obstacle
+    assert relayed.d_obs_m == out.message.d_obs_m and relayed.informed
+    # A neighbour's backtrack is adopted in a relay round, and its heading mediated.
+    other = chain.robots[1]
+    backing = NeighbourState(
+        1, 1.0, 0.1, MotionState.BACKTRACK, 2.0, -1, episode_gen=5, episode_origin=1
+    )
+    other.step(perception(goal_rel=0.0), [], 0.0)
+    got = other.relay([backing], 0.0)
+    assert got is not None and got.state is MotionState.BACKTRACK and got.episode_gen == 5
+    assert other.relay([], 0.0).avoid_hops is None  # sees nothing, hears no avoider
+
+
+def test_the_paper_has_one_round_and_rounds_are_bounded():
+    assert load_config("configs/paper.toml").negotiation.rounds == 1
+    for bad in (0, 17):
+        with pytest.raises(ValueError, match="rounds"):
+            NegotiationConfig(rounds=bad)
+
+
+def _env(seq: int) -> Envelope:
+    return Envelope("t", 1, seq, 0.0, NeighbourState(0, 0.0, None), (0.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    ("latency", "rounds", "after"), [(1, 1, 1), (1, 4, 1), (2, 4, 5), (0, 4, 0)]
+)
+def test_in_memory_latency_is_the_next_round_then_whole_ticks(latency, rounds, after):
+    net = InMemoryNetwork("t", 2, latency_ticks=latency, rounds=rounds)
+    rx = net.endpoint(1)
+    net.endpoint(0).publish(_env(1))
+    for k in range(after + 1):
+        got = rx.heard(None, 0.0)
+        assert bool(got) == (k >= after), (k, got)
+        net.step()
+    with pytest.raises(ValueError, match="rounds"):
+        InMemoryNetwork("t", 2, rounds=0)
