@@ -170,10 +170,26 @@ class Agent:
             raise self._stop_safely("neighbour bus failed", exc) from exc
         return msg
 
+    def negotiate(self, frame: SensorFrame) -> tuple[tuple[Envelope, ...], Envelope]:
+        """The period's first negotiation round: hear, perceive, propose, mediate, publish.
+        What was heard and the message published."""
+        heard = self._hear(frame, self._team_centre(frame))
+        try:
+            state = self.controller.negotiate(
+                Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),
+                [m.state for m in heard],
+                frame.stamp_s,
+                self.bus.teammates_heard(),
+                _nearest(frame.position_m, heard),
+            )
+        except Exception as exc:  # a controller bug must not leave the robot driving
+            raise self._stop_safely("controller failed", exc) from exc
+        return heard, self._publish(frame, state)
+
     def relay(self, frame: SensorFrame) -> tuple[tuple[Envelope, ...], Envelope | None]:
-        """One negotiation round before this period's last (``negotiation.rounds``): what
-        the neighbours said since the last round, relayed in a new message. Returns what
-        was heard and the message published (None before the first step)."""
+        """One more negotiation round (``negotiation.rounds``): what the neighbours said
+        in the last round, relayed in a new message. What was heard and the message
+        published (None before the first ``negotiate``)."""
         heard = self._hear(frame, self._team_centre(frame))
         try:
             state = self.controller.relay(
@@ -183,17 +199,13 @@ class Agent:
             raise self._stop_safely("controller failed", exc) from exc
         return heard, None if state is None else self._publish(frame, state)
 
-    def act(self, frame: SensorFrame) -> TickRecord:
-        """The period's last round: hear, run the controller, drive, publish."""
-        heard = self._hear(frame, self._team_centre(frame))
+    def drive(
+        self, frame: SensorFrame, heard: tuple[Envelope, ...], message: Envelope
+    ) -> TickRecord:
+        """The period's end: drive the heading the last round left. ``heard`` and
+        ``message``: the first round's, and the last message published."""
         try:
-            out = self.controller.step(
-                Perception(frame.yaw_rad, frame.scan, frame.light, frame.position_m),
-                [m.state for m in heard],
-                frame.stamp_s,
-                self.bus.teammates_heard(),
-                _nearest(frame.position_m, heard),
-            )
+            out = self.controller.drive(frame.stamp_s)
         except Exception as exc:  # a controller bug must not leave the robot driving
             raise self._stop_safely("controller failed", exc) from exc
         try:
@@ -202,19 +214,22 @@ class Agent:
             )
         except HalError as exc:
             raise self._stop_safely("actuator write failed", exc) from exc
-        return TickRecord(frame, out, sent, heard, self._publish(frame, out.message))
+        return TickRecord(frame, out, sent, heard, message)
 
     def tick(self) -> TickRecord:
-        """One control period: sense, the relay rounds (``negotiation.rounds`` - 1, each
-        waiting up to ``round_wait_s`` for the neighbours' next messages), then act."""
+        """One control period: sense, the first negotiation round (``negotiate``), the
+        relay rounds (``negotiation.rounds`` - 1, each after waiting up to
+        ``round_wait_s`` for the neighbours' messages of the round before), ``drive``."""
         frame = self.sense()
+        heard, message = self.negotiate(frame)
+        last = heard
         for _ in range(self.controller.cfg.negotiation.rounds - 1):
-            heard, sent = self.relay(frame)
-            if sent is not None:
-                self.rounds["relayed"] += 1
-                if not self.bus.await_round(heard, self.round_wait_s):
-                    self.rounds["timed_out"] += 1
-        return self.act(frame)
+            if not self.bus.await_round(last, self.round_wait_s):
+                self.rounds["timed_out"] += 1
+            last, sent = self.relay(frame)
+            self.rounds["relayed"] += 1
+            message = sent or message
+        return self.drive(frame, heard, message)
 
     def close(self) -> None:
         """Safe stop, release the HAL and the bus."""

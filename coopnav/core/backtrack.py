@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from coopnav.core.types import MotionState, NeighbourState
+from coopnav.core.types import MotionState, Mounting, NeighbourState, ObstacleEstimate
 
 _NO_ORIGIN = 1 << 20  # ranks below every robot number
 
@@ -38,6 +38,18 @@ _NO_ORIGIN = 1 << 20  # ranks below every robot number
 def rank(gen: int, direction: int, origin: int | None) -> tuple[int, bool, int]:
     """The order of episodes: generation, then reversing first, then the lower origin."""
     return (gen, direction < 0, -(_NO_ORIGIN if origin is None else origin))
+
+
+def away_from(
+    obstacle: ObstacleEstimate, team_yaw_rad: float, mounting: Mounting, mode: str
+) -> int:
+    """The direction of an episode that drives away from ``obstacle``: reverse (-1) when
+    it is ahead of the payload centre, forward (+1) when it is behind
+    (``backtrack.direction = "away_from_obstacle"``; the paper's ``"reverse"`` is -1)."""
+    if mode == "reverse":
+        return -1
+    ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
+    return -1 if mounting.x_m + ahead_of_robot > 0.0 else 1
 
 
 class Backtracking:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
+from coopnav.core.config import SensingConfig
 from coopnav.core.geometry import blend, wrap
-from coopnav.core.types import LightReading, ObstacleEstimate, RangeScan
+from coopnav.core.types import LightReading, Mounting, ObstacleEstimate, RangeScan
 
 
 def proximity_weight(d_obs_m: float | None, d_max_m: float) -> float:
@@ -87,3 +89,23 @@ def obstacle_avoid_angle(theta_goal_rad: float, theta_away_rad: float, weight: f
     Blended as unit vectors: θ_obs_avoid = dir((1 - w)·u(θ_goal) + w·u(θ_away)).
     """
     return blend(theta_goal_rad, theta_away_rad, weight)
+
+
+def by_footprint(
+    seen: ObstacleEstimate, mounting: Mounting, team_yaw_rad: float, sensing: SensingConfig
+) -> ObstacleEstimate:
+    """``seen`` judged by its distance from the whole team's footprint
+    (``sensing.footprint_clearance``): how near the team is to it, whichever part is
+    nearest, is what counts."""
+    gap = mounting.clearance_m(
+        seen.theta_obs_rad - team_yaw_rad, seen.d_obs_m, sensing.footprint_margin_m
+    )
+    if gap is None:
+        return seen
+    gap = max(0.0, min(gap, seen.d_obs_m))
+    return dataclasses.replace(
+        seen,
+        d_obs_m=gap,
+        weight=proximity_weight(gap, sensing.d_max_m),
+        too_close=gap < sensing.d_safe_m,
+    )

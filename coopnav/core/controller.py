@@ -15,12 +15,12 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from coopnav.core.backtrack import Backtracking
+from coopnav.core.backtrack import Backtracking, away_from
 from coopnav.core.behaviours import (
+    by_footprint,
     goal_bearing,
     nearest_return,
     obstacle_estimate,
-    proximity_weight,
 )
 from coopnav.core.blind import RangeWatch, blind_news, restrained
 from coopnav.core.config import ControllerConfig
@@ -47,6 +47,9 @@ log = logging.getLogger(__name__)
 # closer than this fraction of d_safe_m, it is about to be hit.
 IN_THE_WAY = math.cos(math.radians(60.0))
 IMMINENT = 0.5
+
+
+Negotiated = tuple[float, float | None, ObstacleEstimate | None, tuple[int, ...]]
 
 
 class NotConfiguredError(RuntimeError):
@@ -105,6 +108,8 @@ class RobotController:
         self.range_watch = RangeWatch(robot_id, cfg.sensing.range_stuck_after_s)
         self.giving_up = GiveUp(robot_id, cfg.backtrack)
         self._sees_obstacle = False  # at the last step (the avoidance news it relays)
+        # What the last negotiate() saw for drive(): team yaw, goal, obstacle, who was used.
+        self._negotiated: Negotiated | None = None
 
     def configure(self, limits: ActuatorLimits, range_reach_m: float | None = None) -> None:
         """Take the platform's limits (steering angle, drive force) and its range sensor's
@@ -131,15 +136,6 @@ class RobotController:
 
     def team_yaw(self, robot_yaw_rad: float) -> float:
         return wrap(robot_yaw_rad - self.mounting.yaw_rad)
-
-    def _backtrack_direction(self, obstacle: ObstacleEstimate, team_yaw_rad: float) -> int:
-        """Drive away from the obstacle: reverse (-1) when it is ahead of the payload
-        centre, forward (+1) when it is behind (``backtrack.direction``; the paper's
-        is always reverse)."""
-        if self.cfg.backtrack.direction == "reverse":
-            return -1
-        ahead_of_robot = obstacle.d_obs_m * math.cos(obstacle.theta_obs_rad - team_yaw_rad)
-        return -1 if self.mounting.x_m + ahead_of_robot > 0.0 else 1
 
     def _start_backtrack(
         self, now_s: float, direction: int, duration_s: float | None = None
@@ -193,20 +189,7 @@ class RobotController:
         )
         if seen is None or not (sensing.footprint_clearance and tolerant):
             return seen, seen
-        gap = self.mounting.clearance_m(
-            seen.theta_obs_rad - team_yaw, seen.d_obs_m, sensing.footprint_margin_m
-        )
-        if gap is None:
-            return seen, seen
-        # How near the team is to it, whichever part is nearest, is what counts.
-        gap = max(0.0, min(gap, seen.d_obs_m))
-        judged = dataclasses.replace(
-            seen,
-            d_obs_m=gap,
-            weight=proximity_weight(gap, sensing.d_max_m),
-            too_close=gap < sensing.d_safe_m,
-        )
-        return seen, judged
+        return seen, by_footprint(seen, self.mounting, team_yaw, sensing)
 
     def _sense(
         self, perception: Perception, team_yaw: float, tolerant: bool, now_s: float
@@ -244,7 +227,8 @@ class RobotController:
         if obstacle is not None and obstacle.too_close:
             assert seen is not None
             if not active:
-                self._start_backtrack(now_s, self._backtrack_direction(seen, team_yaw))
+                way = away_from(seen, team_yaw, self.mounting, self.cfg.backtrack.direction)
+                self._start_backtrack(now_s, way)
             elif (
                 not episodes.own
                 and self.cfg.backtrack.direction != "reverse"
@@ -328,10 +312,24 @@ class RobotController:
         teammates_heard: int | None = None,
         nearest_teammate_m: float | None = None,
     ) -> ControlOutput:
-        """One control step. ``teammates_heard``: how many teammates this robot hears at
-        all (``failure_tolerant_when``); ``nearest_teammate_m``: how far the nearest
-        teammate heard is, from its messages (``sensing.blind_cover_m``)."""
-        motion = self._configured()
+        """One control step: ``negotiate``, then ``drive``. With ``negotiation.rounds``
+        > 1 the caller runs the relay rounds (``relay``) between the two."""
+        self.negotiate(perception, neighbours, now_s, teammates_heard, nearest_teammate_m)
+        return self.drive(now_s)
+
+    def negotiate(
+        self,
+        perception: Perception,
+        neighbours: Sequence[NeighbourState],
+        now_s: float,
+        teammates_heard: int | None = None,
+        nearest_teammate_m: float | None = None,
+    ) -> NeighbourState:
+        """The control step's first negotiation round: perceive, propose, mediate with the
+        neighbours; the message to publish. ``teammates_heard``: how many teammates this
+        robot hears at all (``failure_tolerant_when``); ``nearest_teammate_m``: how far
+        the nearest teammate heard is, from its messages (``sensing.blind_cover_m``)."""
+        self._configured()
         cfg = self.cfg
         heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
         blind, _ = blind_news(heard, self.range_stuck, nearest_teammate_m, self.cfg.sensing)
@@ -347,8 +345,6 @@ class RobotController:
         if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s):
             self.stall.reset()
         self._own_backtrack(seen, obstacle, perception, team_yaw, now_s, tolerant)
-        episodes = self.episodes
-        backtracking = episodes.active(now_s)
         # (3-17) the heading this robot proposes, blended into its own: along the
         # boundary while the team escapes a trap (coopnav.core.escape).
         hops = avoid_hops(obstacle, heard, cfg.negotiation.avoid_horizon_hops)
@@ -359,7 +355,6 @@ class RobotController:
             theta_new, weight = proposal
             theta = blend(theta, theta_new, cfg.cooperative.alpha * weight)
         # (19) social mediation with the neighbours.
-        state = MotionState.BACKTRACK if backtracking else MotionState.FORWARD
         # This tick's blind watch may have changed (its own sensor): the news it sends.
         blind_now, halt_now = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
         me = NeighbourState(
@@ -372,24 +367,37 @@ class RobotController:
         result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
         self.theta_social_rad = result.theta_social_rad
         self._sees_obstacle = obstacle is not None
-
-        # The motion controller drives the negotiated heading.
-        command, error = motion.command(
-            result.theta_social_rad, team_yaw, self.mounting.placement, state, episodes.direction
-        )
-        command = restrained(command, self.gave_up, halt_now is not None, cfg.sensing)
+        self._negotiated = (team_yaw, goal, obstacle, result.neighbours_used)
         message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
         self._last_message = message
+        return message
+
+    def drive(self, now_s: float) -> ControlOutput:
+        """The control step's end: the motion controller drives the heading the last
+        negotiation round left, in the state (forward, backtracking) it left."""
+        motion = self._configured()
+        if self._negotiated is None or self._last_message is None:
+            raise RuntimeError(f"robot {self.robot_id}: drive() before negotiate()")
+        team_yaw, goal, obstacle, used = self._negotiated
+        message, theta = self._last_message, self.theta_social_rad
+        assert theta is not None
+        state = message.state
+        command, error = motion.command(
+            theta, team_yaw, self.mounting.placement, state, self.episodes.direction
+        )
+        halted = message.halt_hops is not None
+        command = restrained(command, self.gave_up, halted, self.cfg.sensing)
+        escape = self.escape
         following = escape.state(now_s) if escape is not None else EscapeState()
         return ControlOutput(
-            theta_social_rad=result.theta_social_rad,
+            theta_social_rad=theta,
             state=state,
             command=command,
             message=message,
             heading_error_rad=error,
             goal_bearing_rad=goal,
             obstacle=obstacle,
-            neighbours_used=result.neighbours_used,
+            neighbours_used=used,
             escape_side=following.side,
             escape_for_s=following.for_s,
         )
@@ -417,12 +425,10 @@ class RobotController:
         now_s: float,
         nearest_teammate_m: float | None = None,
     ) -> NeighbourState | None:
-        """One more negotiation round within the control period (``negotiation.rounds``):
-        what the neighbours said in the last round, mediated into this robot's message as
-        ``step`` mediates it — their heading, their backtrack and escape episodes, their
-        avoidance and blind news — without sensing, proposing or driving again. Returns the
-        message to publish (None before the first ``step``: nothing to relay yet). The
-        next ``step`` starts from the heading and episodes it leaves."""
+        """One more negotiation round (``negotiation.rounds``), between ``negotiate`` and
+        ``drive``: the neighbours' last round (heading, episodes, avoidance and blind news)
+        mediated as ``negotiate`` does, without sensing or proposing again. The message to
+        publish (None before the first ``negotiate``: nothing to relay yet)."""
         me = self._last_message
         if me is None:
             return None
@@ -433,15 +439,12 @@ class RobotController:
         escape = self.escape
         if escape is not None and cfg.negotiation.scheme != "none" and escape.hear(heard, now_s):
             self.giving_up.revive()
-        hops = (
-            0
-            if self._sees_obstacle
-            else avoid_hops(None, heard, cfg.negotiation.avoid_horizon_hops)
-        )
+        horizon = cfg.negotiation.avoid_horizon_hops
+        hops = 0 if self._sees_obstacle else avoid_hops(None, heard, horizon)
         blind, halt = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
         me = dataclasses.replace(me, **self._news(now_s, hops, blind, halt))
-        result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
-        self.theta_social_rad = result.theta_social_rad
-        message = dataclasses.replace(me, theta_social_rad=result.theta_social_rad)
-        self._last_message = message
-        return message
+        self.theta_social_rad = mediate(
+            me, heard, cfg.negotiation, cfg.sensing.d_max_m
+        ).theta_social_rad
+        self._last_message = dataclasses.replace(me, theta_social_rad=self.theta_social_rad)
+        return self._last_message

@@ -62,15 +62,17 @@ class Chain:
         ]
 
     def round(self, perceptions: list[Perception]) -> list[ControlOutput]:
-        """One control period: ``negotiation.rounds`` - 1 relay rounds, then the step."""
+        """One control period: every robot's first round, ``negotiation.rounds`` - 1
+        relay rounds, then every robot drives."""
+        robots = self.robots
+        inbox = [self.neighbours_of(i) for i in range(len(robots))]
+        for r, p, nb in zip(robots, perceptions, inbox, strict=True):
+            r.negotiate(p, nb, self.t)
         for _ in range(self.cfg.negotiation.rounds - 1):
-            inbox = [self.neighbours_of(i) for i in range(len(self.robots))]
-            for r, nb in zip(self.robots, inbox, strict=True):
+            inbox = [self.neighbours_of(i) for i in range(len(robots))]
+            for r, nb in zip(robots, inbox, strict=True):
                 r.relay(nb, self.t)
-        inbox = [self.neighbours_of(i) for i in range(len(self.robots))]
-        self.outputs = [
-            r.step(p, nb, self.t) for r, p, nb in zip(self.robots, perceptions, inbox, strict=True)
-        ]
+        self.outputs = [r.drive(self.t) for r in robots]
         self.t += self.cfg.control_period_s
         return self.outputs
 

@@ -212,24 +212,26 @@ class InProcessAgents:
                     continue
                 reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
         else:
-            # Every robot's relay rounds in step (the network delivers each round's
-            # messages in the next), then every robot's last round.
-            frames = {}
+            # Every robot's rounds in step: the network delivers each round's messages
+            # in the next.
+            frames, first = {}, {}
             for k in list(agents):
                 try:
                     frames[k] = agents[k].sense()
+                    first[k] = agents[k].negotiate(frames[k])
                 except AgentFault as exc:
                     self._fail(world, k, exc)
+            last = {k: m for k, (_, m) in first.items()}
             for _ in range(rounds - 1):
+                self.network.step()
                 for k in list(agents):
                     try:
-                        agents[k].relay(frames[k])
+                        last[k] = agents[k].relay(frames[k])[1] or last[k]
                     except AgentFault as exc:
                         self._fail(world, k, exc)
-                self.network.step()
             for k in list(agents):
                 try:
-                    rec = agents[k].act(frames[k])
+                    rec = agents[k].drive(frames[k], first[k][0], last[k])
                 except AgentFault as exc:
                     self._fail(world, k, exc)
                     continue

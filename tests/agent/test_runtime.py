@@ -55,14 +55,15 @@ def test_fault_mid_run_stops_the_robot_safely(switch):
         agent.tick()
 
 
-def test_controller_exception_stops_safely(monkeypatch):
+@pytest.mark.parametrize("part", ["negotiate", "drive"])
+def test_controller_exception_stops_safely(monkeypatch, part):
     agent, hal, _ = make_agent()
     agent.tick()
 
     def boom(*a, **k):
         raise ZeroDivisionError("bug")
 
-    monkeypatch.setattr(agent.controller, "step", boom)
+    monkeypatch.setattr(agent.controller, part, boom)
     with pytest.raises(AgentFault, match="controller failed"):
         agent.tick()
     assert hal.applied[-1] == ActuatorCommand.stop()
@@ -80,7 +81,7 @@ def test_a_signal_during_the_controller_step_is_a_shutdown_not_a_fault(monkeypat
     def step(*_a: object, **_k: object) -> None:
         os.kill(os.getpid(), signal.SIGTERM)  # the shell's handler raises Shutdown here
 
-    monkeypatch.setattr(agent.controller, "step", step)
+    monkeypatch.setattr(agent.controller, "negotiate", step)
     before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     try:
         assert shell.run(agent.tick) == 0  # an AgentFault would be exit status 1

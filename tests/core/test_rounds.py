@@ -33,8 +33,9 @@ def test_a_backtrack_crosses_as_many_hops_a_period_as_there_are_rounds(rounds):
         for i, o in enumerate(outs):
             if o.state is MotionState.BACKTRACK:
                 first.setdefault(i, k)
-    # Robot 0 starts it in period 0; each later period carries it `rounds` hops further.
-    assert [first[i] for i in range(30)] == [math.ceil(i / rounds) for i in range(30)]
+    # Robot 0 starts it in period 0 and each period carries it `rounds` hops: the robots
+    # drive the state their period's last round left.
+    assert [first[i] for i in range(30)] == [i // rounds for i in range(30)]
     for _ in range(int(chain.cfg.backtrack.duration_s * 20) + 40):
         outs = chain.round([free] * 30)
     assert all(o.state is MotionState.FORWARD for o in outs)  # and it still ends
@@ -60,22 +61,30 @@ def test_heading_news_reaches_the_far_end_of_a_chain_sooner_and_the_chain_agrees
     assert spread[8] < 0.6 * spread[1]
 
 
-def test_relay_before_the_first_step_sends_nothing_and_keeps_what_a_step_sent():
+def test_relay_before_the_first_round_sends_nothing_and_drive_takes_the_last_round():
     chain = _chain(2, 2)
     robot = chain.robots[0]
     assert robot.relay([], 0.0) is None
-    out = robot.step(perception(goal_rel=0.0, obstacle_rel=0.0, d_obs=0.5), [], 0.0)
+    with pytest.raises(RuntimeError, match="drive"):
+        robot.drive(0.0)
+    first = robot.negotiate(perception(goal_rel=0.0, obstacle_rel=0.0, d_obs=0.5), [], 0.0)
     relayed = robot.relay([], 0.0)
     assert relayed is not None and relayed.avoid_hops == 0  # it still sees its obstacle
-    assert relayed.d_obs_m == out.message.d_obs_m and relayed.informed
-    # A neighbour's backtrack is adopted in a relay round, and its heading mediated.
+    assert relayed.d_obs_m == first.d_obs_m and relayed.informed
+    # A neighbour's backtrack is adopted in a relay round, its heading mediated, and the
+    # robot drives what the last round left: backtracking, toward the mediated heading.
     other = chain.robots[1]
     backing = NeighbourState(
-        1, 1.0, 0.1, MotionState.BACKTRACK, 2.0, -1, episode_gen=5, episode_origin=1
+        0, 1.0, 0.1, MotionState.BACKTRACK, 2.0, -1, episode_gen=5, episode_origin=0
     )
-    other.step(perception(goal_rel=0.0), [], 0.0)
+    alone = other.negotiate(perception(goal_rel=0.0), [], 0.0)
+    assert alone.state is MotionState.FORWARD
     got = other.relay([backing], 0.0)
     assert got is not None and got.state is MotionState.BACKTRACK and got.episode_gen == 5
+    assert got.theta_social_rad != alone.theta_social_rad
+    out = other.drive(0.0)
+    assert out.state is MotionState.BACKTRACK and out.message == got
+    assert out.theta_social_rad == got.theta_social_rad
     assert other.relay([], 0.0).avoid_hops is None  # sees nothing, hears no avoider
 
 

@@ -98,8 +98,8 @@ def test_lockstep_team_of_processes_reaches_the_goal(team: Team) -> None:
 
 
 def test_agents_negotiate_several_rounds_a_period_over_zenoh(team: Team) -> None:
-    """negotiation.rounds = 3: each agent publishes three messages a period (two relays,
-    then its step's), each relay waiting for its neighbours' next message."""
+    """negotiation.rounds = 3: each agent publishes three messages a period (its first
+    round's, then two relays), each relay waiting for its neighbours' next message."""
     conf = team.dir / "rounds.toml"
     conf.write_text("[negotiation]\nrounds = 3\n")
     arena = short_arena(team.dir / "arena.json")
@@ -114,10 +114,9 @@ def test_agents_negotiate_several_rounds_a_period_over_zenoh(team: Team) -> None
     assert result["collisions"]["major"] == 0 and result["failed"] == 0
     for s in _check_agents_ended(agents):
         ticks, relayed = s["loop"]["ticks"], s["relay_rounds"]["relayed"]
-        steps = s["bus"]["sent"] - relayed  # one message a period from the step
-        assert ticks - 1 <= steps <= ticks, s  # (the last tick may end at its read)
-        # Two relays a period but the first (nothing to relay before the first step).
-        assert relayed == 2 * steps - 2, s
+        firsts = s["bus"]["sent"] - relayed  # one first-round message a period
+        assert ticks - 1 <= firsts <= ticks, s  # (the last tick may end at its read)
+        assert relayed == 2 * firsts, s  # and two relays
         # Their waits ended on the neighbours' messages, almost never on the deadline.
         assert s["relay_rounds"].get("timed_out", 0) <= 0.05 * ticks, s
         assert s["bus"]["received"] > 2 * 2 * ticks * 0.9 and unexpected_drops(s) == {}, s
