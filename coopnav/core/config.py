@@ -188,6 +188,13 @@ class CooperativeConfig(ConfigModel):
         description="the fix replaces the last seen bearing once the robot is this far from "
         "where it last saw the light (before that, the bearing is the better estimate)",
     )
+    goal_from_centre: bool = Field(
+        False,
+        description="with a goal fix, steer by the goal's bearing from the payload centre "
+        "(from this robot's position and mounting) rather than from the robot, also while "
+        "the light is seen: near the goal the robots of a large payload see the light at "
+        "bearings far apart (parallax), and the team's heading is the centre's",
+    )
     tangent_deg: float = Field(
         35.0,
         ge=0.0,

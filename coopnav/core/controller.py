@@ -16,12 +16,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from coopnav.core.backtrack import Backtracking, away_from
-from coopnav.core.behaviours import (
-    by_footprint,
-    goal_bearing,
-    nearest_return,
-    obstacle_estimate,
-)
+from coopnav.core.behaviours import by_footprint, goal_bearing, nearest_return, obstacle_estimate
 from coopnav.core.blind import RangeWatch, blind_news, restrained
 from coopnav.core.config import ControllerConfig
 from coopnav.core.cooperative import avoid_hops, proposed_heading
@@ -98,6 +93,7 @@ class RobotController:
         self.episodes = Backtracking(robot_id)
         self._last_message: NeighbourState | None = None
         self.goal = GoalEstimator(self.cfg.cooperative)
+        self._from_centre = cfg.cooperative.goal_fix and cfg.cooperative.goal_from_centre
         self.stall = StallDetector(self.cfg.backtrack)
         self.escape = (
             Escape(robot_id, cfg.escape, cfg.sensing.d_max_m) if cfg.escape.enabled else None
@@ -194,13 +190,13 @@ class RobotController:
     def _sense(
         self, perception: Perception, team_yaw: float, tolerant: bool, now_s: float
     ) -> tuple[float | None, ObstacleEstimate | None, ObstacleEstimate | None]:
-        """(1) The goal's bearing (remembered or located while out of sight) and (2) the
-        nearest obstacle, as seen and as judged (``_obstacle``). A robot blind to
-        obstacles must not lead the team: it proposes nothing (not even the goal) and
-        takes the heading its neighbours negotiate."""
-        goal = self.goal.bearing(
-            goal_bearing(perception.light, perception.yaw_rad), perception.position_m, now_s
-        )
+        """(1) The goal's bearing (remembered or located; from the payload centre with
+        ``goal_from_centre``) and (2) the nearest obstacle, as seen and as judged. A robot
+        blind to obstacles must not lead the team: it proposes nothing (not even the
+        goal) and takes the heading its neighbours negotiate."""
+        pos, light = perception.position_m, perception.light
+        centre = payload_centre(pos, team_yaw, self.mounting) if self._from_centre else None
+        goal = self.goal.bearing(goal_bearing(light, perception.yaw_rad), pos, now_s, centre)
         seen, obstacle = self._obstacle(perception, team_yaw, tolerant, now_s)
         return (None if self.range_stuck else goal), seen, obstacle
 

@@ -40,16 +40,24 @@ class GoalEstimator:
         self._fix_cache: tuple[tuple[float, float] | None] | None = None
 
     def bearing(
-        self, seen_rad: float | None, position_m: tuple[float, float] | None, now_s: float
+        self,
+        seen_rad: float | None,
+        position_m: tuple[float, float] | None,
+        now_s: float,
+        centre_m: tuple[float, float] | None = None,
     ) -> float | None:
         """The goal bearing to steer by: ``seen_rad`` (the light's world bearing now, or
-        None when it is not seen) or, out of sight, the fix or the remembered bearing."""
+        None when it is not seen) or, out of sight, the fix or the remembered bearing.
+        With ``goal_from_centre`` and a fix, the fix's bearing from ``centre_m`` (the
+        payload centre), seen or not."""
         cfg = self.cfg
         pos = position_m
         if seen_rad is not None:
             self._seen = (seen_rad, now_s)
             if cfg.goal_fix and pos is not None:
                 self._sighting(pos, seen_rad)
+                if cfg.goal_from_centre and centre_m is not None and (fix := self.fix()):
+                    return math.atan2(fix[1] - centre_m[1], fix[0] - centre_m[0])
             return seen_rad
         if self._seen is None:
             return None
@@ -64,7 +72,8 @@ class GoalEstimator:
         ):
             # Out of sight and moved on, so the last bearing is stale: steer toward
             # where the bearings seen so far meet.
-            return math.atan2(fix[1] - pos[1], fix[0] - pos[0])
+            at = centre_m if cfg.goal_from_centre and centre_m is not None else pos
+            return math.atan2(fix[1] - at[1], fix[0] - at[0])
         if now_s - self._seen[1] <= cfg.goal_memory_s:
             # Occluded for a moment: the last world bearing of the light is still
             # the best estimate of where the goal is.

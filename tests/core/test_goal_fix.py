@@ -82,3 +82,26 @@ def test_the_remembered_bearing_is_the_one_seen_not_the_fix() -> None:
     assert g.bearing(None, (8.0, 8.0), 12.0) != pytest.approx(last)
     assert g.remembered(12.0) == pytest.approx(last)
     assert g.remembered(14.5) is None  # beyond goal_memory_s
+
+
+@pytest.mark.parametrize("from_centre", [True, False])
+def test_with_goal_from_centre_a_robot_steers_by_the_bearing_from_the_payload_centre(
+    from_centre: bool,
+) -> None:
+    # A robot mounted 1.5 m to the left of the payload centre (team heading 0: the robot's
+    # yaw is the team's), driving along y = 1.5 past the light at (10, 4).
+    cfg = ControllerConfig.model_validate(
+        {"cooperative": {"goal_from_centre": from_centre, "goal_memory_s": 60.0}}
+    )
+    ctrl = RobotController(0, Mounting(0.0, 1.5, 2.0), cfg, initial_heading_rad=0.0, limits=LIMITS)
+    t, out = 0.0, None
+    for k in range(25):
+        out = ctrl.step(_perceive(0.3 * k, 1.5, True), [], t)
+        t += 0.1
+    x = 0.3 * 24
+    from_robot = math.atan2(LIGHT[1] - 1.5, LIGHT[0] - x)
+    from_centre_truth = math.atan2(LIGHT[1] - 0.0, LIGHT[0] - x)
+    assert abs(from_robot - from_centre_truth) > math.radians(10.0)  # parallax near it
+    expected = from_centre_truth if from_centre else from_robot
+    assert out is not None
+    assert abs(math.remainder(out.goal_bearing_rad - expected, 2 * math.pi)) < math.radians(1.0)
