@@ -438,9 +438,9 @@ class RobotController:
         horizon = cfg.negotiation.avoid_horizon_hops
         hops = 0 if self._sees_obstacle else avoid_hops(None, heard, horizon)
         blind, halt = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
-        me = dataclasses.replace(me, **self._news(now_s, hops, blind, halt))
-        self.theta_social_rad = mediate(
-            me, heard, cfg.negotiation, cfg.sensing.d_max_m
-        ).theta_social_rad
-        self._last_message = dataclasses.replace(me, theta_social_rad=self.theta_social_rad)
+        # Mediation reads the heading, d_obs and informed, which a relay keeps: one copy.
+        theta = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m).theta_social_rad
+        self.theta_social_rad = theta
+        news = self._news(now_s, hops, blind, halt)
+        self._last_message = dataclasses.replace(me, theta_social_rad=theta, **news)
         return self._last_message

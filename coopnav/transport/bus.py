@@ -190,8 +190,6 @@ class NeighbourSelector:
                     continue
             else:
                 d = math.inf  # no positions: heard, ordered last (by id)
-            if age > 0.0 and msg.state.backtrack_remaining_s > 0.0:
-                msg = _aged(msg, age)
             heard.append((d, rid, msg))
         if stale is not None:
             for rid in stale:
@@ -204,7 +202,14 @@ class NeighbourSelector:
         if self.cfg.selection == "ring" and centre_m is not None and position_m is not None:
             heard = _ring_first(heard, position_m, centre_m)[:limit]
             heard.sort()
-        return [(d, m) for d, _, m in heard[:limit]]
+        # Only the chosen are counted down (the order does not depend on it).
+        chosen = []
+        for d, rid, msg in heard[:limit]:
+            age = now_s - received[rid]
+            if age > 0.0 and msg.state.backtrack_remaining_s > 0.0:
+                msg = _aged(msg, age)
+            chosen.append((d, msg))
+        return chosen
 
 
 def _aged(msg: Envelope, age_s: float) -> Envelope:

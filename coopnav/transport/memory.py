@@ -59,7 +59,7 @@ class InMemoryNetwork:
         # Per sender: recent (tick deliverable, message, lost-for-receiver mask or None:
         # none lost), in publish order.
         self._queues: dict[int, deque[tuple[int, Envelope, list[bool] | None]]] = {}
-        self._due: list[tuple[Envelope, list[bool] | None]] = []
+        self._due: list[tuple[int, tuple[int, int], Envelope, list[bool] | None]] = []
         self._due_tick = -1
 
     def step(self) -> None:
@@ -85,8 +85,9 @@ class InMemoryNetwork:
         if delay == 0:
             self._due_tick = -1  # deliverable at once: the snapshot is out of date
 
-    def due(self) -> list[tuple[Envelope, list[bool] | None]]:
-        """Each sender's newest message deliverable now, with its lost-for-receiver mask.
+    def due(self) -> list[tuple[int, tuple[int, int], Envelope, list[bool] | None]]:
+        """Each sender's newest message deliverable now: (sender, (incarnation, seq),
+        message, lost-for-receiver mask).
 
         Computed once per tick and shared by every receiver.
         """
@@ -96,7 +97,8 @@ class InMemoryNetwork:
             for q in self._queues.values():
                 for due_tick, msg, lost in reversed(q):
                     if due_tick <= now:
-                        snapshot.append((msg, lost))
+                        key = (msg.incarnation, msg.seq)
+                        snapshot.append((msg.state.robot_id, key, msg, lost))
                         break
             self._due = snapshot
             self._due_tick = self.tick
@@ -126,11 +128,9 @@ class InMemoryEndpoint(NeighbourBus):
     ) -> list[Envelope]:
         me = self.robot_id
         seen = self._seen
-        for msg, lost in self.network.due():
-            sender = msg.state.robot_id
+        for sender, key, msg, lost in self.network.due():
             if sender == me:
                 continue
-            key = (msg.incarnation, msg.seq)
             if seen.get(sender) == key:
                 continue  # already taken (or already lost) this one
             seen[sender] = key
