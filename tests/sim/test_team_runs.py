@@ -140,6 +140,26 @@ def test_the_controllers_max_neighbours_is_how_many_its_bus_picks(tmp_path, make
     assert all(n <= 4 for n in used.values())
 
 
+def test_a_batch_run_negotiates_as_many_rounds_a_tick_as_configured(tmp_path, make_arena):
+    """negotiation.rounds = 3 in an in-process run: each robot publishes three messages a
+    tick (its first round, two relays), so the numbers of the messages it hears from a
+    neighbour advance by three a tick; the team still drives to the goal."""
+    from coopnav.core import ControllerConfig
+
+    cfg = ControllerConfig.model_validate({"negotiation": {"rounds": 3}})
+    r, rec = run(tmp_path, make_arena(goal=(12.0, 5.0)), robots=6, config=cfg)
+    assert r["reached"] and r["collisions"]["major"] == 0
+    steps: set[int] = set()
+    last: dict[tuple[int, int], int] = {}
+    for m in rec["/neighbours"][5:200]:
+        for h in m["heard"]:
+            pair = (h["receiver"], h["sender"])
+            if pair in last:
+                steps.add(h["seq"] - last[pair])
+            last[pair] = h["seq"]
+    assert steps == {3}, steps
+
+
 def test_recorded_rows_follow_the_schema_generated_from_the_tick_report(tmp_path, make_arena):
     """/robots and /neighbours rows have exactly the schema's fields, of its types; the
     controller's fields are TickReport's (the schema is generated, not listed by hand)."""
