@@ -92,5 +92,7 @@ def test_every_configuration_shipped_loads() -> None:
     files = sorted(root.rglob("*.toml"))
     assert root / "paper.toml" in files and root / "large_team.toml" in files
     loaded = {f.name: load_config(f) for f in files}
-    assert loaded["large_team.toml"].negotiation.max_neighbours == 8
+    large = loaded["large_team.toml"]
+    assert large.negotiation.max_neighbours == 8 and large.negotiation.rounds == 4
+    assert large.cooperative.goal_from_centre
     assert loaded["paper.toml"].negotiation.max_neighbours == 2  # the paper's two
