@@ -11,7 +11,11 @@ arena scaled by the team's extent beyond 15), back to back in one run:
   (``sim_harness.serve.process_team``): every control step waits for every agent's
   answer.
 
-    python benchmarks/agents_at_scale.py [--robots 30] [--max-time-s 60] [--out out/agents_at_scale]
+    python benchmarks/agents_at_scale.py [--robots 30] [--max-time-s 60] [--config FILE]
+        [--out out/agents_at_scale]
+
+``--config``: the controller configuration of both teams (e.g. configs/large_team.toml,
+whose negotiation rounds each agent runs over Zenoh).
 
 Per run: reached, completion (simulated s), collisions, the convergence error, the wall
 time, and the wall time per round (one control step of the whole team: the wall time over
@@ -72,8 +76,10 @@ def main() -> None:
     ap.add_argument(
         "--max-time-s", type=float, default=60.0, help="simulated seconds of each run at most"
     )
+    ap.add_argument("--config", type=Path, default=None, help="controller configuration")
     ap.add_argument("--out", type=Path, default=Path("out/agents_at_scale"))
     args = ap.parse_args()
+    config = [] if args.config is None else ["--config", str(args.config.resolve())]
     args.out.mkdir(parents=True, exist_ok=True)
     arena = args.out / f"scalability-{args.robots}.json"
     arena.write_text(scalability_arena(args.robots).model_dump_json(indent=1))
@@ -87,6 +93,7 @@ def main() -> None:
             *course,
             "--robots",
             str(args.robots),
+            *config,
             "--json",
             "--out",
             str(args.out / "one"),
@@ -103,7 +110,7 @@ def main() -> None:
     t0 = time.monotonic()
     r = run_process_team(
         ProcessTeam(args.out / "processes", course, robots=args.robots, team="scale",
-                    timeout_s=args.max_time_s * 20)
+                    agent_args=config, timeout_s=args.max_time_s * 20)
     )  # fmt: skip
     procs = row("processes", r, time.monotonic() - t0)
     s = summary(r)
