@@ -237,7 +237,6 @@ class ZenohBus(NeighbourBus):
             item = self._take(kind, key_expr, data, self._now_s)
         if item is not None:
             self._listener(item)  # type: ignore[misc]
-        self.wake.set()  # a relay round may be waiting for it (await_round)
         return True
 
     def _take(self, kind: str, key_expr: str, data: bytes, now_s: float) -> Envelope | None:
@@ -310,7 +309,8 @@ class ZenohBus(NeighbourBus):
             left = deadline - time.monotonic()
             if left <= 0.0:
                 return False
-            self.wake.wait(left)
+            # What is decoded on arrival (a listener's bus) sets no wake: look again soon.
+            self.wake.wait(left if self._listener is None else min(left, 0.001))
 
     def _take_hello(self, hello: HelloMessage) -> None:
         rid, inc = hello.robot_id, hello.incarnation
