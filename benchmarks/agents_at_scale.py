@@ -119,10 +119,13 @@ def main() -> None:
         failed=s["failed"],
         loop_p99_ms=s["loop_p99_ms"],
         loop_max_ms=s["loop_max_ms"],
+        relay_rounds=s["relay_rounds"],
+        relay_rounds_timed_out=s["relay_rounds_timed_out"],
     )
     print(
         f"processes: late ticks {procs['late_ticks']}, failed {procs['failed']}, agents' "
-        f"loop p99 {procs['loop_p99_ms']} ms (max {procs['loop_max_ms']})",
+        f"loop p99 {procs['loop_p99_ms']} ms (max {procs['loop_max_ms']}), relay rounds "
+        f"{procs['relay_rounds']} ({procs['relay_rounds_timed_out']} timed out)",
         flush=True,
     )
     ratio = (

@@ -142,7 +142,8 @@ def run_process_team(spec: ProcessTeam) -> dict[str, Any]:
 
 def summary(result: dict[str, Any]) -> dict[str, Any]:
     """The figures of a flooded run: completion, deadline misses, the agents' loop
-    periods (worst p99 and max), and every drop by reason (the world's, the agents'
+    periods (worst p99 and max), their relay rounds (negotiation.rounds) and those whose
+    wait timed out, and every drop by reason (the world's, the agents'
     buses' and their links' to the world)."""
     agents = [a for a in result.get("agents", []) if a]
     drops: dict[str, int] = {}
@@ -156,6 +157,7 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
         add(a.get("bus", {}).get("dropped"))
         add(a.get("link_dropped"))
     loops = [a.get("loop", {}) for a in agents]
+    rounds = [a.get("relay_rounds", {}) for a in agents]
     return {
         "reached": result.get("reached"),
         "completion_time_s": result.get("completion_time_s"),
@@ -164,6 +166,8 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
         "late_ticks": sum(result.get("late_ticks", {}).values()),
         "loop_p99_ms": max((lp.get("period_p99_ms") or 0.0 for lp in loops), default=None),
         "loop_max_ms": max((lp.get("period_max_ms") or 0.0 for lp in loops), default=None),
+        "relay_rounds": sum(r.get("relayed", 0) for r in rounds),
+        "relay_rounds_timed_out": sum(r.get("timed_out", 0) for r in rounds),
         "agents_stopped": [a.get("stopped") for a in agents],
         "dropped": dict(sorted(drops.items())),
         "flood": result.get("flood"),
