@@ -1,8 +1,9 @@
 """The per-robot tick loop.
 
-Each ``tick()``: read the HAL, hear the neighbours on the bus, run the core
-controller, write the command to the HAL, publish this robot's message. The
-clock is the HAL's (sim time in simulation, the monotonic clock on
+Each ``tick()``: read the HAL; hear the neighbours on the bus, negotiate (the core
+controller's first round) and publish this robot's message; with
+``negotiation.rounds`` > 1, relay rounds, each published; then drive: write the
+command to the HAL. The clock is the HAL's (sim time in simulation, the monotonic clock on
 hardware). Nothing here knows whether it is simulated.
 
 On a HAL error or a controller exception the agent commands a safe stop,
