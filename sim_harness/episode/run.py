@@ -16,20 +16,23 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from coopnav.agent import Agent, AgentFault
 from coopnav.core import RobotController
-from coopnav.hal.base import ActuatorCommand, RobotHAL
+from coopnav.hal.base import ActuatorCommand, RobotHAL, SensorFrame
 from coopnav.hal.faults import FaultyHAL, SensorFaults
 from coopnav.hal.noise import NoisyHAL
 from coopnav.hal.registry import make_hal
 from coopnav.hal.sim import SimHALConfig
 from coopnav.transport.memory import InMemoryNetwork
+from coopnav.transport.messages import Envelope
 from coopnav.transport.world_messages import TickReport
 from sim_harness.episode.run_log import RunLog
 from sim_harness.episode.spec import RunSpec, run_limits, with_team_size
 from sim_harness.world.physics import World
+
+T = TypeVar("T")
 
 TEAM = "sim"
 
@@ -199,43 +202,42 @@ class InProcessAgents:
         self.dead.add(k)
         self.agents.pop(k).close()
 
+    def _each(self, world: World, act: Callable[[int], T]) -> dict[int, T]:
+        """``act(k)`` for every live robot in number order; a robot whose agent faults
+        fails (its robot stops, it is dropped from the team)."""
+        out = {}
+        for k in list(self.agents):
+            try:
+                out[k] = act(k)
+            except AgentFault as exc:
+                self._fail(world, k, exc)
+        return out
+
     def commands(self, world: World) -> Reports:
-        reports: Reports = {}
         agents = self.agents
         rounds = self.spec.config.negotiation.rounds
         if rounds == 1:
-            for k in list(agents):
-                try:
-                    rec = agents[k].tick()
-                except AgentFault as exc:
-                    self._fail(world, k, exc)
-                    continue
-                reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+            records = self._each(world, lambda k: agents[k].tick())
         else:
             # Every robot's rounds in step: the network delivers each round's messages
             # in the next.
-            frames, first = {}, {}
-            for k in list(agents):
-                try:
-                    frames[k] = agents[k].sense()
-                    first[k] = agents[k].negotiate(frames[k])
-                except AgentFault as exc:
-                    self._fail(world, k, exc)
-            last = {k: m for k, (_, m) in first.items()}
+            def first_round(k: int) -> tuple[SensorFrame, tuple[tuple[Envelope, ...], Envelope]]:
+                frame = agents[k].sense()
+                return frame, agents[k].negotiate(frame)
+
+            firsts = self._each(world, first_round)
+            last = {k: message for k, (_, (_, message)) in firsts.items()}
             for _ in range(rounds - 1):
                 self.network.step()
-                for k in list(agents):
-                    try:
-                        last[k] = agents[k].relay(frames[k])[1] or last[k]
-                    except AgentFault as exc:
-                        self._fail(world, k, exc)
-            for k in list(agents):
-                try:
-                    rec = agents[k].drive(frames[k], first[k][0], last[k])
-                except AgentFault as exc:
-                    self._fail(world, k, exc)
-                    continue
-                reports[k] = (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+                relayed = self._each(world, lambda k: agents[k].relay(firsts[k][0])[1])
+                last.update({k: m for k, m in relayed.items() if m is not None})
+            records = self._each(
+                world, lambda k: agents[k].drive(firsts[k][0], firsts[k][1][0], last[k])
+            )
+        reports: Reports = {
+            k: (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+            for k, rec in records.items()
+        }
         if not agents and not reports:
             world.io.sense(0)  # keep poses fresh for the record
         self.network.step()
