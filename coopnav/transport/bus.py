@@ -199,9 +199,10 @@ class NeighbourSelector:
         # By distance, then id (ids are unique, so the messages are never compared).
         heard.sort()
         limit = self.cfg.max_neighbours
-        if self.cfg.selection == "ring" and centre_m is not None and position_m is not None:
-            heard = _ring_first(heard, position_m, centre_m)[:limit]
-            heard.sort()
+        ring = self.cfg.selection == "ring" and centre_m is not None and position_m is not None
+        if ring and len(heard) > limit:  # with no more than the limit, all are chosen
+            assert position_m is not None and centre_m is not None
+            heard = _ring_first(heard, position_m, centre_m, limit)
         # Only the chosen are counted down (the order does not depend on it).
         chosen = []
         for d, rid, msg in heard[:limit]:
@@ -224,20 +225,30 @@ def _ring_first(
     heard: list[tuple[float, int, Envelope]],
     position_m: tuple[float, float],
     centre_m: tuple[float, float],
+    limit: int,
 ) -> list[tuple[float, int, Envelope]]:
-    """The angularly nearest robot on each side around the centre, then the rest by distance."""
-    a0 = math.atan2(position_m[1] - centre_m[1], position_m[0] - centre_m[0])
+    """The ``limit`` chosen of ``heard`` (nearest first): the angularly nearest robot on
+    each side around the centre, then the nearest others; in ``heard``'s order."""
+    cx, cy = centre_m
+    a0 = math.atan2(position_m[1] - cy, position_m[0] - cx)
     best: dict[bool, tuple[float, int]] = {}
+    atan2, remainder, turn = math.atan2, math.remainder, 2.0 * math.pi
     for k, (_d, _rid, msg) in enumerate(heard):
-        if msg.position_m is None:
+        pos = msg.position_m
+        if pos is None:
             continue
-        a = math.atan2(msg.position_m[1] - centre_m[1], msg.position_m[0] - centre_m[0])
-        da = math.remainder(a - a0, 2.0 * math.pi)
+        da = remainder(atan2(pos[1] - cy, pos[0] - cx) - a0, turn)
         side = da > 0.0
-        if side not in best or abs(da) < best[side][0]:
-            best[side] = (abs(da), k)
-    first = sorted({k for _, k in best.values()})
-    return [heard[k] for k in first] + [h for k, h in enumerate(heard) if k not in first]
+        off = abs(da)
+        if side not in best or off < best[side][0]:
+            best[side] = (off, k)
+    first = sorted(k for _, k in best.values())[:limit]
+    taken = set(first)
+    for k in range(len(heard)):
+        if len(taken) >= limit:
+            break
+        taken.add(k)
+    return [heard[k] for k in sorted(taken)]
 
 
 class NeighbourBus(abc.ABC):

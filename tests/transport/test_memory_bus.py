@@ -1,5 +1,8 @@
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from coopnav.core import NeighbourState
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.memory import InMemoryNetwork
@@ -89,6 +92,54 @@ def test_ring_selection_takes_one_neighbour_on_each_side():
         net.step()
         heard = eps[0].heard(pos[0], 0.0, centre_m=(0.0, 0.0))
         assert sorted(x.robot_id for x in heard) == expected, selection
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    points=st.lists(
+        st.tuples(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0)) | st.none(),
+        min_size=1,
+        max_size=12,
+    ),
+    limit=st.integers(0, 5),
+    comm_range=st.floats(0.5, 6.0),
+)
+def test_ring_selection_is_the_angularly_nearest_each_side_then_the_nearest(
+    points, limit, comm_range
+):
+    """Robot 0 at (1, 0.5), the centre at the origin: it hears ``limit`` robots, the
+    angularly nearest in range on each side first, then the nearest others, and they
+    come nearest first (ties by id); robots without a position are heard last."""
+    me, centre = (1.0, 0.5), (0.0, 0.0)
+    n = len(points) + 1
+    cfg = BusConfig(comm_range_m=comm_range, max_neighbours=limit, selection="ring")
+    net = InMemoryNetwork("t", n, cfg)
+    eps = [net.endpoint(k) for k in range(n)]
+    for k, pos in enumerate([me, *points]):
+        eps[k].publish(env(k, 1, 0.0, pos))
+    net.step()
+    got = [m.robot_id for m in eps[0].heard(me, 0.0, centre_m=centre)]
+
+    def dist(k):
+        p = points[k - 1]
+        return math.inf if p is None else math.hypot(p[0] - me[0], p[1] - me[1])
+
+    in_range = sorted(
+        (dist(k), k) for k in range(1, n) if points[k - 1] is None or dist(k) <= comm_range
+    )
+    a0 = math.atan2(me[1], me[0])
+    sides = {}
+    for d, k in in_range:
+        if points[k - 1] is None:
+            continue
+        da = math.remainder(math.atan2(points[k - 1][1], points[k - 1][0]) - a0, 2 * math.pi)
+        side = da > 0.0
+        if side not in sides or abs(da) < sides[side][0]:
+            sides[side] = (abs(da), (d, k))
+    first = sorted(dk for _, dk in sides.values())[:limit]
+    rest = [dk for dk in in_range if dk not in first]
+    expected = sorted(first + rest[: limit - len(first)])
+    assert got == [k for _, k in expected]
 
 
 def test_jitter_delays_each_message_within_its_bounds_and_overtaken_ones_are_not_delivered():
