@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import secrets
 from collections.abc import Iterable
-from typing import Annotated, Literal, TypeVar
+from typing import Annotated, Literal, NamedTuple, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -189,9 +189,66 @@ class HeardWire(Strict):
     state: MotionState
 
 
+class HeardFacts(NamedTuple):
+    """A ``HeardWire``'s values, in-process (no validation: the values are ours)."""
+
+    sender: int
+    seq: int
+    theta_social_rad: float
+    d_obs_m: float | None
+    state: MotionState
+
+
+class TickFacts(NamedTuple):
+    """A ``TickReport``'s values, in-process: what a batch run records of a tick without
+    building the wire model (``TickReport.of`` builds it from these)."""
+
+    d_obs_m: float | None
+    theta_obs_rad: float | None
+    light_bearing_rad: float | None
+    theta_social_rad: float
+    state: MotionState
+    backtrack_dir: Literal[-1, 1]
+    heading_error_rad: float | None
+    escape_side: Literal[-1, 1] | None
+    escape_for_s: float | None
+    heard: tuple[HeardFacts, ...]
+
+    @staticmethod
+    def of(
+        output: ControlOutput, light: LightReading | None, heard: Iterable[Envelope]
+    ) -> TickFacts:
+        """One tick's values from what the controller decided, the light it saw and the
+        messages it used."""
+        obs = output.obstacle
+        err = output.heading_error_rad
+        return TickFacts(
+            None if obs is None else obs.d_obs_m,
+            None if obs is None else obs.theta_obs_rad,
+            None if light is None else light.bearing_rad,
+            output.theta_social_rad,
+            output.state,
+            output.message.backtrack_dir,
+            err if err is not None and math.isfinite(err) else None,
+            output.escape_side,
+            output.escape_for_s,
+            tuple(
+                HeardFacts(
+                    m.robot_id,
+                    m.seq,
+                    m.state.theta_social_rad,
+                    m.state.d_obs_m,
+                    m.state.state,
+                )
+                for m in heard
+            ),
+        )
+
+
 class TickReport(Strict):
     """What one agent tick saw and decided: the controller's fields of a run's record
-    (``sim_harness.episode.record`` generates the record's schema from this model)."""
+    (``sim_harness.episode.record`` generates the record's schema from this model;
+    ``TickFacts`` has the same fields, in the same order)."""
 
     d_obs_m: NonNegative | None = None
     theta_obs_rad: Finite | None = None
@@ -212,29 +269,9 @@ class TickReport(Strict):
     ) -> TickReport:
         """One tick's report from what the controller decided, the light it saw and the
         messages it used (built without re-validation: the values are ours)."""
-        obs = output.obstacle
-        err = output.heading_error_rad
-        return TickReport.model_construct(
-            d_obs_m=None if obs is None else obs.d_obs_m,
-            theta_obs_rad=None if obs is None else obs.theta_obs_rad,
-            light_bearing_rad=None if light is None else light.bearing_rad,
-            theta_social_rad=output.theta_social_rad,
-            state=output.state,
-            backtrack_dir=output.message.backtrack_dir,
-            heading_error_rad=err if err is not None and math.isfinite(err) else None,
-            escape_side=output.escape_side,
-            escape_for_s=output.escape_for_s,
-            heard=[
-                HeardWire.model_construct(
-                    sender=m.robot_id,
-                    seq=m.seq,
-                    theta_social_rad=m.state.theta_social_rad,
-                    d_obs_m=m.state.d_obs_m,
-                    state=m.state.state,
-                )
-                for m in heard
-            ],
-        )
+        values = TickFacts.of(output, light, heard)._asdict()
+        values["heard"] = [HeardWire.model_construct(**h._asdict()) for h in values["heard"]]
+        return TickReport.model_construct(**values)
 
 
 class ActMessage(Strict):

@@ -27,7 +27,7 @@ from coopnav.hal.registry import make_hal
 from coopnav.hal.sim import SimHALConfig
 from coopnav.transport.memory import InMemoryNetwork
 from coopnav.transport.messages import Envelope
-from coopnav.transport.world_messages import TickReport
+from coopnav.transport.world_messages import TickFacts, TickReport
 from sim_harness.episode.run_log import RunLog
 from sim_harness.episode.spec import RunSpec, run_limits, with_team_size
 from sim_harness.world.physics import World
@@ -64,7 +64,8 @@ def robot_hal(spec: RunSpec, world: World, k: int) -> RobotHAL:
     return hal
 
 
-Reports = dict[int, tuple[TickReport, ActuatorCommand]]
+# What each robot reported of a tick (the world server's from the wire), and its command.
+Reports = dict[int, tuple[TickReport | TickFacts, ActuatorCommand]]
 
 
 class TeamDriver(Protocol):
@@ -235,7 +236,7 @@ class InProcessAgents:
                 world, lambda k: agents[k].drive(firsts[k][0], firsts[k][1][0], last[k])
             )
         reports: Reports = {
-            k: (TickReport.of(rec.output, rec.frame.light, rec.heard), rec.sent)
+            k: (TickFacts.of(rec.output, rec.frame.light, rec.heard), rec.sent)
             for k, rec in records.items()
         }
         if not agents and not reports:

@@ -4,16 +4,17 @@ the in-process runs and the world server, so both record a run the same way."""
 
 from __future__ import annotations
 
+import operator
 import sys
 import time
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.live import LiveView
-from coopnav.transport.world_messages import TickReport
+from coopnav.transport.world_messages import TickFacts, TickReport
 from sim_harness.episode.metrics import compute_metrics
 from sim_harness.episode.record import (
     COMMAND_FIELDS,
@@ -27,11 +28,27 @@ from sim_harness.episode.spec import RunSpec
 from sim_harness.world.physics import World
 
 
+def _getter(fields: tuple[str, ...]) -> Callable[[Any], tuple[Any, ...]]:
+    """The values of ``fields`` of an object, as a tuple (one field: still a tuple)."""
+    get = operator.attrgetter(*fields)
+    return get if len(fields) > 1 else lambda o: (get(o),)
+
+
+_control = _getter(CONTROL_FIELDS)
+_heard = _getter(HEARD_FIELDS)
+_NO_CONTROL = dict.fromkeys(CONTROL_FIELDS + COMMAND_FIELDS)
+
+
+def _plain(values: tuple[Any, ...]) -> list[Any]:
+    """Field values as the record writes them: an enum by its value."""
+    return [v.value if isinstance(v, StrEnum) else v for v in values]
+
+
 def _robot_row(
     world: World,
     k: int,
     failed: bool,
-    report: TickReport | None,
+    report: TickReport | TickFacts | None,
     sent: ActuatorCommand | None,
 ) -> dict[str, Any]:
     """Robot ``k``'s row of /robots: its pose (the world's), then what its controller saw
@@ -48,25 +65,19 @@ def _robot_row(
         "vy_mps": vy,
     }
     if report is None or sent is None:
-        row.update(dict.fromkeys(CONTROL_FIELDS + COMMAND_FIELDS))
+        row.update(_NO_CONTROL)
         return row
-    for f in CONTROL_FIELDS:
-        v = getattr(report, f)
-        row[f] = v.value if isinstance(v, StrEnum) else v
+    row.update(zip(CONTROL_FIELDS, _plain(_control(report)), strict=True))
     row["steering_rad"] = sent.steering_rad
     row["drive_force_n"] = sent.drive_force_n
     return row
 
 
-def _heard_rows(k: int, report: TickReport) -> list[dict[str, Any]]:
-    rows = []
-    for h in report.heard:
-        row: dict[str, Any] = {"receiver": k}
-        for f in HEARD_FIELDS:
-            v = getattr(h, f)
-            row[f] = v.value if isinstance(v, StrEnum) else v
-        rows.append(row)
-    return rows
+def _heard_rows(k: int, report: TickReport | TickFacts) -> list[dict[str, Any]]:
+    return [
+        {"receiver": k, **dict(zip(HEARD_FIELDS, _plain(_heard(h)), strict=True))}
+        for h in report.heard
+    ]
 
 
 class RunLog:
@@ -150,7 +161,7 @@ class RunLog:
 
     def step(
         self,
-        reports: dict[int, tuple[TickReport, ActuatorCommand]],
+        reports: dict[int, tuple[TickReport | TickFacts, ActuatorCommand]],
         dead: Collection[int],
     ) -> float:
         """Record the current step (before physics advances); returns the goal distance."""

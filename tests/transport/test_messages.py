@@ -129,3 +129,42 @@ def test_the_intruders_forged_message_is_well_formed():
     env = decode(intruder.message("t", 1))
     assert env.robot_id == 1 and env.seq == intruder.FORGED_SEQ
     assert env.state.theta_social_rad == intruder.FORGED_THETA
+
+
+def test_tick_facts_are_the_reports_fields_and_values():
+    """A batch run records a tick's ``TickFacts``; the world server records the
+    ``TickReport`` an agent sent: the same fields, in the same order, with the same
+    values for the same tick (a non-finite heading error is recorded as none)."""
+    from coopnav.core.types import ControlOutput, DriveCommand, LightReading, ObstacleEstimate
+    from coopnav.transport.world_messages import HeardWire, TickFacts, TickReport
+
+    assert TickFacts._fields == tuple(TickReport.model_fields)
+    heard = [
+        Envelope("t", 1, 7, 0.5, NeighbourState(4, 0.25, 1.5, MotionState.BACKTRACK), (1.0, 2.0)),
+        Envelope("t", 1, 9, 0.5, NeighbourState(5, -0.5, None, MotionState.FORWARD), None),
+    ]
+    state = NeighbourState(2, 0.1, 0.8, MotionState.FORWARD, backtrack_dir=1)
+    out = ControlOutput(
+        theta_social_rad=0.1,
+        state=MotionState.FORWARD,
+        command=DriveCommand(0.2, 3.0),
+        message=state,
+        heading_error_rad=float("nan"),
+        goal_bearing_rad=None,
+        obstacle=ObstacleEstimate(0.3, 0.8, 0.5, False),
+        escape_side=-1,
+        escape_for_s=2.5,
+    )
+    facts = TickFacts.of(out, LightReading(0.7), heard)
+    report = TickReport.of(out, LightReading(0.7), heard)
+    assert facts.heading_error_rad is None and facts.backtrack_dir == 1
+    assert facts.d_obs_m == 0.8 and facts.theta_obs_rad == 0.3 and facts.light_bearing_rad == 0.7
+    assert [(h.sender, h.seq, h.state) for h in facts.heard] == [
+        (4, 7, MotionState.BACKTRACK),
+        (5, 9, MotionState.FORWARD),
+    ]
+    values = facts._asdict()
+    assert [HeardWire(**h._asdict()) for h in values.pop("heard")] == report.heard
+    assert values == report.model_dump(exclude={"heard"})
+    # The values are valid on the wire: the report validates as sent.
+    assert TickReport.model_validate(report.model_dump()) == report
