@@ -4,17 +4,18 @@ the in-process runs and the world server, so both record a run the same way."""
 
 from __future__ import annotations
 
-import operator
 import sys
 import time
-from collections.abc import Callable, Collection
+from collections.abc import Collection
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
+
+from pydantic import BaseModel
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.live import LiveView
-from coopnav.transport.world_messages import TickFacts, TickReport
+from coopnav.transport.world_messages import HeardWire, TickFacts, TickReport
 from sim_harness.episode.metrics import compute_metrics
 from sim_harness.episode.record import (
     COMMAND_FIELDS,
@@ -28,20 +29,30 @@ from sim_harness.episode.spec import RunSpec
 from sim_harness.world.physics import World
 
 
-def _getter(fields: tuple[str, ...]) -> Callable[[Any], tuple[Any, ...]]:
-    """The values of ``fields`` of an object, as a tuple (one field: still a tuple)."""
-    get = operator.attrgetter(*fields)
-    return get if len(fields) > 1 else lambda o: (get(o),)
+def _enum_fields(model: type[BaseModel], fields: tuple[str, ...]) -> tuple[str, ...]:
+    """The ``fields`` of ``model`` that hold an enum (possibly None): the record writes
+    them by their value."""
+
+    def is_enum(t: Any) -> bool:
+        return (isinstance(t, type) and issubclass(t, StrEnum)) or any(
+            is_enum(a) for a in get_args(t)
+        )
+
+    return tuple(f for f in fields if is_enum(model.model_fields[f].annotation))
 
 
-_control = _getter(CONTROL_FIELDS)
-_heard = _getter(HEARD_FIELDS)
+_CONTROL_ENUMS = _enum_fields(TickReport, CONTROL_FIELDS)
+_HEARD_ENUMS = _enum_fields(HeardWire, HEARD_FIELDS)
 _NO_CONTROL = dict.fromkeys(CONTROL_FIELDS + COMMAND_FIELDS)
 
 
-def _plain(values: tuple[Any, ...]) -> list[Any]:
-    """Field values as the record writes them: an enum by its value."""
-    return [v.value if isinstance(v, StrEnum) else v for v in values]
+def _values(row: dict[str, Any], obj: Any, fields: tuple[str, ...], enums: tuple[str, ...]) -> None:
+    """``obj``'s ``fields`` into ``row``, the ``enums`` among them by their value."""
+    for f in fields:
+        row[f] = getattr(obj, f)
+    for f in enums:
+        if (v := row[f]) is not None:
+            row[f] = v.value
 
 
 def _robot_row(
@@ -67,17 +78,19 @@ def _robot_row(
     if report is None or sent is None:
         row.update(_NO_CONTROL)
         return row
-    row.update(zip(CONTROL_FIELDS, _plain(_control(report)), strict=True))
+    _values(row, report, CONTROL_FIELDS, _CONTROL_ENUMS)
     row["steering_rad"] = sent.steering_rad
     row["drive_force_n"] = sent.drive_force_n
     return row
 
 
 def _heard_rows(k: int, report: TickReport | TickFacts) -> list[dict[str, Any]]:
-    return [
-        {"receiver": k, **dict(zip(HEARD_FIELDS, _plain(_heard(h)), strict=True))}
-        for h in report.heard
-    ]
+    rows = []
+    for h in report.heard:
+        row: dict[str, Any] = {"receiver": k}
+        _values(row, h, HEARD_FIELDS, _HEARD_ENUMS)
+        rows.append(row)
+    return rows
 
 
 class RunLog:
