@@ -199,9 +199,12 @@ class NeighbourSelector:
         # By distance, then id (ids are unique, so the messages are never compared).
         heard.sort()
         limit = self.cfg.max_neighbours
-        ring = self.cfg.selection == "ring" and centre_m is not None and position_m is not None
-        if ring and len(heard) > limit:  # with no more than the limit, all are chosen
-            assert position_m is not None and centre_m is not None
+        if (
+            self.cfg.selection == "ring"
+            and centre_m is not None
+            and position_m is not None
+            and len(heard) > limit  # with no more than the limit, all are chosen
+        ):
             heard = _ring_first(heard, position_m, centre_m, limit)
         # Only the chosen are counted down (the order does not depend on it).
         chosen = []

@@ -274,6 +274,11 @@ class TickReport(Strict):
         return TickReport.model_construct(**values)
 
 
+# A tick's report as a run records it: the wire model an agent process sent, or a batch
+# run's in-process facts (the same fields).
+TickValues = TickReport | TickFacts
+
+
 class ActMessage(Strict):
     """The agent's actuator command (what its HAL wrote, after clipping)."""
 

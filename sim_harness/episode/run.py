@@ -27,7 +27,7 @@ from coopnav.hal.registry import make_hal
 from coopnav.hal.sim import SimHALConfig
 from coopnav.transport.memory import InMemoryNetwork
 from coopnav.transport.messages import Envelope
-from coopnav.transport.world_messages import TickFacts, TickReport
+from coopnav.transport.world_messages import TickFacts, TickValues
 from sim_harness.episode.run_log import RunLog
 from sim_harness.episode.spec import RunSpec, run_limits, with_team_size
 from sim_harness.world.physics import World
@@ -64,8 +64,8 @@ def robot_hal(spec: RunSpec, world: World, k: int) -> RobotHAL:
     return hal
 
 
-# What each robot reported of a tick (the world server's from the wire), and its command.
-Reports = dict[int, tuple[TickReport | TickFacts, ActuatorCommand]]
+# What each robot reported of a tick, and its command.
+Reports = dict[int, tuple[TickValues, ActuatorCommand]]
 
 
 class TeamDriver(Protocol):

@@ -15,7 +15,7 @@ from pydantic import BaseModel
 
 from coopnav.hal.base import ActuatorCommand
 from coopnav.live import LiveView
-from coopnav.transport.world_messages import HeardWire, TickFacts, TickReport
+from coopnav.transport.world_messages import HeardWire, TickReport, TickValues
 from sim_harness.episode.metrics import compute_metrics
 from sim_harness.episode.record import (
     COMMAND_FIELDS,
@@ -59,7 +59,7 @@ def _robot_row(
     world: World,
     k: int,
     failed: bool,
-    report: TickReport | TickFacts | None,
+    report: TickValues | None,
     sent: ActuatorCommand | None,
 ) -> dict[str, Any]:
     """Robot ``k``'s row of /robots: its pose (the world's), then what its controller saw
@@ -84,7 +84,7 @@ def _robot_row(
     return row
 
 
-def _heard_rows(k: int, report: TickReport | TickFacts) -> list[dict[str, Any]]:
+def _heard_rows(k: int, report: TickValues) -> list[dict[str, Any]]:
     rows = []
     for h in report.heard:
         row: dict[str, Any] = {"receiver": k}
@@ -174,7 +174,7 @@ class RunLog:
 
     def step(
         self,
-        reports: dict[int, tuple[TickReport | TickFacts, ActuatorCommand]],
+        reports: dict[int, tuple[TickValues, ActuatorCommand]],
         dead: Collection[int],
     ) -> float:
         """Record the current step (before physics advances); returns the goal distance."""
