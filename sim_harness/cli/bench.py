@@ -58,7 +58,8 @@ def add_commands(sub: Any) -> None:
     )
     bench.add_argument(
         "--sizes",
-        help="scalability: team sizes, comma-separated (default the paper's 3,6,9,12,15)",
+        help="scalability and convergence: team sizes, comma-separated (default the paper's "
+        "3,6,9,12,15 and 3; a team larger than its course was made for gets it scaled)",
     )
     bench.add_argument(
         "--repeats",

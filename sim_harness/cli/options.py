@@ -198,7 +198,7 @@ def controller_config(args: argparse.Namespace) -> ControllerConfig:
 
 
 def sizes(text: str | None) -> tuple[int, ...] | None:
-    """``--sizes 3,6,20``: team sizes for the scalability bench."""
+    """``--sizes 3,6,20``: team sizes for the scalability and convergence benches."""
     from sim_harness.world.team import MAX_TEAM, MIN_TEAM
 
     if text is None:

@@ -13,7 +13,7 @@ from typing import Any
 
 from coopnav.config_files import PAPER_CONFIG, load_config
 from sim_harness.episode.metrics import mean_or_none
-from sim_harness.experiments.jobs import SCALABILITY_TEAM, Job
+from sim_harness.experiments.jobs import CONVERGENCE_TEAM, SCALABILITY_TEAM, Job
 
 BENCHES = ("success", "scalability", "robustness", "convergence")
 SCHEMES = ("paper", "ferrante", "average", "none")
@@ -41,7 +41,7 @@ def plan(
 ) -> list[Job]:
     """The runs of one bench for one negotiation scheme and configuration (``selection``
     overrides its neighbour selection; ``repeats``: runs per course instead of the
-    bench's own number; ``sizes``: the scalability bench's team sizes)."""
+    bench's own number; ``sizes``: the scalability and convergence benches' team sizes)."""
     import dataclasses
 
     if repeats is not None and repeats < 1:
@@ -93,12 +93,19 @@ def _plan(
         ]
     elif bench == "convergence":
         jobs = [
-            Job(bench, scheme, "convergence", 0, 3, 0, seed * 1000 + r, series=True)
+            Job(bench, scheme, _convergence_course(n), 0, n, 0, seed * 1000 + r, series=True)
+            for n in sizes or (CONVERGENCE_TEAM,)
             for r in runs_of(5)
         ]
     else:
         raise ValueError(f"unknown bench {bench!r}; choose from {', '.join(BENCHES)}")
     return jobs
+
+
+def _convergence_course(robots: int) -> str:
+    """The convergence bench's course for a team of ``robots``: the paper's, made for 3
+    robots, scaled to a larger team (sim_harness.experiments.jobs.convergence_arena)."""
+    return "convergence" if robots <= CONVERGENCE_TEAM else f"convergence-{robots}"
 
 
 def _scalability_course(quick: bool, robots: int) -> str:
@@ -170,17 +177,28 @@ def summarise(bench: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
             "by_failed": stats,
         }
     if bench == "convergence":
-        av = [r["avoidance"] for r in rows]
-        return {
-            "runs": n,
-            "convergence_error_deg": mean_or_none(a["convergence_error_deg"] for a in av),
-            "convergence_error_max_deg": max((a["convergence_error_max_deg"] or 0.0) for a in av),
-            "cooperation": mean_or_none(a["cooperation"] for a in av),
-            "cooperation_whole_run": mean_or_none(r["cooperation"] for r in res),
-            "completed_rate": sum(r["reached"] for r in res) / n,
-            "collisions_major": sum(r["collisions"]["major"] for r in res),
-        }
+        summary = _convergence_stats(rows)
+        sizes = sorted({r["job"]["robots"] for r in rows})
+        if sizes != [CONVERGENCE_TEAM]:
+            summary["by_team_size"] = {
+                k: _convergence_stats([r for r in rows if r["job"]["robots"] == k]) for k in sizes
+            }
+        return summary
     raise ValueError(bench)
+
+
+def _convergence_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    res = [r["result"] for r in rows]
+    av = [r["avoidance"] for r in rows]
+    return {
+        "runs": len(rows),
+        "convergence_error_deg": mean_or_none(a["convergence_error_deg"] for a in av),
+        "convergence_error_max_deg": max((a["convergence_error_max_deg"] or 0.0) for a in av),
+        "cooperation": mean_or_none(a["cooperation"] for a in av),
+        "cooperation_whole_run": mean_or_none(r["cooperation"] for r in res),
+        "completed_rate": sum(r["reached"] for r in res) / len(rows),
+        "collisions_major": sum(r["collisions"]["major"] for r in res),
+    }
 
 
 def _group(rows: list[dict[str, Any]], field: str) -> dict[int, list[dict[str, Any]]]:

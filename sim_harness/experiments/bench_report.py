@@ -61,6 +61,7 @@ def markdown(
     out.append("")
     for c in columns:
         out += _by_team_size(c, summaries[c].get("scalability", {}).get("by_team_size"))
+        out += _convergence_by_team_size(c, summaries[c].get("convergence", {}).get("by_team_size"))
         out += _by_failed(c, summaries[c].get("robustness", {}).get("by_failed"))
     kept_note = f" ({kept} runs kept from an earlier command)" if kept else ""
     out.append(f"Wall time of this bench: {wall_s:.0f} s{rerun_note(rerun)}{kept_note}.")
@@ -85,6 +86,26 @@ def _by_team_size(column: str, groups: dict[Any, dict[str, Any]] | None) -> list
             f"{fmt(g['heading_error_std_deg'])} | "
             f"{fmt(g['convergence_error_mean_deg'], digits=2)} | "
             f"{g['collisions_major']}/{g['collisions_minor']} |"
+        )
+    return [*out, ""]
+
+
+def _convergence_by_team_size(column: str, groups: dict[Any, dict[str, Any]] | None) -> list[str]:
+    if not groups:
+        return []
+    out = [
+        f"Convergence ({column}): by team size, on the course scaled to the team",
+        "",
+        "| robots | completed | convergence error while avoiding (deg) | its maximum (deg) "
+        "| cooperation while avoiding | major collisions |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for n, g in groups.items():
+        out.append(
+            f"| {n} | {fmt(g['completed_rate'], True)} | "
+            f"{fmt(g['convergence_error_deg'], digits=2)} | "
+            f"{fmt(g['convergence_error_max_deg'], digits=2)} | "
+            f"{fmt(g['cooperation'], True)} | {g['collisions_major']} |"
         )
     return [*out, ""]
 

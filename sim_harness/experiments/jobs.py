@@ -128,14 +128,25 @@ def scaled_arena(arena: Arena, factor: float, name: str) -> Arena:
     )
 
 
-def convergence_arena() -> Arena:
+# The convergence course was made for this team: larger teams get it scaled to their size.
+CONVERGENCE_TEAM = 3
+
+
+def convergence_arena(robots: int = CONVERGENCE_TEAM) -> Arena:
     """A 3-robot team meets one obstacle slightly off the straight line to the goal.
 
     The light is mounted 3 m high, so the team keeps it in view over the obstacle
     and avoids with the goal known (Eq. 2), as in the paper's Fig. 17-18; with a
     low light the obstacle hides the goal and the team turns away from it instead
-    (step 13).
+    (step 13). A larger team gets the course scaled by its extent over the 3-robot
+    team's (``scaled_arena``: the obstacle, the distances and the light's height), so
+    it meets the obstacle as the 3-robot team does.
     """
+    if robots > CONVERGENCE_TEAM:
+        from sim_harness.world.team import team_layout
+
+        factor = team_layout(robots).extent_m() / team_layout(CONVERGENCE_TEAM).extent_m()
+        return scaled_arena(convergence_arena(), factor, f"convergence-{robots}")
     return Arena(
         name="convergence",
         size_m=(20.0, 10.0),
@@ -175,6 +186,8 @@ def arena_for(name: str) -> Arena:
         return scalability_arena(int(name.removeprefix("scalability-")))
     if name == "convergence":
         return convergence_arena()
+    if name.startswith("convergence-"):
+        return convergence_arena(int(name.removeprefix("convergence-")))
     if name.startswith("trap-"):
         from sim_harness.world.traps import trap_arena
 
