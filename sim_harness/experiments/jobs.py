@@ -81,8 +81,9 @@ def scalability_arena(robots: int = SCALABILITY_TEAM) -> Arena:
     """The fixed arena of the scalability and robustness benches (the paper's Fig. 11b):
     30 x 30 m, gaps of at least 3.5 m so a 15-robot team (2.8 m across) fits with 25%
     to spare. A larger team gets the same arena scaled by its extent over the 15-robot
-    team's (``scaled_arena``): every position, radius and gap, so the narrowest gap
-    keeps the same margin over the team's extent, and a size's course is as hard for it
+    team's (``scaled_arena``): every position, radius and gap, and the goal's radius, so
+    the narrowest gap keeps the same margin over the team's extent, and a size's course
+    is as hard for it
     as the 15-robot course is for 15 robots. Teams up to 15 run the arena as it is."""
     base = random_arena(1011, size_range_m=(30.0, 30.0), min_gap_m=3.5, density=0.045)
     base = base.model_copy(
@@ -101,7 +102,8 @@ def scalability_arena(robots: int = SCALABILITY_TEAM) -> Arena:
 
 
 def scaled_arena(arena: Arena, factor: float, name: str) -> Arena:
-    """``arena`` with every length multiplied by ``factor`` (the light's height too)."""
+    """``arena`` with every length multiplied by ``factor`` (the light's height and the
+    goal's radius too)."""
 
     def xy(x: float, y: float) -> dict[str, float]:
         return {"x_m": round(x * factor, 3), "y_m": round(y * factor, 3)}
@@ -123,7 +125,10 @@ def scaled_arena(arena: Arena, factor: float, name: str) -> Arena:
             )
             for g in arena.goals
         ),
-        goal_radius_m=arena.goal_radius_m,
+        # The goal is reached when the payload centre is within this radius: a payload
+        # twice as large, as far from it for its size (held to 1 m, a 64-robot payload
+        # orbits the goal for minutes, its turning circle wider than the radius).
+        goal_radius_m=round(arena.goal_radius_m * factor, 3),
         light_height_m=arena.light_height_m * factor,
     )
 
@@ -139,8 +144,8 @@ def convergence_arena(robots: int = CONVERGENCE_TEAM) -> Arena:
     and avoids with the goal known (Eq. 2), as in the paper's Fig. 17-18; with a
     low light the obstacle hides the goal and the team turns away from it instead
     (step 13). A larger team gets the course scaled by its extent over the 3-robot
-    team's (``scaled_arena``: the obstacle, the distances and the light's height), so
-    it meets the obstacle as the 3-robot team does.
+    team's (``scaled_arena``: the obstacle, the distances, the light's height and the
+    goal's radius), so it meets the obstacle as the 3-robot team does.
     """
     if robots > CONVERGENCE_TEAM:
         from sim_harness.world.team import team_layout

@@ -34,6 +34,7 @@ def test_a_larger_team_gets_the_arena_scaled_with_the_same_margin(n):
     assert len(big.obstacles) == len(base.obstacles)
     assert big.start.yaw_deg == base.start.yaw_deg
     assert math.isclose(big.light_height_m, base.light_height_m * f)
+    assert big.goal_radius_m == pytest.approx(base.goal_radius_m * f, abs=1e-3)
     assert arena_for(f"scalability-{n}") == big
     assert big.name == f"scalability-{n}"
 
@@ -63,6 +64,7 @@ def test_the_convergence_course_is_scaled_to_a_larger_team(n):
     assert (big_ob.y_m - big.start.y_m) / team_layout(n).extent_m() == pytest.approx(off, rel=1e-2)
     assert big.distance_to_goal(0) == pytest.approx(base.distance_to_goal(0) * f, abs=5e-3)
     assert big.goals[0].light.z_m == pytest.approx(base.goals[0].light.z_m * f)
+    assert big.goal_radius_m == pytest.approx(base.goal_radius_m * f, abs=1e-3)
     assert arena_for(f"convergence-{n}") == big
 
 
