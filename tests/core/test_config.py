@@ -93,6 +93,6 @@ def test_every_configuration_shipped_loads() -> None:
     assert root / "paper.toml" in files and root / "large_team.toml" in files
     loaded = {f.name: load_config(f) for f in files}
     large = loaded["large_team.toml"]
-    assert large.negotiation.max_neighbours == 8 and large.negotiation.rounds == 4
+    assert large.negotiation.max_neighbours == 16 and large.negotiation.rounds == 4
     assert large.cooperative.goal_from_centre
     assert loaded["paper.toml"].negotiation.max_neighbours == 2  # the paper's two
