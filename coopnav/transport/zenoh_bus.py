@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import threading
 import time
 from collections import deque
@@ -53,7 +54,7 @@ import zenoh
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
-from coopnav.transport.gate import Gate, int_after, negotiation_prefix, world_prefix
+from coopnav.transport.gate import Gate, negotiation_prefix, world_prefix
 from coopnav.transport.handshake import HELLO_MIN_GAP_S, HELLO_PERIOD_S, Handshake, HelloMessage
 from coopnav.transport.messages import (
     MAX_MESSAGE_BYTES,
@@ -68,6 +69,9 @@ from coopnav.transport.world_messages import MAX_WORLD_MESSAGE_BYTES, decode_wor
 from coopnav.transport.zenoh_session import undeclare_all
 
 log = logging.getLogger(__name__)
+# A negotiation message's first fields after its team, in the canonical encoding
+# (messages.Envelope.encode): its start (incarnation) and its number, read in place.
+_STATE_HEAD = re.compile(rb'"incarnation":(\d{1,20}),"seq":(\d{1,20}),')
 
 # Key expressions whose robot number is remembered; beyond that (a peer
 # publishing on ever new keys under the team's wildcard) each is parsed anew.
@@ -170,13 +174,10 @@ class ZenohBus(NeighbourBus):
         """The handshake's rule, read at its place in the canonical encoding before any
         decoding: only the incarnation this robot verified, numbered from what its
         announcement said (``Handshake.admit`` checks it again after decoding)."""
-        at = len(self._state_gate.prefix)
-        if not data.startswith(b'"incarnation":', at):
+        head = _STATE_HEAD.match(data, len(self._state_gate.prefix))
+        if head is None:
             return "malformed"
-        inc = int_after(data, b'"incarnation":', at)
-        seq = int_after(data, b',"seq":', at)
-        if inc is None or seq is None:
-            return "malformed"
+        inc, seq = int(head[1]), int(head[2])
         known = self._handshake.verified.get(self._sender(key_expr))  # type: ignore[arg-type]
         if known is None or known[0] != inc:
             return "unverified"

@@ -163,8 +163,16 @@ def test_accept_checks_without_a_network(sessions) -> None:
     assert b.accept(k0, env(0, 2).encode()) is None  # numbered below what it announced
     assert b.accept(k0, env(0, 6, inc=2).encode()) is None  # another start
     assert b.accept(keys.state_key("t", 1), good) is None  # our own key: ignored
+    # The start and the number are read at their places in the canonical encoding: the
+    # same fields in another order, or a number that is not one, go no further.
+    newer = env(0, 7).encode()
+    assert b'"incarnation":1,"seq":7,"t_s":0.0,' in newer
+    assert b.accept(k0, newer.replace(b'"seq":7,"t_s":0.0', b'"t_s":0.0,"seq":7')) is None
+    assert b.accept(k0, newer.replace(b'"seq":7', b'"seq":-7')) is None
     b.poll(0.0)
-    assert dict(b.stats.dropped) == {"unverified": 2, "replayed": 1}, b.stats.as_dict()
+    assert dict(b.stats.dropped) == {"unverified": 2, "replayed": 1, "malformed": 2}, (
+        b.stats.as_dict()
+    )
     assert b.stats.received == 1
     b.close()
 
