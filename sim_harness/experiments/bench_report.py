@@ -68,66 +68,63 @@ def markdown(
     return "\n".join(out) + "\n"
 
 
-def _by_team_size(column: str, groups: dict[Any, dict[str, Any]] | None) -> list[str]:
-    if not groups:
+def _table(title: str, head: list[str], rows: list[list[str]]) -> list[str]:
+    """A titled markdown table (none without rows), followed by an empty line."""
+    if not rows:
         return []
-    out = [
-        f"Scalability ({column}): by team size",
-        "",
-        "| robots | completed | completion time (s) | heading error (deg) | "
-        "convergence error (deg) | collisions major/minor |",
-        "| --- | --- | --- | --- | --- | --- |",
+    lines = [title, "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    return [*lines, *("| " + " | ".join(r) + " |" for r in rows), ""]
+
+
+def _by_team_size(column: str, groups: dict[Any, dict[str, Any]] | None) -> list[str]:
+    head = ["robots", "completed", "completion time (s)", "heading error (deg)"]
+    head += ["convergence error (deg)", "collisions major/minor"]
+    rows = [
+        [
+            str(n),
+            fmt(g["completed_rate"], True),
+            f"{fmt(g['completion_time_mean_s'])} ± {fmt(g['completion_time_std_s'])}",
+            f"{fmt(g['heading_error_mean_deg'])} ± {fmt(g['heading_error_std_deg'])}",
+            fmt(g["convergence_error_mean_deg"], digits=2),
+            f"{g['collisions_major']}/{g['collisions_minor']}",
+        ]
+        for n, g in (groups or {}).items()
     ]
-    for n, g in groups.items():
-        out.append(
-            f"| {n} | {fmt(g['completed_rate'], True)} | "
-            f"{fmt(g['completion_time_mean_s'])} ± {fmt(g['completion_time_std_s'])}"
-            f" | {fmt(g['heading_error_mean_deg'])} ± "
-            f"{fmt(g['heading_error_std_deg'])} | "
-            f"{fmt(g['convergence_error_mean_deg'], digits=2)} | "
-            f"{g['collisions_major']}/{g['collisions_minor']} |"
-        )
-    return [*out, ""]
+    return _table(f"Scalability ({column}): by team size", head, rows)
 
 
 def _convergence_by_team_size(column: str, groups: dict[Any, dict[str, Any]] | None) -> list[str]:
-    if not groups:
-        return []
-    out = [
-        f"Convergence ({column}): by team size, on the course scaled to the team",
-        "",
-        "| robots | completed | convergence error while avoiding (deg) | its maximum (deg) "
-        "| cooperation while avoiding | major collisions |",
-        "| --- | --- | --- | --- | --- | --- |",
+    head = ["robots", "completed", "convergence error while avoiding (deg)"]
+    head += ["its maximum (deg)", "cooperation while avoiding", "major collisions"]
+    rows = [
+        [
+            str(n),
+            fmt(g["completed_rate"], True),
+            fmt(g["convergence_error_deg"], digits=2),
+            fmt(g["convergence_error_max_deg"], digits=2),
+            fmt(g["cooperation"], True),
+            str(g["collisions_major"]),
+        ]
+        for n, g in (groups or {}).items()
     ]
-    for n, g in groups.items():
-        out.append(
-            f"| {n} | {fmt(g['completed_rate'], True)} | "
-            f"{fmt(g['convergence_error_deg'], digits=2)} | "
-            f"{fmt(g['convergence_error_max_deg'], digits=2)} | "
-            f"{fmt(g['cooperation'], True)} | {g['collisions_major']} |"
-        )
-    return [*out, ""]
+    title = f"Convergence ({column}): by team size, on the course scaled to the team"
+    return _table(title, head, rows)
 
 
 def _by_failed(column: str, groups: dict[Any, dict[str, Any]] | None) -> list[str]:
-    if not groups:
-        return []
-    out = [
-        f"Robustness ({column}): 6 robots, by number failed",
-        "",
-        "| failed | completed | completion time (s) | collisions major/minor "
-        "| not arrived: closest to goal (m) |",
-        "| --- | --- | --- | --- | --- |",
+    head = ["failed", "completed", "completion time (s)", "collisions major/minor"]
+    head += ["not arrived: closest to goal (m)"]
+    rows = [
+        [
+            str(f),
+            fmt(g["completed_rate"], True),
+            f"{fmt(g['completion_time_mean_s'])} ± {fmt(g['completion_time_std_s'])}",
+            f"{g['collisions_major']}/{g['collisions_minor']}",
+            fmt(g.get("missed_closest_mean_m")),
+        ]
+        for f, g in (groups or {}).items()
     ]
-    for f, g in groups.items():
-        out.append(
-            f"| {f} | {fmt(g['completed_rate'], True)} | "
-            f"{fmt(g['completion_time_mean_s'])} ± {fmt(g['completion_time_std_s'])}"
-            f" | {g['collisions_major']}/{g['collisions_minor']}"
-            f" | {fmt(g.get('missed_closest_mean_m'))} |"
-        )
-    return [*out, ""]
+    return _table(f"Robustness ({column}): 6 robots, by number failed", head, rows)
 
 
 # The paper's Fig. 13-15 analogues: (file, bench, group, metric, y label, x label).
