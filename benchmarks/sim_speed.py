@@ -51,10 +51,9 @@ from sim_harness.episode.record import load_record
 from sim_harness.episode.replay import replay
 from sim_harness.episode.run import run_team
 from sim_harness.episode.spec import RunSpec
-from sim_harness.experiments.jobs import SCALABILITY_TEAM, scaled_arena
+from sim_harness.experiments.jobs import SCALABILITY_TEAM, scaled_to_team
 from sim_harness.world.arena import Arena, Goal, Obstacle, Pose, random_arena
 from sim_harness.world.physics import PhysicsConfig, World
-from sim_harness.world.team import team_layout
 
 PATH_TOLERANCE_M = 0.5
 # The real-time factor each team size must reach (on one core).
@@ -68,15 +67,12 @@ TIME_TOLERANCE = 0.15
 def bench_arena(n: int) -> Arena:
     """A 30 m arena with obstacles on the way; wide gaps so a team of 15 fits. A larger
     team gets it scaled by its extent over the 15-robot team's, as the scalability
-    bench's courses are (sim_harness.experiments.jobs.scaled_arena)."""
+    bench's courses are (sim_harness.experiments.jobs.scaled_to_team)."""
     base = random_arena(11, size_range_m=(30.0, 30.0), min_gap_m=3.5 if n > 3 else 2.5)
     base = base.model_copy(
         update={"start": Pose(x_m=3.0, y_m=3.0, yaw_deg=45.0), "goals": (Goal(x_m=25.0, y_m=25.0),)}
     )
-    if n <= SCALABILITY_TEAM:
-        return base
-    factor = team_layout(n).extent_m() / team_layout(SCALABILITY_TEAM).extent_m()
-    return scaled_arena(base, factor, f"sim-speed-{n}")
+    return scaled_to_team(base, n, SCALABILITY_TEAM, f"sim-speed-{n}")
 
 
 def bare_rtf(arena: Arena, n: int, sim_s: float) -> float:

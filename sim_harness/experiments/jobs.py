@@ -83,8 +83,8 @@ def scalability_arena(robots: int = SCALABILITY_TEAM) -> Arena:
     to spare. A larger team gets the same arena scaled by its extent over the 15-robot
     team's (``scaled_arena``): every position, radius and gap, and the goal's radius, so
     the narrowest gap keeps the same margin over the team's extent, and a size's course
-    is as hard for it
-    as the 15-robot course is for 15 robots. Teams up to 15 run the arena as it is."""
+    is as hard for it as the 15-robot course is for 15 robots. Teams up to 15 run the
+    arena as it is."""
     base = random_arena(1011, size_range_m=(30.0, 30.0), min_gap_m=3.5, density=0.045)
     base = base.model_copy(
         update={
@@ -93,12 +93,19 @@ def scalability_arena(robots: int = SCALABILITY_TEAM) -> Arena:
             "goals": (Goal(x_m=26.0, y_m=25.0),),
         }
     )
-    if robots <= SCALABILITY_TEAM:
-        return base
+    return scaled_to_team(base, robots, SCALABILITY_TEAM, f"scalability-{robots}")
+
+
+def scaled_to_team(arena: Arena, robots: int, made_for: int, name: str) -> Arena:
+    """``arena``, made for a team of ``made_for`` robots, for a team of ``robots``: as it
+    is for a team no larger, else scaled by the team's extent over that team's
+    (``scaled_arena``) and named ``name``."""
+    if robots <= made_for:
+        return arena
     from sim_harness.world.team import team_layout
 
-    factor = team_layout(robots).extent_m() / team_layout(SCALABILITY_TEAM).extent_m()
-    return scaled_arena(base, factor, f"scalability-{robots}")
+    factor = team_layout(robots).extent_m() / team_layout(made_for).extent_m()
+    return scaled_arena(arena, factor, name)
 
 
 def scaled_arena(arena: Arena, factor: float, name: str) -> Arena:
@@ -147,18 +154,14 @@ def convergence_arena(robots: int = CONVERGENCE_TEAM) -> Arena:
     team's (``scaled_arena``: the obstacle, the distances, the light's height and the
     goal's radius), so it meets the obstacle as the 3-robot team does.
     """
-    if robots > CONVERGENCE_TEAM:
-        from sim_harness.world.team import team_layout
-
-        factor = team_layout(robots).extent_m() / team_layout(CONVERGENCE_TEAM).extent_m()
-        return scaled_arena(convergence_arena(), factor, f"convergence-{robots}")
-    return Arena(
+    base = Arena(
         name="convergence",
         size_m=(20.0, 10.0),
         obstacles=(Obstacle(x_m=8.0, y_m=5.25, radius_m=0.6),),
         start=Pose(x_m=2.0, y_m=5.0, yaw_deg=0.0),
         goals=(Goal(x_m=16.0, y_m=5.0, light=Light(x_m=16.0, y_m=5.0, z_m=3.0)),),
     )
+    return scaled_to_team(base, robots, CONVERGENCE_TEAM, f"convergence-{robots}")
 
 
 def quick_arena(seed: int) -> Arena:
