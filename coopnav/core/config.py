@@ -140,6 +140,24 @@ class NegotiationConfig(ConfigModel):
         "crosses this many hops a period instead of one (docs/algorithm.md, 'Rounds within "
         "a period'); 1: the paper's one round",
     )
+    relay_escape_heading: bool = Field(
+        False,
+        description="with rounds > 1, mediate the heading in the relay rounds while the "
+        "team follows a trap's boundary too; off: the relay rounds carry the first "
+        "round's heading then (the escape episode's news is relayed either way), which "
+        "keeps the robots' headings apart enough to turn the payload out of a concave "
+        "corner (docs/algorithm.md, 'Rounds within a period')",
+    )
+    escape_max_neighbours: int = Field(
+        2,
+        ge=0,
+        le=16,
+        description="while the team follows a trap's boundary, a robot mediates its "
+        "heading with at most this many of the neighbours it hears (the nearest; the "
+        "escape's news still from all): mediated with many, the robots' headings become "
+        "one and the payload stops turning out of a concave corner; 0: max_neighbours "
+        "then too (docs/algorithm.md, 'Rounds within a period')",
+    )
     reject_implausible: bool = Field(
         True,
         description="discard a teammate's message that no robot on this payload could send "

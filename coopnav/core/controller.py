@@ -360,7 +360,7 @@ class RobotController:
             informed=obstacle is not None or goal is not None,
             **self._news(now_s, hops, blind_now, halt_now),
         )
-        result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m)
+        result = mediate(me, self._mediated(heard, now_s), cfg.negotiation, cfg.sensing.d_max_m)
         self.theta_social_rad = result.theta_social_rad
         self._sees_obstacle = obstacle is not None
         self._negotiated = (team_yaw, goal, obstacle, result.neighbours_used)
@@ -415,6 +415,17 @@ class RobotController:
             **(self.escape.fields(now_s) if self.escape is not None else {}),
         }
 
+    def _mediated(self, heard: list[NeighbourState], now_s: float) -> list[NeighbourState]:
+        """The neighbours whose headings are mediated: those heard, but at most
+        ``negotiation.escape_max_neighbours`` (the nearest) while this robot follows a
+        trap's boundary. Mediated with many, the robots' headings become one: the
+        differences between them, which turn a rigid payload out of a concave corner,
+        are averaged away (docs/algorithm.md, 'Rounds within a period')."""
+        k = self.cfg.negotiation.escape_max_neighbours
+        if k and len(heard) > k and self.escape is not None and self.escape.active(now_s):
+            return heard[:k]
+        return heard
+
     def relay(
         self,
         neighbours: Sequence[NeighbourState],
@@ -439,7 +450,16 @@ class RobotController:
         hops = 0 if self._sees_obstacle else avoid_hops(None, heard, horizon)
         blind, halt = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
         # Mediation reads the heading, d_obs and informed, which a relay keeps: one copy.
-        theta = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m).theta_social_rad
+        # While the team follows a trap's boundary, each robot keeps its first round's
+        # heading (its own proposal mediated once): mediated again and again, the team
+        # agrees on one mean heading, its rigid payload stops turning out of the
+        # concave corner and the team cycles there (docs/algorithm.md, 'Rounds within
+        # a period'). The episode's news is still relayed.
+        theta = me.theta_social_rad
+        following = escape is not None and escape.active(now_s)
+        if not following or cfg.negotiation.relay_escape_heading:
+            mediated = self._mediated(heard, now_s)
+            theta = mediate(me, mediated, cfg.negotiation, cfg.sensing.d_max_m).theta_social_rad
         self.theta_social_rad = theta
         news = self._news(now_s, hops, blind, halt)
         self._last_message = dataclasses.replace(me, theta_social_rad=theta, **news)

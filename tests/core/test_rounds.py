@@ -112,3 +112,59 @@ def test_in_memory_latency_is_the_next_round_then_whole_ticks(latency, rounds, a
         net.step()
     with pytest.raises(ValueError, match="rounds"):
         InMemoryNetwork("t", 2, rounds=0)
+
+
+@pytest.mark.parametrize("relay_escape_heading", [False, True])
+def test_a_relay_during_an_escape_keeps_the_first_rounds_heading_unless_asked(
+    relay_escape_heading,
+):
+    chain = _chain(2, 4, relay_escape_heading=relay_escape_heading)
+    robot = chain.robots[1]
+    first = robot.negotiate(perception(goal_rel=0.0), [], 0.0)
+    turned = NeighbourState(0, 1.2, None)
+    # A neighbour far off its heading and in an escape episode: the robot joins the
+    # episode in the relay round (its news is relayed either way).
+    escaping = NeighbourState(
+        0, 1.2, None, escape_gen=1, escape_origin=0, escape_side=1, escape_remaining_s=5.0
+    )
+    got = robot.relay([escaping], 0.0)
+    assert got is not None and got.escape_gen == 1 and got.escape_remaining_s > 0.0
+    if relay_escape_heading:
+        assert got.theta_social_rad != pytest.approx(first.theta_social_rad)
+    else:
+        assert got.theta_social_rad == first.theta_social_rad
+    assert robot.drive(0.0).theta_social_rad == got.theta_social_rad
+    # Outside an episode a relay mediates the heading as before.
+    other = _chain(2, 4, relay_escape_heading=relay_escape_heading).robots[1]
+    alone = other.negotiate(perception(goal_rel=0.0), [], 0.0)
+    assert other.relay([turned], 0.0).theta_social_rad != pytest.approx(alone.theta_social_rad)
+
+
+@pytest.mark.parametrize("escaping", [True, False])
+def test_while_escaping_the_heading_is_mediated_with_the_nearest_few(escaping):
+    episode = (
+        {"escape_gen": 1, "escape_origin": 0, "escape_side": 1, "escape_remaining_s": 5.0}
+        if escaping
+        else {}
+    )
+    # Four neighbours heard, nearest first: the two nearest along the robot's own
+    # heading, the two farther ones far off it.
+    heard = [NeighbourState(1, 0.0, None, **episode), NeighbourState(2, 0.0, None)]
+    heard += [NeighbourState(3, 1.2, None), NeighbourState(4, 1.2, None)]
+    theta = {}
+    for k in (0, 2):
+        robot = _chain(5, 1, max_neighbours=4, escape_max_neighbours=k).robots[0]
+        out = robot.negotiate(perception(goal_rel=0.0), heard, 0.0)
+        assert (out.escape_gen == 1) is escaping  # the episode is joined either way
+        theta[k] = out.theta_social_rad
+    if escaping:
+        # With the nearest two only, the far-off pair does not pull the heading.
+        assert abs(theta[2]) < 0.5 * abs(theta[0])
+    else:
+        assert theta[2] == theta[0]
+
+
+def test_the_escape_limits_are_bounded():
+    for bad in (-1, 17):
+        with pytest.raises(ValueError, match="escape_max_neighbours"):
+            NegotiationConfig(escape_max_neighbours=bad)
