@@ -155,12 +155,16 @@ class RobotController:
         """The state last published to neighbours (None before the first step)."""
         return self._last_message
 
+    def _escaping(self, now_s: float) -> bool:
+        """Whether this robot follows a trap's boundary now (an escape episode)."""
+        return self.escape is not None and self.escape.active(now_s)
+
     def _tolerant(self, teammates_heard: int | None, now_s: float) -> bool:
         """Whether the failure-tolerant options act now (they may wait for a silent
         teammate: fewer heard than the team has). They do while the team follows a
         boundary, which it passes closely."""
         cfg = self.cfg
-        if cfg.failure_tolerant_when == "always" or (self.escape and self.escape.active(now_s)):
+        if cfg.failure_tolerant_when == "always" or self._escaping(now_s):
             return True
         if cfg.team_size is None:
             return False  # cannot tell that a teammate is silent
@@ -360,7 +364,7 @@ class RobotController:
             informed=obstacle is not None or goal is not None,
             **self._news(now_s, hops, blind_now, halt_now),
         )
-        result = mediate(me, self._mediated(heard, now_s), cfg.negotiation, cfg.sensing.d_max_m)
+        result = mediate(me, heard, cfg.negotiation, cfg.sensing.d_max_m, self._escaping(now_s))
         self.theta_social_rad = result.theta_social_rad
         self._sees_obstacle = obstacle is not None
         self._negotiated = (team_yaw, goal, obstacle, result.neighbours_used)
@@ -415,17 +419,6 @@ class RobotController:
             **(self.escape.fields(now_s) if self.escape is not None else {}),
         }
 
-    def _mediated(self, heard: list[NeighbourState], now_s: float) -> list[NeighbourState]:
-        """The neighbours whose headings are mediated: those heard, but at most
-        ``negotiation.escape_max_neighbours`` (the nearest) while this robot follows a
-        trap's boundary. Mediated with many, the robots' headings become one: the
-        differences between them, which turn a rigid payload out of a concave corner,
-        are averaged away (docs/algorithm.md, 'Rounds within a period')."""
-        k = self.cfg.negotiation.escape_max_neighbours
-        if k and len(heard) > k and self.escape is not None and self.escape.active(now_s):
-            return heard[:k]
-        return heard
-
     def relay(
         self,
         neighbours: Sequence[NeighbourState],
@@ -439,27 +432,18 @@ class RobotController:
         me = self._last_message
         if me is None:
             return None
-        cfg = self.cfg
-        heard = select_neighbours(neighbours, cfg.negotiation.max_neighbours)
-        if cfg.negotiation.scheme != "none" and self.episodes.hear(heard, now_s):
+        cfg, neg = self.cfg, self.cfg.negotiation
+        heard = select_neighbours(neighbours, neg.max_neighbours)
+        if neg.scheme != "none" and self.episodes.hear(heard, now_s):
             self.stall.reset()
-        escape = self.escape
-        if escape is not None and cfg.negotiation.scheme != "none" and escape.hear(heard, now_s):
+        if neg.scheme != "none" and self.escape is not None and self.escape.hear(heard, now_s):
             self.giving_up.revive()
-        horizon = cfg.negotiation.avoid_horizon_hops
-        hops = 0 if self._sees_obstacle else avoid_hops(None, heard, horizon)
+        hops = 0 if self._sees_obstacle else avoid_hops(None, heard, neg.avoid_horizon_hops)
         blind, halt = blind_news(heard, self.range_stuck, nearest_teammate_m, cfg.sensing)
-        # Mediation reads the heading, d_obs and informed, which a relay keeps: one copy.
-        # While the team follows a trap's boundary, each robot keeps its first round's
-        # heading (its own proposal mediated once): mediated again and again, the team
-        # agrees on one mean heading, its rigid payload stops turning out of the
-        # concave corner and the team cycles there (docs/algorithm.md, 'Rounds within
-        # a period'). The episode's news is still relayed.
-        theta = me.theta_social_rad
-        following = escape is not None and escape.active(now_s)
-        if not following or cfg.negotiation.relay_escape_heading:
-            mediated = self._mediated(heard, now_s)
-            theta = mediate(me, mediated, cfg.negotiation, cfg.sensing.d_max_m).theta_social_rad
+        # A relay keeps d_obs and informed; along a boundary its heading (relay_escape_heading).
+        theta, escaping = me.theta_social_rad, self._escaping(now_s)
+        if not escaping or neg.relay_escape_heading:
+            theta = mediate(me, heard, neg, cfg.sensing.d_max_m, escaping).theta_social_rad
         self.theta_social_rad = theta
         news = self._news(now_s, hops, blind, halt)
         self._last_message = dataclasses.replace(me, theta_social_rad=theta, **news)

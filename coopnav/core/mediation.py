@@ -110,10 +110,20 @@ def mediate(
     neighbours: Sequence[NeighbourState],
     cfg: NegotiationConfig,
     d_max_m: float,
+    escaping: bool = False,
 ) -> MediationResult:
     """One round of social mediation of the heading for the robot whose own state is
     ``me`` (Fig. 4 steps 1-15). Backtrack episodes (steps 16-23) are
-    ``coopnav.core.backtrack``'s."""
-    others = select_neighbours(neighbours, cfg.max_neighbours)
+    ``coopnav.core.backtrack``'s.
+
+    ``escaping``: the robot follows a trap's boundary; it mediates with at most
+    ``cfg.escape_max_neighbours`` (the nearest). Mediated with many, the robots'
+    headings become one: the differences between them, which turn a rigid payload out
+    of a concave corner, are averaged away (docs/algorithm.md, 'Rounds within a
+    period')."""
+    limit = cfg.max_neighbours
+    if escaping and cfg.escape_max_neighbours:
+        limit = min(limit, cfg.escape_max_neighbours)
+    others = select_neighbours(neighbours, limit)
     theta, used = SCHEMES[cfg.scheme](me, others, cfg, d_max_m)
     return MediationResult(theta, used)
