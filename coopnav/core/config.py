@@ -149,14 +149,16 @@ class NegotiationConfig(ConfigModel):
         "corner (docs/algorithm.md, 'Rounds within a period')",
     )
     escape_max_neighbours: int = Field(
-        2,
+        0,
         ge=0,
         le=16,
         description="while the team follows a trap's boundary, a robot mediates its "
         "heading with at most this many of the neighbours it hears (the nearest; the "
         "escape's news still from all): mediated with many, the robots' headings become "
         "one and the payload stops turning out of a concave corner; 0: max_neighbours "
-        "then too (docs/algorithm.md, 'Rounds within a period')",
+        "then too. It acts only where max_neighbours is larger; 2 gets a 6-robot team "
+        "with 16 neighbours out of the 'lips' trap but holds a 30-robot team's headings "
+        "17 degrees apart (docs/algorithm.md, 'Rounds within a period')",
     )
     reject_implausible: bool = Field(
         True,
