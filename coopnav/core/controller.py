@@ -13,6 +13,7 @@ import dataclasses
 import logging
 import math
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 from coopnav.core.backtrack import Backtracking, away_from
@@ -155,8 +156,7 @@ class RobotController:
         """The state last published to neighbours (None before the first step)."""
         return self._last_message
 
-    def _escaping(self, now_s: float) -> bool:
-        """Whether this robot follows a trap's boundary now (an escape episode)."""
+    def _escaping(self, now_s: float) -> bool:  # following a trap's boundary now
         return self.escape is not None and self.escape.active(now_s)
 
     def _tolerant(self, teammates_heard: int | None, now_s: float) -> bool:
@@ -267,8 +267,8 @@ class RobotController:
         seen = None if self.range_stuck else self.goal.remembered(now_s)
         measured = escape.progress.measure(centre, seen, light and light.intensity)
         side = side_toward(goal, self.theta_social_rad or 0.0)
-        way = way_to_goal(self._scan_seen, perception.yaw_rad, goal, self.cfg.sensing.d_max_m)
-        started = escape.watch(measured, avoiding, now_s, side, way is True, way is False)
+        way = partial(way_to_goal, self._scan_seen, perception.yaw_rad, goal, escape.d_max_m)
+        started = escape.watch(measured, avoiding, now_s, side, way)
         if started or joined:
             self.giving_up.revive()
         return escape

@@ -51,7 +51,7 @@ robot proposes a turn toward the boundary's side. Backtracking still acts first.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -253,16 +253,16 @@ class Escape:
         avoiding: bool,
         now_s: float,
         side_hint: int,
-        way_clear: bool = True,
-        way_blocked: bool = True,
+        way: Callable[[], bool | None] | None = None,
     ) -> bool:
         """This robot's own decisions, once per step after ``hear``: end the episode it
-        follows when it is past its record and its way to the goal is clear
-        (``way_clear``: no return that way within reach; or the episode's time is up),
-        or start one when it is trapped and sees its way to the goal blocked
-        (``way_blocked``: a return that way within reach; a team that is only slow is
-        not trapped). ``side_hint``: the side it would choose (+1 left, -1 right).
-        Whether it started one."""
+        follows when it is past its record and its way to the goal is clear (no return
+        that way within reach; or the episode's time is up), or start one when it is
+        trapped and sees its way to the goal blocked (a return that way within reach; a
+        team that is only slow is not trapped). ``way``: what it sees of that way (True
+        clear, False blocked, None not known, as ``way_to_goal``), asked only when a
+        decision needs it; None: taken as clear and as blocked. ``side_hint``: the side
+        it would choose (+1 left, -1 right). Whether it started one."""
         dt = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         self._last_s = now_s
         p = self.progress
@@ -275,7 +275,7 @@ class Escape:
             hit, value = self._hit, p.value
             out = hit is not None and value is not None
             past = out and value > hit + self._margin(self.cfg.leave_margin_m)  # type: ignore[operator]
-            if measured and past and way_clear:
+            if measured and past and (way is None or way() is True):
                 self._end()
                 self.expired = False
                 return False
@@ -293,7 +293,7 @@ class Escape:
             return False
         if avoiding:
             self._stuck_s += dt
-        if self._stuck_s < self.cfg.stuck_after_s or not way_blocked:
+        if self._stuck_s < self.cfg.stuck_after_s or not (way is None or way() is False):
             return False
         self._start(now_s, -self.side if self.expired else side_hint)
         return True

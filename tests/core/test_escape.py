@@ -389,9 +389,9 @@ def test_a_robot_leaves_only_with_its_way_to_the_goal_clear() -> None:
     e.progress.measure((0.0, 0.0), 0.0, None)
     held(e, 0.0, 1)
     e.progress.measure((CFG.leave_margin_m + 0.5, 0.0), 0.0, None)
-    e.watch(True, True, 1.0, 1, way_clear=False)
+    e.watch(True, True, 1.0, 1, way=lambda: False)
     assert e.active(1.0)  # past its record, but facing a wall
-    e.watch(True, True, 1.1, 1, way_clear=True)
+    e.watch(True, True, 1.1, 1, way=lambda: True)
     assert not e.active(1.1)
 
 
@@ -409,6 +409,27 @@ def test_a_slow_team_with_a_clear_way_is_not_trapped() -> None:
     t = 0.0
     while t < 3 * CFG.stuck_after_s:
         measured = e.progress.measure((0.0, 0.0), 0.0, None)
-        assert not e.watch(measured, True, t, 1, way_clear=True, way_blocked=False)
+        assert not e.watch(measured, True, t, 1, way=lambda: True)
         t += DT
-    assert e.watch(True, True, t, 1, way_clear=False, way_blocked=True)
+    assert e.watch(True, True, t, 1, way=lambda: False)
+
+
+def test_the_way_to_the_goal_is_looked_at_only_when_a_decision_needs_it() -> None:
+    """``watch`` asks what the robot sees of its way only to leave an episode past its
+    record or to start one once held long enough: not on a step that decides neither."""
+    asked: list[float] = []
+
+    def way(t: float):
+        return lambda: asked.append(t) or False
+
+    e = Escape(0, CFG)
+    e.progress.measure((0.0, 0.0), 0.0, None)
+    t = 0.0
+    while t < CFG.stuck_after_s - 2 * DT:  # held, but not for long enough yet
+        e.watch(e.progress.measure((0.0, 0.0), 0.0, None), True, t, 1, way(t))
+        t += DT
+    assert asked == []
+    while not e.active(t):  # held long enough: asked, blocked, and it starts
+        e.watch(e.progress.measure((0.0, 0.0), 0.0, None), True, t, 1, way(t))
+        t += DT
+    assert len(asked) == 1
