@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -255,7 +256,10 @@ def series_figure(
             continue
         n = min(len(r["t_s"]) for r in runs)
         vals = np.array([[np.nan if v is None else v for v in r[key][:n]] for r in runs])
-        with np.errstate(all="ignore"):
+        # A step where no run has a value (None in every run) is a gap in the line:
+        # numpy says so with a RuntimeWarning, which is not the user's to read.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(vals, axis=0)
         ax.plot(runs[0]["t_s"][:n], mean, label=column, lw=1.2)
     avoiding = conv[0]["series"]["avoiding"]

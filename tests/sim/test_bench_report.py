@@ -27,3 +27,18 @@ def test_the_convergence_figures_draw_a_line_per_column_named_by_configuration()
     lines = {ln.get_label(): list(ln.get_ydata()) for ln in fig.axes[0].lines}
     assert set(lines) == {"configs/paper.toml", "defaults"}
     assert lines["configs/paper.toml"][:2] == [5.0, 6.0] and lines["defaults"][:2] == [1.0, 2.0]
+
+
+def test_a_step_no_run_has_a_value_for_is_a_gap_and_no_warning() -> None:
+    import math
+    import warnings
+
+    row = _row("paper", "", 1.0)
+    row["series"]["convergence_error_deg"][1] = None  # e.g. a step no pair of robots saw
+    columns = {"defaults": {"config": None, "scheme": "paper"}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = series_figure([row], ["defaults"], columns, "convergence_error_deg", "deg")
+    (line,) = fig.axes[0].lines
+    y = list(line.get_ydata())
+    assert y[0] == 1.0 and math.isnan(y[1]) and y[2] == 1.0
