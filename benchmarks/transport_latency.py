@@ -635,6 +635,8 @@ def main() -> None:
             Target(
                 "round_15_ms", "<", 5.0, med["bus"], med["zenoh_scoped"], "round_15_zenoh_scoped_ms"
             ),
+            # The bus's round against bare Zenoh carrying the bus's own traffic.
+            Target("round_15_scoped_overhead", "<=", 1.1, med["bus"] / med["zenoh_scoped"]),
         ],
     )
     print(
