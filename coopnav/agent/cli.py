@@ -204,6 +204,9 @@ def _bus_config(args: argparse.Namespace, negotiation: NegotiationConfig) -> Bus
     data: dict[str, Any] = {f: getattr(args, f) for f in fields}
     data["selection"] = negotiation.neighbour_selection
     data["max_neighbours"] = negotiation.max_neighbours
+    # A teammate publishes `rounds` messages a control period on its state key: a
+    # lock-step world on a fast machine ticks a few hundred times a second.
+    data["rate_limit_hz"] = BusConfig().rate_limit_hz * negotiation.rounds
     flags = {f: "--" + f.replace("_", "-") for f in (*fields, "max_neighbours")}
     return validate_model(BusConfig, data, "the bus options", flags)
 

@@ -54,8 +54,11 @@ class BusConfig(BaseModel):
     rate_limit_hz: float = Field(
         1000.0,
         gt=0.0,
-        description="Zenoh: at most this many messages a second (bursts of 200) are taken "
-        "from one key (one sender), after the cheap checks; the rest are rate_limited",
+        description="Zenoh: at most this many messages a second (bursts of a fifth of a "
+        "second's worth: 200 at 1000) are taken "
+        "from one key (one sender), after the cheap checks; the rest are rate_limited. "
+        "coopnav-agent takes this times negotiation.rounds: a teammate publishes that "
+        "many messages a control period",
     )
     decode_budget: int = Field(
         256,

@@ -193,3 +193,17 @@ def test_an_unpaced_loop_keeps_its_rate_when_ticks_run_late(monkeypatch) -> None
     assert sum(g < period / 2 for g in gaps) == 0
     assert gaps[250] == pytest.approx(0.035)  # the stall, then the grid from there
     assert gaps[251] == pytest.approx(period)
+
+
+@pytest.mark.parametrize("rounds", [1, 3, 16])
+def test_the_agents_rate_limit_per_teammate_grows_with_its_rounds(rounds) -> None:
+    """A teammate publishes ``negotiation.rounds`` messages a period on its state key: the
+    per-key rate limit an agent's bus takes is the default that many times, so a fast
+    lock-step team negotiating several rounds is not rate limited."""
+    from coopnav.agent.cli import _bus_config, build_parser
+    from coopnav.core.config import NegotiationConfig
+    from coopnav.transport.bus import BusConfig
+
+    args = build_parser().parse_args(["--hal", "fake", "--robot", "0", "--team", "t"])
+    cfg = _bus_config(args, NegotiationConfig(rounds=rounds))
+    assert cfg.rate_limit_hz == BusConfig().rate_limit_hz * rounds

@@ -177,6 +177,22 @@ def test_accept_checks_without_a_network(sessions) -> None:
     b.close()
 
 
+@pytest.mark.parametrize(("rate_hz", "taken"), [(1000.0, 200), (3000.0, 600)])
+def test_a_keys_burst_is_a_fifth_of_a_second_at_its_rate(sessions, rate_hz, taken) -> None:
+    """What a stalled receiver's queue delivers at once: a teammate negotiating three
+    rounds a period (rate limit 3000/s for its agent) may send three times the default's
+    burst without one message rate limited."""
+    _, sb = sessions
+    b = ZenohBus(sb, "t", 1, 22, cfg=BusConfig(rate_limit_hz=rate_hz))
+    b._handshake.verified[0] = (1, 1)
+    k0 = keys.state_key("t", 0)
+    frozen = b._state_gate._clock()
+    b._state_gate._clock = lambda: frozen  # all at one instant: no refill
+    accepted = sum(b.accept(k0, env(0, 1 + i).encode()) is not None for i in range(700))
+    assert accepted == taken and b._state_gate.dropped["rate_limited"] == 700 - taken
+    b.close()
+
+
 def test_selector_orders_one_start_and_forgets_departed_robots() -> None:
     stats = BusStats()
     sel = NeighbourSelector(9, "t", BusConfig(), stats)
