@@ -46,6 +46,12 @@ MAX_KEYS = 4096
 _VERSION = b'{"v":'
 
 
+def burst_for(rate_hz: float) -> int:
+    """A key's bucket at ``rate_hz``: a fifth of a second's worth (``RATE_BURST`` at the
+    default rate), what a receiver that stalled may get from its queue at once."""
+    return max(1, round(RATE_BURST * rate_hz / RATE_LIMIT_HZ))
+
+
 def negotiation_prefix(version: int, team: str) -> bytes:
     """The first bytes of every negotiation message of ``team`` (messages.Envelope.encode)."""
     return b'{"v":%d,"msg":{"team":"%s",' % (version, team.encode())

@@ -54,13 +54,7 @@ import zenoh
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
-from coopnav.transport.gate import (
-    RATE_BURST,
-    RATE_LIMIT_HZ,
-    Gate,
-    negotiation_prefix,
-    world_prefix,
-)
+from coopnav.transport.gate import Gate, burst_for, negotiation_prefix, world_prefix
 from coopnav.transport.handshake import HELLO_MIN_GAP_S, HELLO_PERIOD_S, Handshake, HelloMessage
 from coopnav.transport.messages import (
     MAX_MESSAGE_BYTES,
@@ -111,17 +105,11 @@ class ZenohBus(NeighbourBus):
         # Which incarnation of each teammate is live (read in place by the cheap checks).
         self._handshake = Handshake(team, robot_id, incarnation)
         # The cheap checks on Zenoh's threads (coopnav.transport.gate), then a bounded queue.
-        # A key's bucket holds a fifth of a second at its rate (RATE_BURST at the default):
-        # what a stalled receiver's queue may deliver at once when it resumes.
-        burst = max(1, round(RATE_BURST * self.cfg.rate_limit_hz / RATE_LIMIT_HZ))
         self._state_gate = Gate(
-            key,
-            MAX_MESSAGE_BYTES,
-            negotiation_prefix(MESSAGE_VERSION, team),
-            rate_hz=self.cfg.rate_limit_hz,
-            burst=burst,
+            key, MAX_MESSAGE_BYTES, negotiation_prefix(MESSAGE_VERSION, team),
+            rate_hz=self.cfg.rate_limit_hz, burst=burst_for(self.cfg.rate_limit_hz),
             refuse=self._refuse_state,
-        )
+        )  # fmt: skip
         self._hello_gate = Gate(
             key, MAX_WORLD_MESSAGE_BYTES, world_prefix(PROTOCOL_VERSION, team),
             rate_hz=self.cfg.rate_limit_hz,
