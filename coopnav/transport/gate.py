@@ -72,10 +72,12 @@ class Gate:
         prefix: bytes,
         *,
         rate_hz: float = RATE_LIMIT_HZ,
-        burst: int = RATE_BURST,
+        burst: int | None = None,
         refuse: Callable[[str, bytes], str | None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        if burst is None:  # a fifth of a second at the rate
+            burst = burst_for(rate_hz)
         if not (rate_hz > 0.0 and burst >= 1):
             raise ValueError(f"rate limit must be positive, got {rate_hz} Hz, burst {burst}")
         self.key = key

@@ -54,7 +54,7 @@ import zenoh
 from coopnav.transport import keys
 from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig, BusStats, NeighbourBus, NeighbourSelector
-from coopnav.transport.gate import Gate, burst_for, negotiation_prefix, world_prefix
+from coopnav.transport.gate import Gate, negotiation_prefix, world_prefix
 from coopnav.transport.handshake import HELLO_MIN_GAP_S, HELLO_PERIOD_S, Handshake, HelloMessage
 from coopnav.transport.messages import (
     MAX_MESSAGE_BYTES,
@@ -107,8 +107,7 @@ class ZenohBus(NeighbourBus):
         # The cheap checks on Zenoh's threads (coopnav.transport.gate), then a bounded queue.
         self._state_gate = Gate(
             key, MAX_MESSAGE_BYTES, negotiation_prefix(MESSAGE_VERSION, team),
-            rate_hz=self.cfg.rate_limit_hz, burst=burst_for(self.cfg.rate_limit_hz),
-            refuse=self._refuse_state,
+            rate_hz=self.cfg.rate_limit_hz, refuse=self._refuse_state,
         )  # fmt: skip
         self._hello_gate = Gate(
             key, MAX_WORLD_MESSAGE_BYTES, world_prefix(PROTOCOL_VERSION, team),
