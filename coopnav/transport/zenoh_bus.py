@@ -106,9 +106,12 @@ class ZenohBus(NeighbourBus):
         self._handshake = Handshake(team, robot_id, incarnation)
         # The cheap checks on Zenoh's threads (coopnav.transport.gate), then a bounded queue.
         self._state_gate = Gate(
-            key, MAX_MESSAGE_BYTES, negotiation_prefix(MESSAGE_VERSION, team),
-            rate_hz=self.cfg.rate_limit_hz, refuse=self._refuse_state,
-        )  # fmt: skip
+            key,
+            MAX_MESSAGE_BYTES,
+            negotiation_prefix(MESSAGE_VERSION, team),
+            rate_hz=self.cfg.rate_limit_hz,
+            refuse=self._refuse_state,
+        )
         self._hello_gate = Gate(
             key, MAX_WORLD_MESSAGE_BYTES, world_prefix(PROTOCOL_VERSION, team),
             rate_hz=self.cfg.rate_limit_hz,
