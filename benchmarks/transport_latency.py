@@ -41,9 +41,11 @@ bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), zenoh_keys_p50_us,
 zenoh_keys_p99_us, bus_overhead_keys_p50 (bus / zenoh_keys), round_15_ms
 (median over rounds), round_15_p99_ms, round_15_all_ms, round_15_zenoh_ms
 round_15_overhead (round_15 / round_15_zenoh), round_15_zenoh_scoped_ms and
-round_15_scoped_overhead (round_15 / round_15_zenoh_scoped), and targets
-(each target's verdict: met, not_met, or out_of_reach_here when bare Zenoh in
-the same run is itself beyond it; see targets.py).
+round_15_scoped_overhead (round_15 / round_15_zenoh_scoped), stages_hot_us and
+stages_idle_us (µs of each step of one message's Python in the bus, sender and
+receiver, run back to back and right after an idle gap: ``stage_costs``), and
+targets (each target's verdict: met, not_met, or out_of_reach_here when bare
+Zenoh in the same run is itself beyond it; see targets.py).
 """
 
 from __future__ import annotations
@@ -69,7 +71,7 @@ from targets import Target, report
 
 from coopnav.core import NeighbourState
 from coopnav.transport import keys
-from coopnav.transport.auth import TeamKey
+from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import Envelope
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
@@ -325,6 +327,54 @@ def interleaved(pingers: dict[str, Any], n: int, warm: int, blocks: int) -> dict
         for name, p in pingers.items():
             out[name] += p.block(max(1, n // blocks))
     return out
+
+
+# -- what a hop's Python costs, back to back and after an idle gap -----------------
+STAGES = ("build", "encode", "seal", "checks", "decode")
+
+
+def stage_costs(repeat: int = 1500, idle_s: float = PING_GAP_NS / 2e9) -> dict[str, dict]:
+    """µs (median) of each step of the Python one message costs the bus, sender and
+    receiver (build the envelope, encode, seal; the cheap checks, decode), in one
+    thread: ``hot``, run again and again; ``idle``, the steps of one message in turn
+    right after a sleep of ``idle_s`` (half the ping's gap, as a receiver waits for the
+    next message), as a hop runs in a thread that has just woken."""
+    from coopnav.transport.gate import Gate, negotiation_prefix
+    from coopnav.transport.messages import MAX_MESSAGE_BYTES, MESSAGE_VERSION, decode
+
+    key_expr = keys.state_key(TEAM, 0)
+    # No rate limit: the hot loop sends far faster than any robot.
+    gate = Gate(KEY, MAX_MESSAGE_BYTES, negotiation_prefix(MESSAGE_VERSION, TEAM), rate_hz=1e9)
+    box: dict[str, Any] = {"seq": 1}
+
+    def build() -> None:
+        box["seq"] += 1
+        box["env"] = envelope(0, box["seq"])
+
+    steps: dict[str, Callable[[], Any]] = {
+        "build": build,
+        "encode": lambda: box.__setitem__("data", box["env"].encode()),
+        "seal": lambda: box.__setitem__("sealed", seal(KEY, key_expr, box["data"])),
+        "checks": lambda: box.__setitem__("admitted", gate.admit(key_expr, box["sealed"])),
+        "decode": lambda: decode(box["admitted"]),
+    }
+    hot: dict[str, list[int]] = {k: [] for k in STAGES}
+    idle: dict[str, list[int]] = {k: [] for k in STAGES}
+    for mode, out in (("hot", hot), ("idle", idle)):
+        for _ in range(repeat):
+            if mode == "idle":
+                time.sleep(idle_s)
+            for name in STAGES:
+                t0 = time.perf_counter_ns()
+                steps[name]()
+                out[name].append(time.perf_counter_ns() - t0)
+    if box["admitted"] is None:
+        raise RuntimeError("the stage costs' gate dropped its own message")
+    med = {
+        mode: {k: float(np.median(v)) / 1e3 for k, v in out.items()}
+        for mode, out in (("hot", hot), ("idle", idle))
+    }
+    return {mode: {**m, "total": sum(m.values())} for mode, m in med.items()}
 
 
 # -- one negotiation round of 15 agents ---------------------------------------------
@@ -608,6 +658,7 @@ def main() -> None:
             p.close()
     udp, zen, zkeys, bus = (stats_us(rtt[name]) for name in pingers)
     by_group = rounds_interleaved(confs, 15, args.rounds)
+    stages = stage_costs()
     med = {g: float(np.median(v)) for g, v in by_group.items()}
     p99 = {g: float(np.percentile(v, 99)) for g, v in by_group.items()}
     print(f"payload: {len(PAYLOAD)} bytes (+16-byte tag on the bus); one-way latency, µs")
@@ -615,6 +666,13 @@ def main() -> None:
     for name, (p50, p99_us) in (("udp", udp), ("zenoh", zen), ("zenoh_keys", zkeys), ("bus", bus)):
         print(f"{name:10}{p50:10.1f}{p99_us:10.1f}{p50 / zen[0]:14.2f}")
     print(f"bus / zenoh_keys (bare Zenoh declared as the bus declares): {bus[0] / zkeys[0]:.2f}")
+    print(
+        f"the bus adds {bus[0] - zen[0]:.1f} µs one way; the Python of one message (µs, median),"
+        " back to back and right after an idle gap:"
+    )
+    print(f"{'':10}" + "".join(f"{k:>9}" for k in (*STAGES, "total")))
+    for mode in ("hot", "idle"):
+        print(f"{mode:10}" + "".join(f"{stages[mode][k]:9.1f}" for k in (*STAGES, "total")))
     print(f"negotiation round, 15 agent processes ({len(by_group['bus'])} rounds each), ms")
     # Each bus group against bare Zenoh carrying the same traffic.
     base = {
@@ -659,6 +717,8 @@ def main() -> None:
                 "round_15_overhead": round(med["bus"] / med["zenoh"], 3),
                 "round_15_zenoh_scoped_ms": round(med["zenoh_scoped"], 3),
                 "round_15_scoped_overhead": round(med["bus"] / med["zenoh_scoped"], 3),
+                "stages_hot_us": {k: round(v, 2) for k, v in stages["hot"].items()},
+                "stages_idle_us": {k: round(v, 2) for k, v in stages["idle"].items()},
                 "targets": verdicts,
             }
         )
