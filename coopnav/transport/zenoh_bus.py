@@ -283,6 +283,12 @@ class ZenohBus(NeighbourBus):
         for item in fresh:
             self._listener(item)  # type: ignore[misc]
 
+    def queued(self) -> int:
+        """How many received messages wait for ``poll`` (passed the cheap checks, not yet
+        decoded)."""
+        with self._lock:
+            return len(self._inbox)
+
     def wait(self, timeout_s: float) -> bool:
         """Block until something has been queued for ``poll`` (or ``timeout_s`` passed);
         whether it has."""

@@ -378,7 +378,7 @@ def test_beyond_its_decode_budget_a_listeners_bus_queues_and_wakes_its_thread(se
         a.publish(env(0, seq, inc=11))
     assert b.wait(2.0), "what came beyond the budget was not queued"
     assert wait_until(lambda: len(seen) == 3, 2.0)
-    time.sleep(0.3)  # the rest arrives, queued
+    assert wait_until(lambda: b.queued() == 5, 5.0), b.queued()  # the rest, queued
     assert seen == [1, 2, 3]
     b.poll(0.0)  # the tick's budget is spent: the queued five are dropped, counted
     assert seen == [1, 2, 3] and b.stats.dropped["over_budget"] == 5
