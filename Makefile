@@ -61,7 +61,8 @@ test-fast: setup
 	    tests/ardupilot/test_script.py tests/mavlink/test_contract.py \
 	    tests/mavlink/test_hostile_input.py tests/transport/test_messages.py \
 	    tests/transport/test_memory_bus.py tests/transport/test_mac_spec.py \
-	    tests/transport/test_hostile_decoders.py tests/sim/test_scaled_arenas.py
+	    tests/transport/test_hostile_decoders.py tests/sim/test_scaled_arenas.py \
+	    tests/sim/test_compare.py
 
 bench: setup
 	$(PY) benchmarks/fuzzy_vs_skfuzzy.py

@@ -1,5 +1,6 @@
 """``coopnav-sim bench``: the paper's four experiments (sim_harness.experiments.bench)
-and the team under faults (sim_harness.experiments.faults)."""
+and the team under faults (sim_harness.experiments.faults); ``coopnav-sim compare``: two
+batches of the same runs (sim_harness.experiments.compare)."""
 
 from __future__ import annotations
 
@@ -72,6 +73,30 @@ def add_commands(sub: Any) -> None:
     bench.add_argument("--out", type=Path, default=Path("out/bench"))
     json_option(bench, "the summaries")
     bench.set_defaults(func=cmd_bench)
+
+    cmp = sub.add_parser(
+        "compare",
+        help="two batches of the same runs (runs.jsonl): every run's outcome the same? "
+        "and where their time went (exit status 1 if any run differs)",
+    )
+    cmp.add_argument("before", type=Path, help="a batch's runs.jsonl, or its --out directory")
+    cmp.add_argument("after", type=Path, help="the other batch, the same way")
+    json_option(cmp, "the comparison")
+    cmp.set_defaults(func=cmd_compare)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``compare``: run by run, every result field but the times (0: all identical)."""
+    import json
+
+    from sim_harness.experiments.compare import compare, report
+
+    cmp = compare(args.before, args.after)
+    if args.json:
+        print(json.dumps(cmp.to_json()))
+    else:
+        print(report(cmp, str(args.before), str(args.after)))
+    return 0 if cmp.identical else 1
 
 
 def _run(args: argparse.Namespace, jobs: list) -> tuple[list, dict[str, Any]]:

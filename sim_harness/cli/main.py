@@ -14,12 +14,13 @@
     coopnav-sim bench {success,scalability,robustness,convergence,all,faults} [--jobs N]
                       [--executor local|dask] [--scheduler ADDRESS] [--seed S] [--quick]
                       [--negotiation LIST] [--resume] [--out DIR] [--json]
+    coopnav-sim compare BEFORE AFTER [--json]
     coopnav-sim sweep --param FIELD=VALUES ... [--experiment E] [--executor ...] --out DIR
     coopnav-sim tune --param FIELD=RANGE ... --trials N [--storage URL] [--executor ...]
 
 Each command group's module adds its own subcommands (sim_harness.cli.team: run,
-arena, demo, replay; serve: world, hil, flood; bench; search: sweep, tune); this one
-assembles them. User errors (a malformed arena or config file, an impossible
+arena, demo, replay; serve: world, hil, flood; bench: bench, compare; search: sweep,
+tune); this one assembles them. User errors (a malformed arena or config file, an impossible
 option) are reported as ``error: ...`` naming the file, the field and the
 problem, with exit status 2. SIGTERM stops every command as Ctrl-C does, keeping
 what it finished (exit status 130).

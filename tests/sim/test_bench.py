@@ -6,6 +6,7 @@ import pytest
 
 from coopnav.config_files import PAPER_CONFIG
 from sim_harness.experiments.bench import BENCHES, BenchError, columns, plan, summarise
+from sim_harness.experiments.compare import compare
 from sim_harness.experiments.runs import execute
 from tests.sim.sim_cli import sim_cli
 
@@ -98,6 +99,9 @@ def test_deterministic_for_a_fixed_seed_whatever_the_job_count(quick_all, tmp_pa
             "cooperation",
         ):
             assert a[k] == b[k], (row["key"], k)
+    # The same runs again are identical in every field but their times.
+    cmp = compare(out / "runs.jsonl", tmp_path / "runs.jsonl")
+    assert not cmp.differ and not cmp.only_b and len(cmp.same) == len(rows)
 
 
 def test_resume_keeps_finished_runs_and_does_the_rest(tmp_path):
