@@ -133,8 +133,8 @@ def report(cmp: Comparison, a: str, b: str) -> str:
         if keys:
             more = f" ... ({len(keys)})" if len(keys) > 3 else ""
             lines.append(f"  only in {side}: {', '.join(keys[:3])}{more}")
-    parts = sorted({p for t in (cmp.time_a, cmp.time_b) for g in t.values() for p in g} - {"runs"})
-    parts = ["run_s"] + [p for p in parts if p != "run_s"]
+    seen = {p for t in (cmp.time_a, cmp.time_b) for g in t.values() for p in g}
+    parts = ["run_s", *sorted(seen - {"runs", "run_s"})]
     lines += ["", f"the runs' time, summed (s): {a} -> {b}"]
     lines.append("| bench | runs | " + " | ".join(parts) + " |")
     lines.append("| --- " * (len(parts) + 2) + "|")
