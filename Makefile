@@ -62,7 +62,7 @@ test-fast: setup
 	    tests/mavlink/test_hostile_input.py tests/transport/test_messages.py \
 	    tests/transport/test_memory_bus.py tests/transport/test_mac_spec.py \
 	    tests/transport/test_hostile_decoders.py tests/sim/test_scaled_arenas.py \
-	    tests/sim/test_compare.py
+	    tests/sim/test_compare.py tests/sim/test_runs_log.py
 
 bench: setup
 	$(PY) benchmarks/fuzzy_vs_skfuzzy.py

@@ -10,13 +10,13 @@ batch's runs took is summed by bench and by part of their ``wall_breakdown_s``.
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sim_harness.errors import UserError
+from sim_harness.experiments.runs import load_done
 
 # The fields of a run's result that the machine's speed sets, not the run.
 TIMING_FIELDS = frozenset({"wall_time_s", "rtf", "wall_breakdown_s"})
@@ -54,27 +54,15 @@ class Comparison:
 
 
 def load_rows(path: Path) -> dict[str, dict[str, Any]]:
-    """A batch's runs by key: ``runs.jsonl``, or a directory holding one. Raises
-    UserError naming the file for a missing file, a line that is not a run, or no runs
-    (a torn last line from an interrupt is ignored, as ``--resume`` ignores it)."""
+    """A batch's runs by key: ``runs.jsonl``, or a directory holding one, read as
+    ``--resume`` reads it (``load_done``: a torn last line is ignored, any other line
+    that is not a run is a UserError naming it). Raises UserError for a missing file or
+    one with no runs."""
     if path.is_dir():
         path = path / "runs.jsonl"
     if not path.is_file():
         raise UserError(f"{path}: no such file (a batch's runs.jsonl, or its directory)")
-    lines = path.read_text().splitlines()
-    rows: dict[str, dict[str, Any]] = {}
-    for n, line in enumerate(lines, 1):
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if n == len(lines):
-                continue
-            raise UserError(f"{path}:{n}: not a JSON line") from None
-        if not (isinstance(row, dict) and isinstance(row.get("key"), str)):
-            raise UserError(f"{path}:{n}: a run's line needs a 'key'")
-        if not isinstance(row.get("result"), dict):
-            raise UserError(f"{path}:{n}: run {row['key']} has no 'result'")
-        rows[row["key"]] = row
+    rows = load_done(path)
     if not rows:
         raise UserError(f"{path}: no runs in it")
     return rows

@@ -9,21 +9,61 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sim_harness.errors import UserError
 from sim_harness.experiments.executor import Runner
 from sim_harness.experiments.jobs import Job
 
 
 def load_done(path: Path) -> dict[str, dict[str, Any]]:
-    """Finished runs in ``runs.jsonl`` (a torn last line from an interrupt is ignored)."""
+    """The finished runs in ``runs.jsonl`` by key (none if there is no file).
+
+    A last line that is not whole JSON (a write cut short by an interrupt) is not a run
+    and is ignored. Any other line that is not a run (JSON with its ``key`` and
+    ``result``) raises UserError naming the file and the line: the batch is damaged, and
+    resuming it or comparing it would silently lose that run."""
     done: dict[str, dict[str, Any]] = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            done[row["key"]] = row
+    if not path.exists():
+        return done
+    lines = path.read_text().splitlines()
+    for n, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if n == len(lines):
+                continue  # torn by an interrupt
+            raise UserError(
+                f"{path}:{n}: not a JSON line (a damaged batch: remove the line to run "
+                "that run again, or start afresh without --resume)"
+            ) from None
+        if not (isinstance(row, dict) and isinstance(row.get("key"), str)):
+            raise UserError(f"{path}:{n}: a run's line needs a 'key'")
+        if not isinstance(row.get("result"), dict):
+            raise UserError(f"{path}:{n}: run {row['key']} has no 'result'")
+        done[row["key"]] = row
     return done
+
+
+def mend(path: Path) -> bool:
+    """Make ``runs.jsonl`` end on a whole line before runs are appended to it: a last
+    line cut short by an interrupt is cut off (its run is done again), and a whole last
+    line missing only its newline gets it. Whether the file was changed."""
+    if not path.exists():
+        return False
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return False
+    start = data.rfind(b"\n") + 1
+    try:
+        whole = isinstance(json.loads(data[start:]), dict)
+    except ValueError:
+        whole = False
+    with path.open("r+b") as f:
+        if whole:
+            f.seek(0, 2)
+            f.write(b"\n")
+        else:
+            f.truncate(start)
+    return True
 
 
 def execute(
@@ -50,7 +90,9 @@ def execute(
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "runs.jsonl"
     done = load_done(log) if resume else {}
-    if not resume and log.exists():
+    if resume:
+        mend(log)  # the next run's line starts on a line of its own
+    elif log.exists():
         log.unlink()
     todo = [j for j in jobs if j.key not in done]
     rerun_before = runner.rerun

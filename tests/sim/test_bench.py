@@ -7,7 +7,7 @@ import pytest
 from coopnav.config_files import PAPER_CONFIG
 from sim_harness.experiments.bench import BENCHES, BenchError, columns, plan, summarise
 from sim_harness.experiments.compare import compare
-from sim_harness.experiments.runs import execute
+from sim_harness.experiments.runs import execute, load_done
 from tests.sim.sim_cli import sim_cli
 
 
@@ -107,7 +107,7 @@ def test_deterministic_for_a_fixed_seed_whatever_the_job_count(quick_all, tmp_pa
 def test_resume_keeps_finished_runs_and_does_the_rest(tmp_path):
     jobs = plan("convergence", "paper", 1, quick=True) + plan("success", "paper", 1, quick=True)[:1]
     first = execute(jobs[:1], tmp_path, n_jobs=1, resume=False)
-    # A torn line from an interrupted write is ignored.
+    # A torn line from an interrupted write is ignored, and cut off before the next run.
     with (tmp_path / "runs.jsonl").open("a") as f:
         f.write('{"key": "torn')
     seen = []
@@ -115,6 +115,8 @@ def test_resume_keeps_finished_runs_and_does_the_rest(tmp_path):
     assert [r["key"] for r in rows] == [j.key for j in jobs]
     assert rows[0] == first[0]  # taken from the file, not rerun
     assert len(seen) == len(jobs)
+    # The file holds every run, one whole line each, as a later --resume reads it.
+    assert load_done(tmp_path / "runs.jsonl") == {r["key"]: json.loads(json.dumps(r)) for r in rows}
     assert summarise("convergence", rows[:1])["runs"] == 1
 
 
