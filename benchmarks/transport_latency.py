@@ -41,7 +41,9 @@ bus_p50_us, bus_p99_us, bus_overhead_p50 (bus / zenoh), zenoh_keys_p50_us,
 zenoh_keys_p99_us, bus_overhead_keys_p50 (bus / zenoh_keys), round_15_ms
 (median over rounds), round_15_p99_ms, round_15_all_ms, round_15_zenoh_ms
 round_15_overhead (round_15 / round_15_zenoh), round_15_zenoh_scoped_ms and
-round_15_scoped_overhead (round_15 / round_15_zenoh_scoped), stages_hot_us and
+round_15_scoped_overhead (round_15 / round_15_zenoh_scoped), round_15_cpu_ms (each
+group's agents' CPU time a round, ms: a round of 15 processes on two cores lasts
+about half of it), stages_hot_us and
 stages_idle_us (µs of each step of one message's Python in the bus, sender and
 receiver, run back to back and right after an idle gap: ``stage_costs``), and
 targets (each target's verdict: met, not_met, or out_of_reach_here when bare
@@ -53,6 +55,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import queue
 import signal
 import socket
@@ -583,11 +586,28 @@ class RoundGroup:
         self.sub.undeclare()
 
 
+def cpu_ms(pids: list[int]) -> float | None:
+    """The CPU time the processes have used so far, user and system, in ms (from
+    ``/proc``, in clock ticks); None where there is no ``/proc``."""
+    tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+    total = 0
+    try:
+        for pid in pids:
+            # After the command's name in parentheses: utime and stime are the 12th and 13th.
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])
+    except (OSError, ValueError, IndexError):
+        return None
+    return total * tick_ms
+
+
 def rounds_interleaved(
     confs: Callable[[], tuple[str, str]], n_agents: int, rounds: int
-) -> dict[str, list[float]]:
+) -> tuple[dict[str, list[float]], dict[str, float | None]]:
     """Rounds of each group of agents, taken in turn; each group on a Zenoh network
-    of its own (its agents and one coordinator session)."""
+    of its own (its agents and one coordinator session). The rounds' ms, and the CPU
+    time each group's agents spent a round (ms, mean over the rounds: the round's work,
+    which 15 processes on two cores can do no faster than two cores' worth at a time)."""
     sessions = []
     groups = {}
     for name in ROUND_GROUPS:
@@ -596,21 +616,27 @@ def rounds_interleaved(
         groups[name] = RoundGroup(sessions[-1], peer, n_agents, name)
     time.sleep(3.0)  # the processes discover each other
     out: dict[str, list[float]] = {name: [] for name in groups}
+    cpu: dict[str, float | None] = dict.fromkeys(groups, 0.0)
     warm = 20  # beacons announce every agent, the buses subscribe to their neighbours
     for r in range(rounds + warm):
         for name, g in groups.items():
             if r < warm:
                 g.round(timeout_s=0.2)  # a round may miss a message while buses subscribe
             else:
+                pids = [p.pid for p in g.procs]
+                c0 = cpu_ms(pids)
                 t = g.round()
                 assert t is not None
                 out[name].append(t)
+                c1 = cpu_ms(pids)
+                spent = cpu[name]
+                cpu[name] = None if None in (c0, c1, spent) else spent + c1 - c0  # type: ignore[operator]
             time.sleep(0.01)
     for g in groups.values():
         g.close()
     for s in sessions:
         s.close()
-    return out
+    return out, {g: None if c is None else c / rounds for g, c in cpu.items()}
 
 
 def main() -> None:
@@ -657,7 +683,7 @@ def main() -> None:
         for p in pingers.values():
             p.close()
     udp, zen, zkeys, bus = (stats_us(rtt[name]) for name in pingers)
-    by_group = rounds_interleaved(confs, 15, args.rounds)
+    by_group, cpu = rounds_interleaved(confs, 15, args.rounds)
     stages = stage_costs()
     med = {g: float(np.median(v)) for g, v in by_group.items()}
     p99 = {g: float(np.percentile(v, 99)) for g, v in by_group.items()}
@@ -681,9 +707,16 @@ def main() -> None:
         "zenoh_scoped": "zenoh_scoped",
         "bus": "zenoh_scoped",
     }
-    print(f"{'':14}{'median':>10}{'p99':>10}{'/ same traffic in zenoh':>26}")
+    print(
+        f"{'':14}{'median':>10}{'p99':>10}{'/ same traffic in zenoh':>26}"
+        f"{'agents CPU a round':>20}{'/ zenoh':>9}"
+    )
     for g in ROUND_GROUPS:
-        print(f"{g:14}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med[base[g]]:26.2f}")
+        c, cb = cpu[g], cpu[base[g]]
+        print(
+            f"{g:14}{med[g]:10.2f}{p99[g]:10.2f}{med[g] / med[base[g]]:26.2f}"
+            + ("" if c is None or not cb else f"{c:20.1f}{c / cb:9.2f}")
+        )
     # The bus cannot beat bare Zenoh carrying its traffic: that bounds p99 and the round.
     verdicts = report(
         "targets:",
@@ -717,6 +750,7 @@ def main() -> None:
                 "round_15_overhead": round(med["bus"] / med["zenoh"], 3),
                 "round_15_zenoh_scoped_ms": round(med["zenoh_scoped"], 3),
                 "round_15_scoped_overhead": round(med["bus"] / med["zenoh_scoped"], 3),
+                "round_15_cpu_ms": {g: None if c is None else round(c, 2) for g, c in cpu.items()},
                 "stages_hot_us": {k: round(v, 2) for k, v in stages["hot"].items()},
                 "stages_idle_us": {k: round(v, 2) for k, v in stages["idle"].items()},
                 "targets": verdicts,

@@ -68,3 +68,22 @@ def test_bad_targets_are_refused_with_their_name() -> None:
         Target("x", "==", 1.0, 1.0)
     with pytest.raises(ValueError, match="target x: a limit needs the baseline's name"):
         Target("x", "<", 1.0, 1.0, 2.0)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_the_latency_benchmarks_cpu_time_of_a_process_is_its_own_count(monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[1] / "benchmarks"))
+    import os
+    import time
+
+    import transport_latency
+
+    pid = [os.getpid()]
+    c0, p0 = transport_latency.cpu_ms(pid), time.process_time()
+    while time.process_time() - p0 < 0.3:  # busy: user time
+        pass
+    c1, p1 = transport_latency.cpu_ms(pid), time.process_time()
+    assert c0 is not None and c1 is not None
+    # /proc counts in clock ticks (10 ms): the same 300 ms to within a few ticks.
+    assert abs((c1 - c0) - (p1 - p0) * 1e3) < 40.0
+    assert transport_latency.cpu_ms([2**22 + 12345]) is None  # no such process
