@@ -13,14 +13,16 @@ Two kinds of command share it:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
+import os
 import signal
 import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
 
 class Shutdown(BaseException):
@@ -44,6 +46,23 @@ def stop_on_sigterm() -> None:
     the main thread, where Python takes no signal handler)."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
+def end_now(code: int) -> NoReturn:
+    """End the process with ``code`` at once, without the interpreter's own teardown.
+
+    For a command that was told to stop and has finished what it keeps (its files
+    closed, its workers stopped, its last lines printed): the logs and both standard
+    streams are flushed, and nothing else runs. The teardown that is skipped is the
+    native libraries' (a Zenoh session's objects, the Foxglove writer's context,
+    pybullet's client), which can wait forever on a thread of theirs that calls back
+    into an interpreter that is finalizing: once in CI, a world server that had closed
+    its record and printed its last line was still alive 30 s after SIGTERM."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # closed or gone: nothing to say
+            stream.flush()
+    os._exit(code)
 
 
 class RobotShell:

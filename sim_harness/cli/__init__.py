@@ -1,5 +1,5 @@
 """``coopnav-sim`` and ``coopnav-negotiate``: the command line (sim_harness.cli.main)."""
 
-from sim_harness.cli.main import main
+from sim_harness.cli.main import console, main
 
-__all__ = ["main"]
+__all__ = ["console", "main"]

@@ -1,3 +1,3 @@
-from sim_harness.cli.main import main
+from sim_harness.cli.main import console
 
-raise SystemExit(main())
+console()

@@ -31,12 +31,15 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from typing import NoReturn
 
 from coopnav.core.model import ConfigError
-from coopnav.process import stop_on_sigterm
+from coopnav.process import end_now, stop_on_sigterm
 from sim_harness.cli import bench, search, serve, team, view
 from sim_harness.errors import UserError
 
+# The exit status of a command stopped by SIGINT or SIGTERM (128 + SIGINT, as a shell's).
+INTERRUPTED = 130
 # What ``pip install 'coopnav[sim]'`` adds to the base install.
 SIM_EXTRA = frozenset(
     {"pybullet", "matplotlib", "mcap", "rich", "tomli_w", "foxglove", "mcap_protobuf", "websockets"}
@@ -66,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print("interrupted; what finished is kept (records, runs.jsonl)", file=sys.stderr)
-        return 130
+        return INTERRUPTED
     except ModuleNotFoundError as exc:
         if (exc.name or "").split(".")[0] not in SIM_EXTRA:
             raise
@@ -78,5 +81,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def console() -> NoReturn:
+    """The ``coopnav-sim`` command: ``main``, and when it was interrupted, the process
+    ends as soon as ``main`` has kept what it finished (``coopnav.process.end_now``): a
+    command told to stop does not then wait on a native library's teardown."""
+    code = main()
+    if code == INTERRUPTED:
+        end_now(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    console()

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from sim_harness.episode.record import load_record
 from tests.multiproc.team import BIN, ROOT, short_arena
 
 STOP_S = 20.0  # far less than the runs still queued would take (each ~5-15 s, 2 at a time)
@@ -124,3 +125,41 @@ def test_hardware_in_the_loop_stops_every_process_on_sigterm(tmp_path: Path) -> 
         assert hil["links"][k]["agent"]["stopped"] == "signal SIGTERM", hil
         assert hil["links"][k]["bridge"]["stopped"] == "signal SIGTERM", hil
     assert (out / "world.log").exists()  # each process's log is kept
+
+
+def test_a_command_told_to_stop_does_not_wait_on_its_teardown(tmp_path: Path) -> None:
+    """Once an interrupted command has kept what it finished it ends, whatever the
+    interpreter's teardown would do: here a handler that never returns stands in for a
+    native library's teardown waiting on a thread that will not answer."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import atexit, time\natexit.register(time.sleep, 3600)\n"
+    )
+    out = tmp_path / "out"
+    arena = short_arena(tmp_path / "arena.json")
+    p = subprocess.Popen(
+        [str(BIN / "coopnav-sim"), "run", "--arena", str(arena), "--out", str(out), "--json"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env={**os.environ, "PYTHONPATH": str(site)},
+    )
+    deadline = time.monotonic() + 120
+    while not (out / "record.mcap").exists():  # the run has started
+        assert p.poll() is None, p.communicate()[1][-3000:]
+        assert time.monotonic() < deadline, "the run never started"
+        time.sleep(0.2)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    try:
+        _, err = p.communicate(timeout=STOP_S)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err[-3000:]
+    assert "interrupted" in err
+    rec = load_record(out / "record.mcap")  # finished before the end: complete, readable
+    assert rec["/payload"] and not rec["/result"]
