@@ -59,6 +59,36 @@ def _terminate_after_first_run(p: subprocess.Popen[str], log: Path) -> tuple[int
     return p.returncode, err
 
 
+def _terminate_once_recording(
+    args: list[str], out: Path, env: dict[str, str] | None = None
+) -> tuple[int, str, str]:
+    """``coopnav-sim ARGS`` as a user runs it, sent SIGTERM a second after its run's
+    record appears in ``out``; its exit status, stdout and stderr (killed, and the test
+    failed, if it is not out within STOP_S)."""
+    p = subprocess.Popen(
+        [str(BIN / "coopnav-sim"), *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env=env,
+    )
+    deadline = time.monotonic() + 120
+    while not (out / "record.mcap").exists():  # the run has started
+        assert p.poll() is None, p.communicate()[1][-3000:]
+        assert time.monotonic() < deadline, "the run never started"
+        time.sleep(0.2)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    try:
+        stdout, err = p.communicate(timeout=STOP_S)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    return p.returncode, stdout, err
+
+
 @pytest.mark.parametrize(
     "command",
     [
@@ -95,28 +125,11 @@ def test_an_experiment_stops_on_sigterm_keeping_its_finished_runs(
 
 def test_hardware_in_the_loop_stops_every_process_on_sigterm(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    argv = [str(BIN / "coopnav-sim"), "hil", "--arena", str(short_arena(tmp_path / "a.json"))]
-    p = subprocess.Popen(
-        [*argv, "--robots", "2", "--out", str(out), "--json"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
+    arena = short_arena(tmp_path / "a.json")
+    code, stdout, err = _terminate_once_recording(
+        ["hil", "--arena", str(arena), "--robots", "2", "--out", str(out), "--json"], out
     )
-    deadline = time.monotonic() + 120
-    while not (out / "record.mcap").exists():  # the world has started its run
-        assert p.poll() is None, p.communicate()[1][-3000:]
-        assert time.monotonic() < deadline, "the world never started"
-        time.sleep(0.2)
-    time.sleep(1.0)
-    p.send_signal(signal.SIGTERM)
-    try:
-        stdout, err = p.communicate(timeout=STOP_S)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-    assert p.returncode == 130, err[-3000:]
+    assert code == 130, err[-3000:]
     hil = json.loads(stdout.strip().splitlines()[-1])["hil"]
     assert hil["interrupted"] is True
     # Every process was stopped and exited (the world, 2 bridges, 2 agents).
@@ -138,28 +151,12 @@ def test_a_command_told_to_stop_does_not_wait_on_its_teardown(tmp_path: Path) ->
     )
     out = tmp_path / "out"
     arena = short_arena(tmp_path / "arena.json")
-    p = subprocess.Popen(
-        [str(BIN / "coopnav-sim"), "run", "--arena", str(arena), "--out", str(out), "--json"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        env={**os.environ, "PYTHONPATH": str(site)},
+    code, _, err = _terminate_once_recording(
+        ["run", "--arena", str(arena), "--out", str(out), "--json"],
+        out,
+        {**os.environ, "PYTHONPATH": str(site)},
     )
-    deadline = time.monotonic() + 120
-    while not (out / "record.mcap").exists():  # the run has started
-        assert p.poll() is None, p.communicate()[1][-3000:]
-        assert time.monotonic() < deadline, "the run never started"
-        time.sleep(0.2)
-    time.sleep(1.0)
-    p.send_signal(signal.SIGTERM)
-    try:
-        _, err = p.communicate(timeout=STOP_S)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-    assert p.returncode == 130, err[-3000:]
+    assert code == 130, err[-3000:]
     assert "interrupted" in err
     rec = load_record(out / "record.mcap")  # finished before the end: complete, readable
     assert rec["/payload"] and not rec["/result"]
