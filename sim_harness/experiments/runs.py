@@ -17,20 +17,22 @@ from sim_harness.experiments.jobs import Job
 def load_done(path: Path) -> dict[str, dict[str, Any]]:
     """The finished runs in ``runs.jsonl`` by key (none if there is no file).
 
-    A last line that is not whole JSON (a write cut short by an interrupt) is not a run
-    and is ignored. Any other line that is not a run (JSON with its ``key`` and
-    ``result``) raises UserError naming the file and the line: the batch is damaged, and
-    resuming it or comparing it would silently lose that run."""
+    A last line without its newline that is not whole JSON (a write cut short by an
+    interrupt) is not a run and is ignored. Any other line that is not a run (JSON with
+    its ``key`` and ``result``) raises UserError naming the file and the line: the batch
+    is damaged, and resuming it or comparing it would silently lose that run."""
     done: dict[str, dict[str, Any]] = {}
     if not path.exists():
         return done
-    lines = path.read_text().splitlines()
+    text = path.read_text()
+    lines = text.splitlines()
+    torn = not text.endswith("\n")  # each run is written as one line and its newline
     for n, line in enumerate(lines, 1):
         try:
             row = json.loads(line)
         except json.JSONDecodeError:
-            if n == len(lines):
-                continue  # torn by an interrupt
+            if torn and n == len(lines):
+                continue  # cut short by an interrupt
             raise UserError(
                 f"{path}:{n}: not a JSON line (a damaged batch: remove the line to run "
                 "that run again, or start afresh without --resume)"

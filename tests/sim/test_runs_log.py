@@ -97,3 +97,12 @@ def test_without_resume_the_log_starts_afresh(tmp_path: Path):
     log.write_text(line(B) + "nonsense")
     execute(jobs(1), tmp_path, 1, resume=False, runner=InstantRunner())  # type: ignore[arg-type]
     assert log.read_text() == line(A)
+
+
+def test_a_damaged_last_line_with_its_newline_is_not_taken_for_a_torn_one(tmp_path: Path):
+    """A run is written as one line with its newline: a bad last line that has its
+    newline was not cut short by an interrupt, and is named."""
+    log = tmp_path / "runs.jsonl"
+    log.write_text(line(A) + '{"key": "b\n')
+    with pytest.raises(UserError, match=re.escape(f"{log}:2: not a JSON line")):
+        load_done(log)
