@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import select
 import shutil
 import subprocess
@@ -55,11 +54,10 @@ from targets import Target, report
 
 from coopnav.hal.mavlink import contract as c
 from coopnav.transport.zenoh_session import loopback_config_text
-from sim_harness.serve.processes import free_udp_port, rss_mb
+from sim_harness.serve.processes import cpu_s, free_udp_port, rss_mb
 
 M = c.M
 BIN = Path(sys.executable).parent
-TICK_S = os.sysconf("SC_CLK_TCK")
 
 
 def echo(port: int) -> None:
@@ -240,11 +238,6 @@ class Stack:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
-
-
-def cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK_S
 
 
 def main() -> None:

@@ -55,7 +55,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import queue
 import signal
 import socket
@@ -78,6 +77,7 @@ from coopnav.transport.auth import TeamKey, seal
 from coopnav.transport.bus import BusConfig
 from coopnav.transport.messages import Envelope
 from coopnav.transport.zenoh_session import loopback_config_text, open_session
+from sim_harness.serve.processes import cpu_s
 from sim_harness.serve.processes import free_tcp_port as free_port
 
 KEY = TeamKey(b"benchmark team key, 32 bytes ok!")
@@ -587,18 +587,12 @@ class RoundGroup:
 
 
 def cpu_ms(pids: list[int]) -> float | None:
-    """The CPU time the processes have used so far, user and system, in ms (from
-    ``/proc``, in clock ticks); None where there is no ``/proc``."""
-    tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
-    total = 0
+    """The CPU time the processes have used so far, user and system, in ms; None where
+    it cannot be read (no ``/proc``, a process gone)."""
     try:
-        for pid in pids:
-            # After the command's name in parentheses: utime and stime are the 12th and 13th.
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            total += int(fields[11]) + int(fields[12])
+        return 1e3 * sum(cpu_s(pid) for pid in pids)
     except (OSError, ValueError, IndexError):
         return None
-    return total * tick_ms
 
 
 def rounds_interleaved(
@@ -616,7 +610,7 @@ def rounds_interleaved(
         groups[name] = RoundGroup(sessions[-1], peer, n_agents, name)
     time.sleep(3.0)  # the processes discover each other
     out: dict[str, list[float]] = {name: [] for name in groups}
-    cpu: dict[str, float | None] = dict.fromkeys(groups, 0.0)
+    cpu: dict[str, list[float]] = {name: [] for name in groups}  # each round's CPU ms
     warm = 20  # beacons announce every agent, the buses subscribe to their neighbours
     for r in range(rounds + warm):
         for name, g in groups.items():
@@ -629,14 +623,15 @@ def rounds_interleaved(
                 assert t is not None
                 out[name].append(t)
                 c1 = cpu_ms(pids)
-                spent = cpu[name]
-                cpu[name] = None if None in (c0, c1, spent) else spent + c1 - c0  # type: ignore[operator]
+                if c0 is not None and c1 is not None:
+                    cpu[name].append(c1 - c0)
             time.sleep(0.01)
     for g in groups.values():
         g.close()
     for s in sessions:
         s.close()
-    return out, {g: None if c is None else c / rounds for g, c in cpu.items()}
+    # A group's mean only when every one of its rounds was measured.
+    return out, {g: sum(c) / rounds if len(c) == rounds else None for g, c in cpu.items()}
 
 
 def main() -> None:

@@ -1,9 +1,10 @@
 """Small helpers for running coopnav's processes on one machine: their console scripts,
-free loopback ports and a process's resident memory (used by ``coopnav-sim hil``, the
-process team, the benchmarks and the tests)."""
+free loopback ports and a process's resident memory and CPU time (used by ``coopnav-sim
+hil``, the process team, the benchmarks and the tests)."""
 
 from __future__ import annotations
 
+import os
 import random
 import shutil
 import socket
@@ -65,6 +66,14 @@ def free_tcp_port() -> int:
 def free_udp_port() -> int:
     """A UDP port on loopback that nothing is bound to now (outside the ephemeral range)."""
     return _free_port(socket.SOCK_DGRAM)
+
+
+def cpu_s(pid: int) -> float:
+    """The CPU time process ``pid`` has used so far, user and system (s), from /proc
+    (Linux), in clock ticks; OSError when there is no such process or no /proc."""
+    # After the command's name in parentheses: utime and stime are the 12th and 13th.
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def rss_mb(pid: int) -> float:
